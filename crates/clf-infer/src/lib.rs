@@ -1,0 +1,1 @@
+//! Preprocessing, gradient-boosted trees, CNN-FiLM on tract and the contact cascade.

@@ -1,0 +1,1 @@
+//! Marker frames, backbone reconstruction and contact arc length from motion capture.

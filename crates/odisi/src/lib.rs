@@ -1,0 +1,1 @@
+//! OMSP (ODiSI Measurement Streaming Protocol): sans-IO codec, async client and simulated interrogator.
