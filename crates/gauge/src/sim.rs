@@ -1,0 +1,967 @@
+//! A simulated DFG55 (Mark-10 Series 5) that speaks GCL2 on any byte stream (a pty, a
+//! `tokio::io::duplex` pipe).
+//!
+//! The model, per [`SimConfig`]:
+//!
+//! ```text
+//! x_k      = source(t_k) + bias + σ·N(0,1)         internal samples at `sample_rate_hz`
+//! current  = mean of the last 2^FLTP samples − tare  (what `?C` reports)
+//! display  = mean of the last 2^FLTC samples − tare  (what `?` reports in CUR mode)
+//! printed  = quantise(value in the selected unit, resolution of the capacity in that unit)
+//! ```
+//!
+//! Peaks (`?PT`, `?PC`) follow the current reading at every internal sample. `Z` takes the current
+//! reading as the tare and clears the peaks. Internal samples are generated lazily when a command
+//! arrives (at most [`MAX_CATCH_UP`] per command), so a source is called about
+//! `sample_rate_hz / poll rate` times per poll; peaks between widely spaced polls are only seen
+//! at the samples generated.
+//!
+//! Faults are injected through a [`SimHandle`]: silence, garbage replies, truncated replies, a
+//! stuck reading, extra latency.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+
+use crate::clock::Clock;
+use crate::codec::{
+    Command, GaugeErrorCode, GaugeSign, IdentityField, LineDecoder, MAX_FILTER, Mode, PrintFormat,
+    ReadingKind, format_reading, list_unit_token,
+};
+use crate::units::{Decimal, Unit, quantise};
+
+/// Most internal samples generated for one command; older gaps are skipped.
+pub const MAX_CATCH_UP: usize = 4096;
+
+/// True force along the gauge axis, as the virtual rig sees it.
+pub trait ForceSource: Send + 'static {
+    /// True force along the gauge axis at host time `t_ns`, N, compression positive.
+    fn force_n(&mut self, t_ns: u64) -> f64;
+}
+
+impl<F: FnMut(u64) -> f64 + Send + 'static> ForceSource for F {
+    fn force_n(&mut self, t_ns: u64) -> f64 {
+        self(t_ns)
+    }
+}
+
+/// A constant force.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConstantForce(pub f64);
+
+impl ForceSource for ConstantForce {
+    fn force_n(&mut self, _t_ns: u64) -> f64 {
+        self.0
+    }
+}
+
+/// A triangle wave from 0 up to `peak_n` and back over `period_s`, starting at `t0_ns`; useful
+/// for checking a setup by eye (sign, unit, rate). Before `t0_ns` it is 0.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TriangleForce {
+    /// Peak force, N (negative for tension).
+    pub peak_n: f64,
+    /// Full period (up and down), s.
+    pub period_s: f64,
+    /// Start time, ns since the epoch.
+    pub t0_ns: u64,
+}
+
+impl ForceSource for TriangleForce {
+    fn force_n(&mut self, t_ns: u64) -> f64 {
+        if self.period_s <= 0.0 || t_ns < self.t0_ns {
+            return 0.0;
+        }
+        // Precision loss is irrelevant for a test waveform.
+        #[allow(clippy::cast_precision_loss)]
+        let t = (t_ns - self.t0_ns) as f64 * 1e-9;
+        let phase = (t / self.period_s).fract();
+        let up = if phase < 0.5 { phase } else { 1.0 - phase };
+        self.peak_n * 2.0 * up
+    }
+}
+
+/// A force that another task sets (tests, a rig that pushes values rather than being asked).
+#[derive(Debug, Clone)]
+pub struct SettableForce {
+    bits: Arc<AtomicU64>,
+}
+
+impl SettableForce {
+    /// A settable source starting at `initial_n`.
+    pub fn new(initial_n: f64) -> Self {
+        Self {
+            bits: Arc::new(AtomicU64::new(initial_n.to_bits())),
+        }
+    }
+
+    /// Set the force, N, compression positive.
+    pub fn set(&self, force_n: f64) {
+        self.bits.store(force_n.to_bits(), Ordering::Relaxed);
+    }
+
+    /// The force now.
+    pub fn get(&self) -> f64 {
+        f64::from_bits(self.bits.load(Ordering::Relaxed))
+    }
+}
+
+impl ForceSource for SettableForce {
+    fn force_n(&mut self, _t_ns: u64) -> f64 {
+        self.get()
+    }
+}
+
+/// Capacity and resolution of the modelled gauge.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Capacity {
+    /// Full scale, N.
+    pub capacity_n: f64,
+    /// Display resolution in newtons (the step in N; other units use the nearest 1-2-5 step at or
+    /// above it).
+    pub resolution_n: f64,
+}
+
+impl Capacity {
+    /// The default 10 N model: 0.001 N resolution (unverified for the DFG55; see physics notes).
+    pub const DFG55_10N: Capacity = Capacity {
+        capacity_n: 10.0,
+        resolution_n: 0.001,
+    };
+
+    /// The display step and number of decimals in `unit`.
+    pub fn step(&self, unit: Unit) -> (f64, usize) {
+        let raw = self.resolution_n / unit.newtons_per_unit();
+        if !(raw.is_finite() && raw > 0.0) {
+            return (1.0, 0);
+        }
+        let exp = raw.log10().floor();
+        let base = 10f64.powf(exp);
+        let mut step = base * 10.0;
+        for m in [1.0, 2.0, 5.0, 10.0] {
+            if base * m >= raw * (1.0 - 1e-9) {
+                step = base * m;
+                break;
+            }
+        }
+        // Decimals: enough to show the step exactly (0.0005 → 4).
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let decimals = if step >= 1.0 {
+            0
+        } else {
+            (-(step.log10().floor())) as usize
+        };
+        (step, decimals.min(9))
+    }
+}
+
+/// How the simulated gauge acknowledges setting commands (`N`, `Z`, `FLTP0`, ...). The manuals do
+/// not say whether a real gauge answers them; the driver copes with any of these.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum AckStyle {
+    /// No reply.
+    #[default]
+    Silent,
+    /// An empty line (`\r\n`).
+    EmptyLine,
+    /// A fixed text line.
+    Text(String),
+}
+
+/// Serial-line timing the simulator imitates on a pty (which has no baud rate of its own).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WireModel {
+    /// Baud rate; 8N1 framing, 10 bits per byte.
+    pub baud: u32,
+}
+
+impl WireModel {
+    /// Time to move `bytes` over the line.
+    pub fn time(&self, bytes: usize) -> Duration {
+        let bits = u64::try_from(bytes).unwrap_or(u64::MAX).saturating_mul(10);
+        Duration::from_nanos(bits.saturating_mul(1_000_000_000) / u64::from(self.baud.max(1)))
+    }
+}
+
+/// Identity strings for `RN RM RV RS` (formats unverified on real hardware).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SimIdentity {
+    /// `RN`.
+    pub name: String,
+    /// `RM`.
+    pub model: String,
+    /// `RV`.
+    pub firmware: String,
+    /// `RS`.
+    pub serial: String,
+}
+
+impl Default for SimIdentity {
+    fn default() -> Self {
+        Self {
+            name: "DFG55".into(),
+            model: "DFG55-10".into(),
+            firmware: "1.00".into(),
+            serial: "SIM0000001".into(),
+        }
+    }
+}
+
+/// Configuration of the simulated gauge.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    /// Capacity and resolution.
+    pub capacity: Capacity,
+    /// Unit at power-on.
+    pub unit: Unit,
+    /// Print the unit after values (false = "Numeric only").
+    pub with_unit: bool,
+    /// Sign printing (normal, inverted, omitted).
+    pub sign: GaugeSign,
+    /// Display mode at power-on.
+    pub mode: Mode,
+    /// `FLTC` exponent at power-on.
+    pub filter_displayed: u8,
+    /// `FLTP` exponent at power-on.
+    pub filter_current: u8,
+    /// Internal sampling rate, Hz (about 7 kHz is quoted for Series 5; unverified).
+    pub sample_rate_hz: f64,
+    /// Noise per internal sample, N (1 σ).
+    pub noise_sigma_n: f64,
+    /// Offset of the load cell before zeroing, N.
+    pub bias_n: f64,
+    /// Processing delay before each reply.
+    pub reply_latency: Duration,
+    /// Imitate a serial line of this speed (None: reply as fast as the stream carries).
+    pub wire: Option<WireModel>,
+    /// Reply to setting commands.
+    pub ack: AckStyle,
+    /// Identity strings.
+    pub identity: SimIdentity,
+    /// Probe/load-cell stiffness, N/mm, for [`SimConfig::deflection_mm`]; the rig applies it.
+    pub stiffness_n_per_mm: f64,
+    /// Noise seed.
+    pub seed: u64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            capacity: Capacity::DFG55_10N,
+            unit: Unit::Newton,
+            with_unit: true,
+            sign: GaugeSign::CompressionPositive,
+            mode: Mode::Current,
+            filter_displayed: 0,
+            filter_current: 0,
+            sample_rate_hz: 7000.0,
+            noise_sigma_n: 0.003,
+            bias_n: 0.0,
+            reply_latency: Duration::ZERO,
+            wire: None,
+            ack: AckStyle::Silent,
+            identity: SimIdentity::default(),
+            stiffness_n_per_mm: 50.0,
+            seed: 0x00DF_6550,
+        }
+    }
+}
+
+impl SimConfig {
+    /// Deflection of the probe under `force_n` (compression positive), mm. The virtual rig adds it
+    /// to the probe position (physics notes: a small probe/load-cell compliance).
+    pub fn deflection_mm(&self, force_n: f64) -> f64 {
+        if self.stiffness_n_per_mm > 0.0 {
+            force_n / self.stiffness_n_per_mm
+        } else {
+            0.0
+        }
+    }
+}
+
+/// The state of the simulated gauge, for tests and the rig.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimState {
+    /// Selected unit.
+    pub unit: Unit,
+    /// Display mode.
+    pub mode: Mode,
+    /// `FLTC` exponent.
+    pub filter_displayed: u8,
+    /// `FLTP` exponent.
+    pub filter_current: u8,
+    /// Tare, N.
+    pub tare_n: f64,
+    /// Peak compression since the last clear, N (compression positive).
+    pub peak_compression_n: f64,
+    /// Peak tension since the last clear, N (negative).
+    pub peak_tension_n: f64,
+    /// Current reading (filtered, tared, not quantised), N.
+    pub current_n: f64,
+    /// `SAVE` count.
+    pub saves: u32,
+}
+
+/// The gauge model: commands in, reply lines out. No I/O; time is an argument.
+pub struct SimGauge<S> {
+    config: SimConfig,
+    source: S,
+    rng: ChaCha8Rng,
+    samples: VecDeque<f64>,
+    since_resum: u32,
+    sum_current: f64,
+    sum_displayed: f64,
+    next_sample_ns: Option<u64>,
+    state: SimState,
+    set_high: Option<Decimal>,
+    set_low: Option<Decimal>,
+    bits: [bool; 4],
+    auto_off: u8,
+}
+
+impl<S: ForceSource> SimGauge<S> {
+    /// A gauge at power-on.
+    pub fn new(config: SimConfig, source: S) -> Self {
+        let state = SimState {
+            unit: config.unit,
+            mode: config.mode,
+            filter_displayed: config.filter_displayed.min(MAX_FILTER),
+            filter_current: config.filter_current.min(MAX_FILTER),
+            tare_n: 0.0,
+            peak_compression_n: 0.0,
+            peak_tension_n: 0.0,
+            current_n: 0.0,
+            saves: 0,
+        };
+        Self {
+            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            config,
+            source,
+            samples: VecDeque::with_capacity(1 << MAX_FILTER),
+            since_resum: 0,
+            sum_current: 0.0,
+            sum_displayed: 0.0,
+            next_sample_ns: None,
+            state,
+            set_high: None,
+            set_low: None,
+            bits: [false; 4],
+            auto_off: 0,
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// The state now.
+    pub fn state(&self) -> &SimState {
+        &self.state
+    }
+
+    /// The force source.
+    pub fn source_mut(&mut self) -> &mut S {
+        &mut self.source
+    }
+
+    fn sample_period_ns(&self) -> u64 {
+        let hz = if self.config.sample_rate_hz > 0.0 {
+            self.config.sample_rate_hz
+        } else {
+            7000.0
+        };
+        // A positive, finite period well inside u64.
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let ns = (1e9 / hz).round().max(1.0) as u64;
+        ns
+    }
+
+    fn window(n: u8) -> usize {
+        1usize << n.min(MAX_FILTER)
+    }
+
+    fn resum(&mut self) {
+        let len = self.samples.len();
+        let sum_last = |n: usize| -> f64 { self.samples.iter().skip(len.saturating_sub(n)).sum() };
+        self.sum_current = sum_last(Self::window(self.state.filter_current));
+        self.sum_displayed = sum_last(Self::window(self.state.filter_displayed));
+        self.since_resum = 0;
+    }
+
+    fn push_sample(&mut self, x: f64) {
+        let cap = Self::window(MAX_FILTER);
+        let len = self.samples.len();
+        for (sum, n) in [
+            (
+                &mut self.sum_current,
+                Self::window(self.state.filter_current),
+            ),
+            (
+                &mut self.sum_displayed,
+                Self::window(self.state.filter_displayed),
+            ),
+        ] {
+            *sum += x;
+            if len >= n
+                && let Some(old) = self.samples.get(len - n)
+            {
+                *sum -= old;
+            }
+        }
+        if len >= cap {
+            self.samples.pop_front();
+        }
+        self.samples.push_back(x);
+        self.since_resum += 1;
+        if self.since_resum >= 1 << 16 {
+            self.resum();
+        }
+        let current = self.mean(self.state.filter_current, self.sum_current) - self.state.tare_n;
+        self.state.current_n = current;
+        self.state.peak_compression_n = self.state.peak_compression_n.max(current);
+        self.state.peak_tension_n = self.state.peak_tension_n.min(current);
+    }
+
+    fn mean(&self, n: u8, sum: f64) -> f64 {
+        let count = self.samples.len().min(Self::window(n)).max(1);
+        // count <= 1024: exact in f64.
+        #[allow(clippy::cast_precision_loss)]
+        let c = count as f64;
+        sum / c
+    }
+
+    /// Generate internal samples up to `t_ns`.
+    pub fn advance(&mut self, t_ns: u64) {
+        let dt = self.sample_period_ns();
+        let mut next = self.next_sample_ns.unwrap_or(t_ns);
+        if next > t_ns {
+            return;
+        }
+        let pending = (t_ns - next) / dt + 1;
+        if pending > MAX_CATCH_UP as u64 {
+            next = t_ns - (MAX_CATCH_UP as u64 - 1) * dt;
+        }
+        while next <= t_ns {
+            let noise: f64 = StandardNormal.sample(&mut self.rng);
+            let x =
+                self.source.force_n(next) + self.config.bias_n + self.config.noise_sigma_n * noise;
+            self.push_sample(x);
+            next += dt;
+        }
+        self.next_sample_ns = Some(next);
+    }
+
+    fn displayed_n(&self) -> f64 {
+        match self.state.mode {
+            Mode::Current => {
+                self.mean(self.state.filter_displayed, self.sum_displayed) - self.state.tare_n
+            }
+            Mode::PeakTension => self.state.peak_tension_n,
+            Mode::PeakCompression => self.state.peak_compression_n,
+        }
+    }
+
+    /// Format a compression-positive value in newtons as the gauge prints it now.
+    pub fn print(&self, compression_n: f64) -> String {
+        let unit = self.state.unit;
+        let (step, decimals) = self.config.capacity.step(unit);
+        let value = quantise(compression_n / unit.newtons_per_unit(), step);
+        format_reading(
+            value,
+            unit,
+            decimals,
+            PrintFormat {
+                with_unit: self.config.with_unit,
+                sign: self.config.sign,
+            },
+        )
+    }
+
+    fn ack(&self) -> Option<String> {
+        match &self.config.ack {
+            AckStyle::Silent => None,
+            AckStyle::EmptyLine => Some(String::new()),
+            AckStyle::Text(t) => Some(t.clone()),
+        }
+    }
+
+    fn list(&self) -> String {
+        let s = &self.state;
+        format!(
+            "V{};{};{};FLTC{};FLTP{};AOUT00;AOFF{};FULL;MIT;POL;B0",
+            self.config.identity.firmware,
+            list_unit_token(s.unit),
+            s.mode.token(),
+            s.filter_displayed,
+            s.filter_current,
+            self.auto_off
+        )
+    }
+
+    /// Handle one command line received at `t_ns`; the reply line without terminator, if any.
+    pub fn handle_line(&mut self, line: &str, t_ns: u64) -> Option<String> {
+        self.advance(t_ns);
+        let command = match Command::parse(line) {
+            Ok(c) => c,
+            Err(e) => return Some(GaugeErrorCode::from(&e).reply()),
+        };
+        let na = || Some(GaugeErrorCode::NotApplicable.reply());
+        match command {
+            Command::Read(kind) => match kind {
+                ReadingKind::Current => Some(self.print(self.state.current_n)),
+                ReadingKind::Displayed => Some(self.print(self.displayed_n())),
+                ReadingKind::PeakTension => Some(self.print(self.state.peak_tension_n)),
+                ReadingKind::PeakCompression => Some(self.print(self.state.peak_compression_n)),
+                // External-trigger and average modes are not simulated.
+                ReadingKind::ExternalTrigger | ReadingKind::Average => na(),
+            },
+            Command::SetUnit(u) => {
+                self.state.unit = u;
+                self.ack()
+            }
+            Command::SetMode(m) => {
+                self.state.mode = m;
+                self.ack()
+            }
+            Command::ClearPeaks => {
+                self.clear_peaks();
+                self.ack()
+            }
+            Command::Zero => {
+                let raw = self.state.current_n + self.state.tare_n;
+                self.state.tare_n = raw;
+                self.state.current_n = 0.0;
+                self.clear_peaks();
+                self.ack()
+            }
+            Command::FilterDisplayed(n) => {
+                self.state.filter_displayed = n;
+                self.resum();
+                self.ack()
+            }
+            Command::FilterCurrent(n) => {
+                self.state.filter_current = n;
+                self.resum();
+                self.state.current_n = self.mean(n, self.sum_current) - self.state.tare_n;
+                self.ack()
+            }
+            Command::Identity(field) => Some(match field {
+                IdentityField::Name => self.config.identity.name.clone(),
+                IdentityField::Model => self.config.identity.model.clone(),
+                IdentityField::Firmware => self.config.identity.firmware.clone(),
+                IdentityField::Serial => self.config.identity.serial.clone(),
+            }),
+            Command::List => Some(self.list()),
+            Command::Save => {
+                self.state.saves += 1;
+                self.ack()
+            }
+            // Memory and statistics are not simulated.
+            Command::Memory | Command::Statistics => na(),
+            Command::ClearMemory => self.ack(),
+            Command::SetPointHigh(d) => {
+                self.set_high = Some(d);
+                self.ack()
+            }
+            Command::SetPointLow(d) => {
+                self.set_low = Some(d);
+                self.ack()
+            }
+            Command::SetPointHighOff => {
+                self.set_high = None;
+                self.ack()
+            }
+            Command::SetPointLowOff => {
+                self.set_low = None;
+                self.ack()
+            }
+            Command::ExternalTrigger(_) => self.ack(),
+            Command::SetBit(n) | Command::ClearBit(n) => {
+                let on = matches!(command, Command::SetBit(_));
+                if let Some(b) = self.bits.get_mut(usize::from(n)) {
+                    *b = on;
+                }
+                self.ack()
+            }
+            Command::ReadBit(n) => {
+                Some(if self.bits.get(usize::from(n)).copied().unwrap_or(false) {
+                    "1".into()
+                } else {
+                    "0".into()
+                })
+            }
+            Command::AutoOff(n) => {
+                self.auto_off = n;
+                self.ack()
+            }
+        }
+    }
+
+    fn clear_peaks(&mut self) {
+        self.state.peak_compression_n = self.state.current_n;
+        self.state.peak_tension_n = self.state.current_n;
+    }
+}
+
+/// A fault to inject.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Fault {
+    /// Normal operation.
+    #[default]
+    None,
+    /// Commands are read and ignored: no replies (a hung gauge, a cable pulled on the RX side).
+    Silent,
+    /// Every reply is replaced by a line of random bytes.
+    Garbage,
+    /// Every reply loses its second half and its terminator.
+    Truncate,
+    /// Reading replies repeat the last reading given before the fault.
+    Stuck,
+}
+
+/// Counters of the simulator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SimStats {
+    /// Command lines received.
+    pub commands: u64,
+    /// Reply lines written.
+    pub replies: u64,
+    /// Commands not answered because of a fault.
+    pub suppressed: u64,
+    /// Received lines that were not valid text.
+    pub bad_lines: u64,
+}
+
+#[derive(Debug, Default)]
+struct Shared {
+    fault: Fault,
+    extra_latency: Duration,
+    stats: SimStats,
+    state: Option<SimState>,
+    inject: Vec<Vec<u8>>,
+}
+
+/// Control of a running simulator: fault injection, counters, state.
+#[derive(Debug, Clone, Default)]
+pub struct SimHandle {
+    shared: Arc<Mutex<Shared>>,
+}
+
+impl SimHandle {
+    fn lock(&self) -> MutexGuard<'_, Shared> {
+        self.shared.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Set the fault (`Fault::None` to heal).
+    pub fn set_fault(&self, fault: Fault) {
+        self.lock().fault = fault;
+    }
+
+    /// The fault now.
+    pub fn fault(&self) -> Fault {
+        self.lock().fault
+    }
+
+    /// Add latency on top of the configured reply latency.
+    pub fn set_extra_latency(&self, latency: Duration) {
+        self.lock().extra_latency = latency;
+    }
+
+    /// Write these bytes, unsolicited, before the next reply (a stray line, a burst of noise).
+    pub fn inject(&self, bytes: &[u8]) {
+        self.lock().inject.push(bytes.to_vec());
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> SimStats {
+        self.lock().stats
+    }
+
+    /// The gauge state after the last command.
+    pub fn state(&self) -> Option<SimState> {
+        self.lock().state.clone()
+    }
+}
+
+/// The simulated gauge serving one byte stream.
+pub struct Simulator<S> {
+    gauge: SimGauge<S>,
+    handle: SimHandle,
+    clock: Arc<dyn Clock>,
+}
+
+impl<S: ForceSource> Simulator<S> {
+    /// A simulator for `source` with `config`, stamping time with `clock`.
+    pub fn new(config: SimConfig, source: S, clock: Arc<dyn Clock>) -> Self {
+        Self {
+            gauge: SimGauge::new(config, source),
+            handle: SimHandle::default(),
+            clock,
+        }
+    }
+
+    /// The control handle.
+    pub fn handle(&self) -> SimHandle {
+        self.handle.clone()
+    }
+
+    /// Serve `port` until it closes or fails. Returns the counters.
+    pub async fn serve<P>(mut self, mut port: P) -> std::io::Result<SimStats>
+    where
+        P: AsyncRead + AsyncWrite + Unpin,
+    {
+        let mut decoder = LineDecoder::new(256);
+        let mut buf = [0u8; 512];
+        let mut last_reading: Option<String> = None;
+        let mut tx_free_at = tokio::time::Instant::now();
+        let mut out = Vec::with_capacity(64);
+        loop {
+            let n = match port.read(&mut buf).await {
+                Ok(0) => break,
+                Ok(n) => n,
+                // A pty whose other side closed reports EIO.
+                Err(e) if e.raw_os_error() == Some(5) => break,
+                Err(e) => return Err(e),
+            };
+            let arrived = tokio::time::Instant::now();
+            decoder.feed(buf.get(..n).unwrap_or_default());
+            while let Some(line) = decoder.next_line() {
+                let line = match line {
+                    Ok(l) => l,
+                    Err(_) => {
+                        self.handle.lock().stats.bad_lines += 1;
+                        // The gauge answers unreadable input as an illegal command.
+                        "\u{1}".to_owned()
+                    }
+                };
+                if line.trim().is_empty() {
+                    // A bare terminator (or the LF of a CRLF after a lone CR) is not a command.
+                    continue;
+                }
+                let t_ns = self.clock.now_ns();
+                let (fault, extra, injected) = {
+                    let mut s = self.handle.lock();
+                    s.stats.commands += 1;
+                    (s.fault, s.extra_latency, std::mem::take(&mut s.inject))
+                };
+                let reply = self.gauge.handle_line(&line, t_ns);
+                let is_reading = matches!(Command::parse(&line), Ok(Command::Read(_)));
+                self.handle.lock().state = Some(self.gauge.state().clone());
+                let Some(mut reply) = reply else { continue };
+                if is_reading && !reply.starts_with('*') {
+                    if fault == Fault::Stuck {
+                        if let Some(last) = &last_reading {
+                            reply = last.clone();
+                        }
+                    } else {
+                        last_reading = Some(reply.clone());
+                    }
+                }
+                out.clear();
+                for bytes in injected {
+                    out.extend_from_slice(&bytes);
+                }
+                match fault {
+                    Fault::Silent => {
+                        self.handle.lock().stats.suppressed += 1;
+                        continue;
+                    }
+                    Fault::Garbage => {
+                        out.extend_from_slice(&garbage_line(&mut self.gauge.rng));
+                    }
+                    Fault::Truncate => {
+                        let keep = reply.len() / 2;
+                        out.extend_from_slice(reply.as_bytes().get(..keep).unwrap_or_default());
+                    }
+                    Fault::None | Fault::Stuck => {
+                        out.extend_from_slice(reply.as_bytes());
+                        out.extend_from_slice(b"\r\n");
+                    }
+                }
+                let mut ready = arrived + self.gauge.config.reply_latency + extra;
+                if let Some(wire) = self.gauge.config.wire {
+                    // The command needed its own wire time to arrive; the reply needs its own to
+                    // leave, after any reply still on the line.
+                    let start = (arrived
+                        + wire.time(line.len() + 1)
+                        + self.gauge.config.reply_latency
+                        + extra)
+                        .max(tx_free_at);
+                    ready = start + wire.time(out.len());
+                    tx_free_at = ready;
+                }
+                wait_until(ready).await;
+                port.write_all(&out).await?;
+                port.flush().await?;
+                self.handle.lock().stats.replies += 1;
+            }
+        }
+        Ok(self.handle.stats())
+    }
+}
+
+/// Wait until `deadline` with better than timer-wheel (1 ms) precision: tokio's timer for the
+/// bulk, then a short blocking sleep on the blocking pool for the rest.
+async fn wait_until(deadline: tokio::time::Instant) {
+    let now = tokio::time::Instant::now();
+    if deadline <= now {
+        return;
+    }
+    let coarse = Duration::from_millis(2);
+    if deadline - now > coarse {
+        tokio::time::sleep_until(deadline - coarse).await;
+    }
+    let rest = deadline.saturating_duration_since(tokio::time::Instant::now());
+    if rest.is_zero() {
+        return;
+    }
+    // The blocking pool exists on every runtime; if it is gone the reply is only late.
+    let _ = tokio::task::spawn_blocking(move || std::thread::sleep(rest)).await;
+}
+
+fn garbage_line(rng: &mut ChaCha8Rng) -> Vec<u8> {
+    use rand::RngExt;
+    let len = rng.random_range(3..24usize);
+    let mut v: Vec<u8> = (0..len)
+        .map(|_| {
+            let b: u8 = rng.random();
+            // Keep terminators out so one garbage reply is one line.
+            if b == b'\r' || b == b'\n' { b'#' } else { b }
+        })
+        .collect();
+    v.extend_from_slice(b"\r\n");
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quiet() -> SimConfig {
+        SimConfig {
+            noise_sigma_n: 0.0,
+            ..SimConfig::default()
+        }
+    }
+
+    #[test]
+    fn steps_follow_capacity() {
+        let c = Capacity::DFG55_10N;
+        assert_eq!(c.step(Unit::Newton), (0.001, 3));
+        assert_eq!(c.step(Unit::Millinewton), (1.0, 0));
+        assert_eq!(c.step(Unit::PoundForce).1, 4);
+        assert!((c.step(Unit::PoundForce).0 - 0.0005).abs() < 1e-15);
+        assert!((c.step(Unit::GramForce).0 - 0.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn current_reading_quantised_and_signed() {
+        let mut g = SimGauge::new(quiet(), ConstantForce(1.23456));
+        assert_eq!(g.handle_line("?C", 1_000_000).as_deref(), Some("1.235 N"));
+        g.source_mut().0 = -0.5;
+        assert_eq!(g.handle_line("?C", 2_000_000).as_deref(), Some("-0.500 N"));
+        assert_eq!(g.handle_line("MN", 2_000_000), None);
+        assert_eq!(g.handle_line("?C", 3_000_000).as_deref(), Some("-500 mN"));
+        assert_eq!(g.handle_line("LB", 3_000_000), None);
+        assert_eq!(
+            g.handle_line("?C", 4_000_000).as_deref(),
+            Some("-0.1125 lbF")
+        );
+    }
+
+    #[test]
+    fn peaks_zero_and_filter() {
+        let src = SettableForce::new(0.0);
+        let mut g = SimGauge::new(quiet(), src.clone());
+        src.set(2.0);
+        g.handle_line("?C", 1_000_000);
+        src.set(-1.0);
+        g.handle_line("?C", 2_000_000);
+        src.set(0.5);
+        assert_eq!(g.handle_line("?PC", 3_000_000).as_deref(), Some("2.000 N"));
+        assert_eq!(g.handle_line("?PT", 3_000_000).as_deref(), Some("-1.000 N"));
+        assert_eq!(g.handle_line("Z", 3_000_000), None);
+        assert_eq!(g.handle_line("?C", 4_000_000).as_deref(), Some("0.000 N"));
+        assert_eq!(g.handle_line("?PC", 4_000_000).as_deref(), Some("0.000 N"));
+        // A step seen through a 2^4 filter takes 16 samples to settle.
+        assert_eq!(g.handle_line("?C", 10_000_000).as_deref(), Some("0.000 N"));
+        g.handle_line("FLTP4", 10_000_000);
+        src.set(1.5);
+        let dt = g.sample_period_ns();
+        let first = g.handle_line("?C", 10_000_000 + dt).unwrap();
+        assert_eq!(first, "0.063 N");
+        let settled = g.handle_line("?C", 10_000_000 + 20 * dt).unwrap();
+        assert_eq!(settled, "1.000 N");
+    }
+
+    #[test]
+    fn polarity_and_numeric_only() {
+        let cfg = SimConfig {
+            with_unit: false,
+            sign: GaugeSign::TensionPositive,
+            ..quiet()
+        };
+        let mut g = SimGauge::new(cfg, ConstantForce(0.25));
+        assert_eq!(g.handle_line("?C", 1).as_deref(), Some("-0.250"));
+        let cfg = SimConfig {
+            sign: GaugeSign::Omitted,
+            ..quiet()
+        };
+        let mut g = SimGauge::new(cfg, ConstantForce(-0.25));
+        assert_eq!(g.handle_line("?C", 1).as_deref(), Some("0.250 N"));
+    }
+
+    #[test]
+    fn errors_and_list() {
+        let mut g = SimGauge::new(quiet(), ConstantForce(0.0));
+        assert_eq!(g.handle_line("XYZ", 1).as_deref(), Some("*10"));
+        assert_eq!(g.handle_line("?A", 1).as_deref(), Some("*11"));
+        assert_eq!(g.handle_line("FLTCq", 1).as_deref(), Some("*12"));
+        assert_eq!(g.handle_line("FLTC11", 1).as_deref(), Some("*22"));
+        g.handle_line("FLTC3", 1);
+        g.handle_line("PC", 1);
+        assert_eq!(
+            g.handle_line("LIST", 1).as_deref(),
+            Some("V1.00;N;PC;FLTC3;FLTP0;AOUT00;AOFF0;FULL;MIT;POL;B0")
+        );
+    }
+
+    #[test]
+    fn noise_is_seeded_and_averaged() {
+        let cfg = SimConfig {
+            noise_sigma_n: 0.01,
+            capacity: Capacity {
+                capacity_n: 10.0,
+                resolution_n: 1e-6,
+            },
+            ..SimConfig::default()
+        };
+        let run = |filter: &str| {
+            let mut g = SimGauge::new(cfg.clone(), ConstantForce(0.0));
+            g.handle_line(filter, 0);
+            let mut v = Vec::new();
+            for i in 1..400u64 {
+                let line = g.handle_line("?C", i * 1_000_000).unwrap();
+                v.push(line.trim_end_matches(" N").parse::<f64>().unwrap());
+            }
+            v
+        };
+        let a = run("FLTP0");
+        assert_eq!(a, run("FLTP0"), "same seed, same noise");
+        let sd = |v: &[f64]| {
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+        };
+        let s0 = sd(&a);
+        let s6 = sd(&run("FLTP6"));
+        assert!((0.007..0.013).contains(&s0), "{s0}");
+        assert!(s6 < s0 / 4.0, "{s6} vs {s0}");
+    }
+}
