@@ -240,6 +240,10 @@ pub struct SimConfig {
     pub reply_latency: Duration,
     /// Imitate a serial line of this speed (None: reply as fast as the stream carries).
     pub wire: Option<WireModel>,
+    /// Time replies to better than tokio's 1 ms timer by finishing each wait with a short
+    /// blocking sleep. Needed to imitate 115 200 baud (about 1 ms per poll); must stay off under
+    /// paused tokio time, where only tokio timers advance the clock.
+    pub precise_timing: bool,
     /// Reply to setting commands.
     pub ack: AckStyle,
     /// Identity strings.
@@ -265,6 +269,7 @@ impl Default for SimConfig {
             bias_n: 0.0,
             reply_latency: Duration::ZERO,
             wire: None,
+            precise_timing: false,
             ack: AckStyle::Silent,
             identity: SimIdentity::default(),
             stiffness_n_per_mm: 50.0,
@@ -797,7 +802,7 @@ impl<S: ForceSource> Simulator<S> {
                     ready = start + wire.time(out.len());
                     tx_free_at = ready;
                 }
-                wait_until(ready).await;
+                wait_until(ready, self.gauge.config.precise_timing).await;
                 port.write_all(&out).await?;
                 port.flush().await?;
                 self.handle.lock().stats.replies += 1;
@@ -807,11 +812,48 @@ impl<S: ForceSource> Simulator<S> {
     }
 }
 
+/// A pseudo-terminal pair for serving the simulator where a serial device path is expected.
+///
+/// The simulator serves `master`; a driver (or any serial program) opens `path`. The slave side
+/// is kept open here so that a client closing and reopening the path does not end the session.
+#[cfg(unix)]
+pub struct Pty {
+    /// The master side, for [`Simulator::serve`].
+    pub master: tokio_serial::SerialStream,
+    /// The slave device path (`/dev/pts/N`).
+    pub path: String,
+    _slave: serialport::TTYPort,
+}
+
+#[cfg(unix)]
+impl Pty {
+    /// Open a pty pair. Needs a tokio runtime (the master is registered with its reactor).
+    pub fn open() -> std::io::Result<Pty> {
+        use serialport::SerialPort;
+        let (master, mut slave) = serialport::TTYPort::pair().map_err(std::io::Error::from)?;
+        // `pair` marks the slave exclusive; clients must be able to open it by path.
+        slave.set_exclusive(false).map_err(std::io::Error::from)?;
+        let path = slave
+            .name()
+            .ok_or_else(|| std::io::Error::other("pty slave has no path"))?;
+        let master = tokio_serial::SerialStream::try_from(master).map_err(std::io::Error::from)?;
+        Ok(Pty {
+            master,
+            path,
+            _slave: slave,
+        })
+    }
+}
+
 /// Wait until `deadline` with better than timer-wheel (1 ms) precision: tokio's timer for the
 /// bulk, then a short blocking sleep on the blocking pool for the rest.
-async fn wait_until(deadline: tokio::time::Instant) {
+async fn wait_until(deadline: tokio::time::Instant, precise: bool) {
     let now = tokio::time::Instant::now();
     if deadline <= now {
+        return;
+    }
+    if !precise {
+        tokio::time::sleep_until(deadline).await;
         return;
     }
     let coarse = Duration::from_millis(2);
