@@ -69,8 +69,9 @@ pub struct DriverConfig {
     pub poll: PollRate,
     /// How long to wait for each reply before counting a timeout and resynchronising.
     pub reply_timeout: Duration,
-    /// Health goes `Stale` when the last good reading is older than this. `None`: two poll
-    /// periods for a fixed rate, 20 ms when polling as fast as possible.
+    /// Health goes `Stale` when the last good reading is older than this. `None`: 1.5 poll
+    /// periods for a fixed rate (so a silent gauge is flagged within two periods even with the
+    /// timer's 1 ms granularity and some reply jitter), 20 ms when polling as fast as possible.
     pub health_max_age: Option<Duration>,
     /// Unit to select on connect (`N`); `None` leaves the gauge's unit (replies are still
     /// converted to newtons).
@@ -142,7 +143,7 @@ impl DriverConfig {
     /// The age at which health goes stale.
     pub fn max_age(&self) -> Duration {
         self.health_max_age.unwrap_or(match self.poll {
-            PollRate::Hz(hz) if hz > 0.0 => Duration::from_secs_f64(2.0 / hz),
+            PollRate::Hz(hz) if hz > 0.0 => Duration::from_secs_f64(1.5 / hz),
             _ => Duration::from_millis(20),
         })
     }
@@ -325,7 +326,14 @@ pub struct GaugeHandle {
     pub info: GaugeInfo,
     control: mpsc::Sender<Control>,
     stop: watch::Sender<bool>,
-    task: tokio::task::JoinHandle<Result<Health, DriverError>>,
+    task: Option<tokio::task::JoinHandle<Result<Health, DriverError>>>,
+}
+
+impl Drop for GaugeHandle {
+    fn drop(&mut self) {
+        // Dropping the handle stops the poll loop (it sees the stop signal or the closed sender).
+        let _ = self.stop.send(true);
+    }
 }
 
 impl GaugeHandle {
@@ -345,15 +353,18 @@ impl GaugeHandle {
         self.command(Command::Zero).await.map(|_| ())
     }
 
-    /// Stop polling and wait for the task; returns the final health counters.
-    pub async fn stop(self) -> Result<Health, DriverError> {
+    /// Stop polling and wait for the task; returns the final health counters, or the error that
+    /// ended the driver. Readings already delivered stay in `readings`. A second call returns
+    /// [`DriverError::Stopped`].
+    pub async fn stop(&mut self) -> Result<Health, DriverError> {
         let _ = self.stop.send(true);
-        self.task.await.map_err(|_| DriverError::Stopped)?
+        let task = self.task.take().ok_or(DriverError::Stopped)?;
+        task.await.map_err(|_| DriverError::Stopped)?
     }
 
     /// Whether the task has ended.
     pub fn is_finished(&self) -> bool {
-        self.task.is_finished()
+        self.task.as_ref().is_none_or(|t| t.is_finished())
     }
 }
 
@@ -393,8 +404,7 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
         };
         // A bare CR ends any half-sent command in the gauge's buffer; whatever it answers is
         // drained with any other stale input.
-        g.port.write_all(b"\r").await?;
-        g.port.flush().await?;
+        g.write(b"\r").await?;
         g.drain(g.config.ack_window).await?;
 
         g.info.model =
@@ -452,9 +462,12 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
 
     async fn send(&mut self, c: &Command) -> Result<(), DriverError> {
         let bytes = c.to_bytes();
-        self.port.write_all(&bytes).await?;
-        self.port.flush().await?;
-        Ok(())
+        self.write(&bytes).await
+    }
+
+    async fn write(&mut self, bytes: &[u8]) -> Result<(), DriverError> {
+        self.port.write_all(bytes).await.map_err(io_error)?;
+        self.port.flush().await.map_err(io_error)
     }
 
     /// Read until a line or the deadline.
@@ -686,7 +699,7 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
             info,
             control,
             stop,
-            task,
+            task: Some(task),
         }
     }
 
@@ -757,8 +770,7 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
             seq += 1;
             let request_time_ns = self.clock.now_ns();
             let sent_at = Instant::now();
-            self.port.write_all(&poll).await?;
-            self.port.flush().await?;
+            self.write(&poll).await?;
             let reply_deadline = sent_at + self.config.reply_timeout;
 
             // Wait for the reply, watching the health deadline and the stop signal.
@@ -938,9 +950,23 @@ fn read_len(r: std::io::Result<usize>) -> Result<usize, DriverError> {
     match r {
         Ok(0) => Err(DriverError::Closed),
         Ok(n) => Ok(n),
-        // A pty whose other side closed reports EIO.
-        Err(e) if e.raw_os_error() == Some(5) => Err(DriverError::Closed),
-        Err(e) => Err(DriverError::Io(e)),
+        Err(e) => Err(io_error(e)),
+    }
+}
+
+/// End of the stream in any of its spellings (a pty whose other side closed reports EIO, a
+/// closed pipe `BrokenPipe`) is [`DriverError::Closed`].
+fn io_error(e: std::io::Error) -> DriverError {
+    use std::io::ErrorKind;
+    if e.raw_os_error() == Some(5)
+        || matches!(
+            e.kind(),
+            ErrorKind::BrokenPipe | ErrorKind::UnexpectedEof | ErrorKind::ConnectionReset
+        )
+    {
+        DriverError::Closed
+    } else {
+        DriverError::Io(e)
     }
 }
 
