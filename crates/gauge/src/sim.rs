@@ -822,7 +822,7 @@ pub struct Pty {
     pub master: tokio_serial::SerialStream,
     /// The slave device path (`/dev/pts/N`).
     pub path: String,
-    _slave: serialport::TTYPort,
+    slave: serialport::TTYPort,
 }
 
 #[cfg(unix)]
@@ -830,9 +830,10 @@ impl Pty {
     /// Open a pty pair. Needs a tokio runtime (the master is registered with its reactor).
     pub fn open() -> std::io::Result<Pty> {
         use serialport::SerialPort;
-        let (master, mut slave) = serialport::TTYPort::pair().map_err(std::io::Error::from)?;
-        // `pair` marks the slave exclusive; clients must be able to open it by path.
-        slave.set_exclusive(false).map_err(std::io::Error::from)?;
+        // The slave from `pair` holds no flock and no TIOCEXCL, so a client can open the path
+        // (exclusively, as serialport does by default) while this process keeps it open.
+        // `set_exclusive(false)` would take a shared flock and lock such clients out.
+        let (master, slave) = serialport::TTYPort::pair().map_err(std::io::Error::from)?;
         let path = slave
             .name()
             .ok_or_else(|| std::io::Error::other("pty slave has no path"))?;
@@ -840,9 +841,21 @@ impl Pty {
         Ok(Pty {
             master,
             path,
-            _slave: slave,
+            slave,
         })
     }
+
+    /// Split off the master for serving, keeping the slave open for as long as the returned
+    /// guard lives.
+    pub fn into_parts(self) -> (tokio_serial::SerialStream, String, PtyGuard) {
+        (self.master, self.path, PtyGuard { _slave: self.slave })
+    }
+}
+
+/// Keeps the slave side of a [`Pty`] open.
+#[cfg(unix)]
+pub struct PtyGuard {
+    _slave: serialport::TTYPort,
 }
 
 /// Wait until `deadline` with better than timer-wheel (1 ms) precision: tokio's timer for the

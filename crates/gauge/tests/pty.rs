@@ -1,0 +1,60 @@
+//! The driver and the simulator over a real pseudo-terminal, opened by path at 115 200 baud 8N1
+//! as a user would open the gauge. Real time: the assertions are on values, not on speed.
+#![cfg(unix)]
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use gauge::sim::{Pty, SettableForce, SimConfig, Simulator, WireModel};
+use gauge::{DriverConfig, Gauge, HealthState, SystemClock, open_serial};
+
+#[tokio::test]
+async fn driver_reads_the_simulator_over_a_pty() {
+    let (master, path, guard) = Pty::open().unwrap().into_parts();
+    let src = SettableForce::new(0.0);
+    let sim = Simulator::new(
+        SimConfig {
+            noise_sigma_n: 0.0,
+            wire: Some(WireModel { baud: 115_200 }),
+            precise_timing: true,
+            ..SimConfig::default()
+        },
+        src.clone(),
+        Arc::new(SystemClock),
+    );
+    let serving = tokio::spawn(async move {
+        let _guard = guard;
+        sim.serve(master).await
+    });
+    let port = open_serial(&path, 115_200).unwrap();
+    let config = DriverConfig {
+        // Generous on a loaded machine: this test is about correctness, not speed.
+        reply_timeout: Duration::from_millis(500),
+        health_max_age: Some(Duration::from_secs(2)),
+        ..DriverConfig::default()
+    };
+    let g = Gauge::connect(port, config, Arc::new(SystemClock))
+        .await
+        .unwrap();
+    assert_eq!(g.info().model, "DFG55-10");
+    let mut h = g.spawn();
+    src.set(0.042);
+    let mut got = 0;
+    while got < 50 {
+        let r = tokio::time::timeout(Duration::from_secs(5), h.readings.recv())
+            .await
+            .unwrap()
+            .unwrap();
+        if r.raw == "0.042 N" {
+            assert_eq!(r.force_n, 0.042);
+            // A reply cannot beat the wire: ?C\r (3 bytes) + "0.042 N\r\n" (9 bytes) at 11 520 B/s.
+            assert!(r.latency_ns() >= 1_000_000, "{}", r.latency_ns());
+            got += 1;
+        }
+    }
+    assert_eq!(h.health.borrow().state, HealthState::Good);
+    let health = h.stop().await.unwrap();
+    assert_eq!(health.parse_errors + health.frame_errors, 0, "{health:?}");
+    serving.abort();
+}
