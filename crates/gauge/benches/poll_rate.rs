@@ -1,1 +1,155 @@
-fn main() {}
+//! Achieved `?C` poll rate of the driver against the simulated DFG55 over a pty at 115 200 baud,
+//! as a fraction of what the wire allows.
+//!
+//! ```text
+//! cargo bench -p gauge --bench poll_rate            # GAUGE_BENCH_SECS=3 by default
+//! ```
+//!
+//! A pty has no baud rate of its own, so the simulator imitates the line: each reply is released
+//! when the command (`?C\r`, 3 bytes) and the reply would have crossed a 115 200 baud 8N1 line
+//! (10 bits per byte), after any earlier reply. The wire limit for one outstanding request is
+//!
+//! ```text
+//! polls/s = baud / (10 × (command bytes + reply bytes))
+//! ```
+//!
+//! With units, the reply to a 10 N gauge reading 1.234 N is `1.234 N\r\n` (9 bytes):
+//! 115 200 / (10 × 12) = 960 polls/s. Numeric-only, `1.234\r\n` (7 bytes): 1 152 polls/s.
+//! A third run without the line model shows the driver's own ceiling on the pty.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use gauge::sim::{ConstantForce, Pty, SimConfig, Simulator, WireModel};
+use gauge::{DriverConfig, Gauge, SystemClock, open_serial};
+
+const BAUD: u32 = 115_200;
+
+struct Run {
+    name: &'static str,
+    polls_per_s: f64,
+    reply_bytes: usize,
+    wire_limit: f64,
+    median_latency_us: f64,
+    mean_latency_us: f64,
+    p99_latency_us: f64,
+    turnaround_us: f64,
+    timeouts: u64,
+    defects: u64,
+}
+
+async fn run(name: &'static str, with_unit: bool, wire: bool, secs: f64) -> Run {
+    let (master, path, guard) = Pty::open().unwrap().into_parts();
+    let sim = Simulator::new(
+        SimConfig {
+            noise_sigma_n: 0.0,
+            with_unit,
+            wire: wire.then_some(WireModel { baud: BAUD }),
+            precise_timing: wire,
+            ..SimConfig::default()
+        },
+        ConstantForce(1.234),
+        Arc::new(SystemClock),
+    );
+    let serving = tokio::spawn(async move {
+        let _guard = guard;
+        sim.serve(master).await
+    });
+    let port = open_serial(&path, BAUD).unwrap();
+    let config = DriverConfig {
+        zero_on_connect: false,
+        health_max_age: Some(Duration::from_secs(1)),
+        readings_capacity: 1 << 20,
+        ..DriverConfig::default()
+    };
+    let g = Gauge::connect(port, config, Arc::new(SystemClock))
+        .await
+        .unwrap();
+    let reply_bytes = g.info().first_reading.as_ref().unwrap().raw.len() + 2;
+    let mut h = g.spawn();
+    // Warm up, then count readings over the measuring window.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    while h.readings.try_recv().is_ok() {}
+    let start = Instant::now();
+    let mut latencies = Vec::new();
+    let mut turnaround = Vec::new();
+    let mut prev: Option<u64> = None;
+    while start.elapsed().as_secs_f64() < secs {
+        if let Some(r) = h.readings.recv().await {
+            latencies.push(r.latency_ns());
+            if let Some(p) = prev {
+                // From a reply's arrival to the next request: the driver's own share of a poll.
+                turnaround.push(r.request_time_ns.saturating_sub(p));
+            }
+            prev = Some(r.host_time_ns);
+        }
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    let health = h.stop().await.unwrap();
+    serving.abort();
+    latencies.sort_unstable();
+    let median = latencies.get(latencies.len() / 2).copied().unwrap_or(0);
+    let p99 = latencies
+        .get(latencies.len() * 99 / 100)
+        .copied()
+        .unwrap_or(0);
+    let mean = latencies.iter().sum::<u64>() as f64 / latencies.len().max(1) as f64;
+    let mean_turn = turnaround.iter().sum::<u64>() as f64 / turnaround.len().max(1) as f64;
+    let bits = 10.0 * (3 + reply_bytes) as f64;
+    Run {
+        name,
+        polls_per_s: latencies.len() as f64 / elapsed,
+        reply_bytes,
+        wire_limit: f64::from(BAUD) / bits,
+        median_latency_us: median as f64 / 1e3,
+        mean_latency_us: mean / 1e3,
+        p99_latency_us: p99 as f64 / 1e3,
+        turnaround_us: mean_turn / 1e3,
+        timeouts: health.timeouts,
+        defects: health.stale + health.parse_errors + health.frame_errors,
+    }
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; nothing else is accepted.
+    let secs: f64 = std::env::var("GAUGE_BENCH_SECS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3.0);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let runs = rt.block_on(async {
+        vec![
+            run("with unit, 115200 line model", true, true, secs).await,
+            run("numeric only, 115200 line model", false, true, secs).await,
+            run("with unit, no line model (pty speed)", true, false, secs).await,
+        ]
+    });
+    println!(
+        "gauge poll_rate: ?C round trips against the simulated DFG55 over a pty, {secs} s each"
+    );
+    println!(
+        "  wire limit = {BAUD} baud / (10 bits × (3 command bytes + reply bytes)), one request outstanding"
+    );
+    for r in &runs {
+        println!(
+            "  {:<40} {:>8.1} polls/s  reply {} B  wire limit {:>7.1}/s  achieved {:>6.1}%  RTT median {:>7.1} µs, mean {:>7.1} µs, p99 {:>7.1} µs; driver turnaround mean {:>5.1} µs (alone it would allow {:>5.1}% of the wire)  timeouts {}  defects {}",
+            r.name,
+            r.polls_per_s,
+            r.reply_bytes,
+            r.wire_limit,
+            100.0 * r.polls_per_s / r.wire_limit,
+            r.median_latency_us,
+            r.mean_latency_us,
+            r.p99_latency_us,
+            r.turnaround_us,
+            100.0 * (1e6 / r.wire_limit) / (1e6 / r.wire_limit + r.turnaround_us),
+            r.timeouts,
+            r.defects,
+        );
+    }
+}

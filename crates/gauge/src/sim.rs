@@ -858,8 +858,8 @@ pub struct PtyGuard {
     _slave: serialport::TTYPort,
 }
 
-/// Wait until `deadline` with better than timer-wheel (1 ms) precision: tokio's timer for the
-/// bulk, then a short blocking sleep on the blocking pool for the rest.
+/// Wait until `deadline`; with `precise`, to better than the timer wheel's 1 ms: tokio's timer for
+/// the bulk, then a short blocking sleep and spin on the blocking pool for the rest.
 async fn wait_until(deadline: tokio::time::Instant, precise: bool) {
     let now = tokio::time::Instant::now();
     if deadline <= now {
@@ -877,8 +877,19 @@ async fn wait_until(deadline: tokio::time::Instant, precise: bool) {
     if rest.is_zero() {
         return;
     }
-    // The blocking pool exists on every runtime; if it is gone the reply is only late.
-    let _ = tokio::task::spawn_blocking(move || std::thread::sleep(rest)).await;
+    // Sleep on the blocking pool (a thread's sleep is precise to tens of µs, tokio's timer to
+    // 1 ms), and spin the last stretch. If the pool is gone the reply is only late.
+    let _ = tokio::task::spawn_blocking(move || {
+        let end = std::time::Instant::now() + rest;
+        let spin = Duration::from_micros(150);
+        if rest > spin {
+            std::thread::sleep(rest - spin);
+        }
+        while std::time::Instant::now() < end {
+            std::hint::spin_loop();
+        }
+    })
+    .await;
 }
 
 fn garbage_line(rng: &mut ChaCha8Rng) -> Vec<u8> {

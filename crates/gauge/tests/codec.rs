@@ -135,7 +135,7 @@ fn readings_parse_with_and_without_unit() {
         ("0.001 kN", 1.0),
         ("1 kgF", 9.80665),
         ("100 gF", 0.980665),
-        ("1 ozF", 0.27801385095378125),
+        ("1 ozF", 4.4482216152605 / 16.0),
         ("1 LBF", 4.4482216152605),
     ] {
         let r = parse_reading(line, &wide).unwrap();
