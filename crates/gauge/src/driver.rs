@@ -725,6 +725,7 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
         let poll = Command::Read(ReadingKind::Current).to_bytes();
         let mut seq: u64 = 0;
         let mut next_poll = Instant::now();
+        // Base of the stale deadline: the last good reading, or the end of a control command.
         let mut last_good = Instant::now();
         let mut last_raw: Option<(String, Instant)> = None;
         loop {
@@ -733,13 +734,10 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
                 if *out.stop.borrow() {
                     return Ok(());
                 }
-                if let Ok(Control::Command(c, reply)) = out.control.try_recv() {
-                    let r = if c.is_query() {
-                        self.query_text(&c).await
-                    } else {
-                        self.setting(&c).await
-                    };
-                    let _ = reply.send(r);
+                if let Ok(c) = out.control.try_recv() {
+                    self.control(c).await;
+                    // The gauge was busy with the command: the age limit restarts after it.
+                    last_good = last_good.max(Instant::now());
                     continue;
                 }
                 if Instant::now() >= next_poll {
@@ -751,12 +749,14 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
                         self.mark_stale(out);
                     }
                     _ = out.stop.changed() => {}
-                    m = out.control.recv() => {
-                        if let Some(Control::Command(c, reply)) = m {
-                            let r = if c.is_query() { self.query_text(&c).await } else { self.setting(&c).await };
-                            let _ = reply.send(r);
+                    m = out.control.recv() => match m {
+                        Some(c) => {
+                            self.control(c).await;
+                            last_good = last_good.max(Instant::now());
                         }
-                    }
+                        // Every handle is gone: nobody can read the outputs.
+                        None => return Ok(()),
+                    },
                 }
             }
             if let Some(p) = period {
@@ -880,6 +880,17 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
                 }
             }
         }
+    }
+
+    async fn control(&mut self, c: Control) {
+        let Control::Command(c, reply) = c;
+        let r = if c.is_query() {
+            self.query_text(&c).await
+        } else {
+            self.setting(&c).await
+        };
+        // The caller may have given up waiting; nothing to do then.
+        let _ = reply.send(r);
     }
 
     fn mark_stale(&self, out: &Outputs) {

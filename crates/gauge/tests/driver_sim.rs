@@ -449,3 +449,33 @@ async fn invalid_configuration_is_refused() {
         assert!(matches!(err, DriverError::Config(_)), "{err}");
     }
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_zero_during_polling_does_not_flag_the_gauge_stale() {
+    let config = DriverConfig {
+        poll: PollRate::Hz(20.0),
+        ..DriverConfig::default()
+    };
+    let (mut h, sim) = spawn_sim(latency(1), ConstantForce(0.4), config).await;
+    let mut watch = h.health.clone();
+    let watcher = tokio::spawn(async move {
+        let mut states = Vec::new();
+        while watch.changed().await.is_ok() {
+            let s = watch.borrow_and_update().state;
+            states.push(s);
+            if s == HealthState::Stopped {
+                break;
+            }
+        }
+        states
+    });
+    for _ in 0..5 {
+        tokio::time::sleep(Duration::from_millis(130)).await;
+        h.zero().await.unwrap();
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    h.stop().await.unwrap();
+    let states = watcher.await.unwrap();
+    assert!(!states.contains(&HealthState::Stale), "{states:?}");
+    assert!(sim.stats().commands > 20);
+}
