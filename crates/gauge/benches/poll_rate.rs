@@ -15,7 +15,10 @@
 //!
 //! With units, the reply to a 10 N gauge reading 1.234 N is `1.234 N\r\n` (9 bytes):
 //! 115 200 / (10 × 12) = 960 polls/s. Numeric-only, `1.234\r\n` (7 bytes): 1 152 polls/s.
-//! A third run without the line model shows the driver's own ceiling on the pty.
+//! The simulator runs on a thread of its own with blocking I/O (as a real gauge is a device of
+//! its own), and once as a task on the driver's runtime for comparison. A last run without the
+//! line model shows the driver's own ceiling on the pty. The driver's turnaround (reply arrival
+//! to next request) is printed beside each, with the share of the wire it alone would allow.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
 use std::sync::Arc;
@@ -39,8 +42,7 @@ struct Run {
     defects: u64,
 }
 
-async fn run(name: &'static str, with_unit: bool, wire: bool, secs: f64) -> Run {
-    let (master, path, guard) = Pty::open().unwrap().into_parts();
+async fn run(name: &'static str, with_unit: bool, wire: bool, blocking: bool, secs: f64) -> Run {
     let sim = Simulator::new(
         SimConfig {
             noise_sigma_n: 0.0,
@@ -52,10 +54,24 @@ async fn run(name: &'static str, with_unit: bool, wire: bool, secs: f64) -> Run 
         ConstantForce(1.234),
         Arc::new(SystemClock),
     );
-    let serving = tokio::spawn(async move {
-        let _guard = guard;
-        sim.serve(master).await
-    });
+    let handle = sim.handle();
+    let pty = Pty::open().unwrap();
+    let path = pty.path.clone();
+    let serving = if blocking {
+        // The simulator on a thread of its own, as a real gauge is a device of its own.
+        let (master, _, guard) = pty.into_blocking();
+        std::thread::spawn(move || {
+            let _guard = guard;
+            let _ = sim.serve_blocking(master);
+        });
+        None
+    } else {
+        let (master, _, guard) = pty.into_parts().unwrap();
+        Some(tokio::spawn(async move {
+            let _guard = guard;
+            sim.serve(master).await
+        }))
+    };
     let port = open_serial(&path, BAUD).unwrap();
     let config = DriverConfig {
         zero_on_connect: false,
@@ -87,7 +103,10 @@ async fn run(name: &'static str, with_unit: bool, wire: bool, secs: f64) -> Run 
     }
     let elapsed = start.elapsed().as_secs_f64();
     let health = h.stop().await.unwrap();
-    serving.abort();
+    handle.shutdown();
+    if let Some(s) = serving {
+        s.abort();
+    }
     latencies.sort_unstable();
     let median = latencies.get(latencies.len() / 2).copied().unwrap_or(0);
     let p99 = latencies
@@ -124,9 +143,31 @@ fn main() {
         .unwrap();
     let runs = rt.block_on(async {
         vec![
-            run("with unit, 115200 line model", true, true, secs).await,
-            run("numeric only, 115200 line model", false, true, secs).await,
-            run("with unit, no line model (pty speed)", true, false, secs).await,
+            run("with unit, line model, sim thread", true, true, true, secs).await,
+            run(
+                "numeric only, line model, sim thread",
+                false,
+                true,
+                true,
+                secs,
+            )
+            .await,
+            run(
+                "with unit, line model, sim async task",
+                true,
+                true,
+                false,
+                secs,
+            )
+            .await,
+            run(
+                "with unit, no line model (pty speed)",
+                true,
+                false,
+                false,
+                secs,
+            )
+            .await,
         ]
     });
     println!(

@@ -110,8 +110,7 @@ fn parse(args: &[String]) -> Result<Options, String> {
     Ok(o)
 }
 
-#[tokio::main]
-async fn main() -> ExitCode {
+fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let o = match parse(&args) {
         Ok(o) => o,
@@ -140,7 +139,7 @@ async fn main() -> ExitCode {
         ),
     };
     let (master, path, _guard) = match Pty::open() {
-        Ok(p) => p.into_parts(),
+        Ok(p) => p.into_blocking(),
         Err(e) => {
             eprintln!("dfg55_sim: cannot open a pty: {e}");
             return ExitCode::FAILURE;
@@ -156,7 +155,8 @@ async fn main() -> ExitCode {
     });
     println!("{line}");
     let sim = Simulator::new(o.sim, BoxedSource(source), clock);
-    match sim.serve(master).await {
+    // A thread of its own with blocking I/O keeps the imitated line timing accurate.
+    match sim.serve_blocking(master) {
         Ok(stats) => {
             eprintln!("dfg55_sim: port closed after {} commands", stats.commands);
             ExitCode::SUCCESS

@@ -34,6 +34,7 @@ use crate::codec::{
     Command, GaugeErrorCode, GaugeSign, IdentityField, LineDecoder, MAX_FILTER, Mode, PrintFormat,
     ReadingKind, format_reading, list_unit_token,
 };
+use crate::error::FrameError;
 use crate::units::{Decimal, Unit, quantise};
 
 /// Most internal samples generated for one command; older gaps are skipped.
@@ -651,6 +652,7 @@ struct Shared {
     stats: SimStats,
     state: Option<SimState>,
     inject: Vec<Vec<u8>>,
+    shutdown: bool,
 }
 
 /// Control of a running simulator: fault injection, counters, state.
@@ -682,6 +684,11 @@ impl SimHandle {
     /// Write these bytes, unsolicited, before the next reply (a stray line, a burst of noise).
     pub fn inject(&self, bytes: &[u8]) {
         self.lock().inject.push(bytes.to_vec());
+    }
+
+    /// Ask [`Simulator::serve_blocking`] to return (within its port's read timeout).
+    pub fn shutdown(&self) {
+        self.lock().shutdown = true;
     }
 
     /// Counters.
@@ -717,6 +724,79 @@ impl<S: ForceSource> Simulator<S> {
         self.handle.clone()
     }
 
+    /// Handle one received line: the bytes to send back (if any), the time from the command's
+    /// arrival until they may start to leave, and their own time on the line.
+    fn respond(
+        &mut self,
+        line: Result<String, FrameError>,
+        last: &mut Option<String>,
+    ) -> Option<Planned> {
+        let line = match line {
+            Ok(l) => l,
+            Err(_) => {
+                self.handle.lock().stats.bad_lines += 1;
+                // The gauge answers unreadable input as an illegal command.
+                "\u{1}".to_owned()
+            }
+        };
+        if line.trim().is_empty() {
+            // A bare terminator (or the LF of a CRLF after a lone CR) is not a command.
+            return None;
+        }
+        let t_ns = self.clock.now_ns();
+        let (fault, extra, injected) = {
+            let mut s = self.handle.lock();
+            s.stats.commands += 1;
+            (s.fault, s.extra_latency, std::mem::take(&mut s.inject))
+        };
+        let is_reading = matches!(Command::parse(&line), Ok(Command::Read(_)));
+        let reply = self.gauge.handle_line(&line, t_ns);
+        self.handle.lock().state = Some(self.gauge.state().clone());
+        let mut reply = reply?;
+        if is_reading && !reply.starts_with('*') {
+            if fault == Fault::Stuck {
+                if let Some(l) = last.as_ref() {
+                    reply = l.clone();
+                }
+            } else {
+                *last = Some(reply.clone());
+            }
+        }
+        let mut bytes = Vec::with_capacity(reply.len() + 2);
+        for b in injected {
+            bytes.extend_from_slice(&b);
+        }
+        match fault {
+            Fault::Silent => {
+                self.handle.lock().stats.suppressed += 1;
+                return None;
+            }
+            Fault::Garbage => bytes.extend_from_slice(&garbage_line(&mut self.gauge.rng)),
+            Fault::Truncate => {
+                let keep = reply.len() / 2;
+                bytes.extend_from_slice(reply.as_bytes().get(..keep).unwrap_or_default());
+            }
+            Fault::None | Fault::Stuck => {
+                bytes.extend_from_slice(reply.as_bytes());
+                bytes.extend_from_slice(b"\r\n");
+            }
+        }
+        let latency = self.gauge.config.reply_latency + extra;
+        Some(match self.gauge.config.wire {
+            // The command needed its own wire time to arrive; the reply needs its own to leave.
+            Some(wire) => Planned {
+                delay: wire.time(line.len() + 1) + latency,
+                on_wire: wire.time(bytes.len()),
+                bytes,
+            },
+            None => Planned {
+                delay: latency,
+                on_wire: Duration::ZERO,
+                bytes,
+            },
+        })
+    }
+
     /// Serve `port` until it closes or fails. Returns the counters.
     pub async fn serve<P>(mut self, mut port: P) -> std::io::Result<SimStats>
     where
@@ -726,7 +806,6 @@ impl<S: ForceSource> Simulator<S> {
         let mut buf = [0u8; 512];
         let mut last_reading: Option<String> = None;
         let mut tx_free_at = tokio::time::Instant::now();
-        let mut out = Vec::with_capacity(64);
         loop {
             let n = match port.read(&mut buf).await {
                 Ok(0) => break,
@@ -738,73 +817,60 @@ impl<S: ForceSource> Simulator<S> {
             let arrived = tokio::time::Instant::now();
             decoder.feed(buf.get(..n).unwrap_or_default());
             while let Some(line) = decoder.next_line() {
-                let line = match line {
-                    Ok(l) => l,
-                    Err(_) => {
-                        self.handle.lock().stats.bad_lines += 1;
-                        // The gauge answers unreadable input as an illegal command.
-                        "\u{1}".to_owned()
-                    }
+                let Some(plan) = self.respond(line, &mut last_reading) else {
+                    continue;
                 };
-                if line.trim().is_empty() {
-                    // A bare terminator (or the LF of a CRLF after a lone CR) is not a command.
+                // After any reply still on the line.
+                let ready = (arrived + plan.delay).max(tx_free_at) + plan.on_wire;
+                tx_free_at = ready;
+                wait_until(ready, self.gauge.config.precise_timing).await;
+                port.write_all(&plan.bytes).await?;
+                port.flush().await?;
+                self.handle.lock().stats.replies += 1;
+            }
+        }
+        Ok(self.handle.stats())
+    }
+
+    /// Serve a blocking port (e.g. the master of a [`Pty`] from [`Pty::into_blocking`]) on the
+    /// calling thread until it closes, fails, or [`SimHandle::shutdown`] is called. Replies are
+    /// timed with the thread's own sleep and a short spin, without an async runtime's wake-ups,
+    /// which keeps an imitated 115 200 baud line accurate on a busy machine.
+    pub fn serve_blocking<P>(mut self, mut port: P) -> std::io::Result<SimStats>
+    where
+        P: std::io::Read + std::io::Write,
+    {
+        use std::io::ErrorKind;
+        let mut decoder = LineDecoder::new(256);
+        let mut buf = [0u8; 512];
+        let mut last_reading: Option<String> = None;
+        let mut tx_free_at = std::time::Instant::now();
+        while !self.handle.lock().shutdown {
+            let n = match port.read(&mut buf) {
+                Ok(0) => break,
+                Ok(n) => n,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
+                    ) =>
+                {
                     continue;
                 }
-                let t_ns = self.clock.now_ns();
-                let (fault, extra, injected) = {
-                    let mut s = self.handle.lock();
-                    s.stats.commands += 1;
-                    (s.fault, s.extra_latency, std::mem::take(&mut s.inject))
+                Err(e) if e.raw_os_error() == Some(5) => break,
+                Err(e) => return Err(e),
+            };
+            let arrived = std::time::Instant::now();
+            decoder.feed(buf.get(..n).unwrap_or_default());
+            while let Some(line) = decoder.next_line() {
+                let Some(plan) = self.respond(line, &mut last_reading) else {
+                    continue;
                 };
-                let reply = self.gauge.handle_line(&line, t_ns);
-                let is_reading = matches!(Command::parse(&line), Ok(Command::Read(_)));
-                self.handle.lock().state = Some(self.gauge.state().clone());
-                let Some(mut reply) = reply else { continue };
-                if is_reading && !reply.starts_with('*') {
-                    if fault == Fault::Stuck {
-                        if let Some(last) = &last_reading {
-                            reply = last.clone();
-                        }
-                    } else {
-                        last_reading = Some(reply.clone());
-                    }
-                }
-                out.clear();
-                for bytes in injected {
-                    out.extend_from_slice(&bytes);
-                }
-                match fault {
-                    Fault::Silent => {
-                        self.handle.lock().stats.suppressed += 1;
-                        continue;
-                    }
-                    Fault::Garbage => {
-                        out.extend_from_slice(&garbage_line(&mut self.gauge.rng));
-                    }
-                    Fault::Truncate => {
-                        let keep = reply.len() / 2;
-                        out.extend_from_slice(reply.as_bytes().get(..keep).unwrap_or_default());
-                    }
-                    Fault::None | Fault::Stuck => {
-                        out.extend_from_slice(reply.as_bytes());
-                        out.extend_from_slice(b"\r\n");
-                    }
-                }
-                let mut ready = arrived + self.gauge.config.reply_latency + extra;
-                if let Some(wire) = self.gauge.config.wire {
-                    // The command needed its own wire time to arrive; the reply needs its own to
-                    // leave, after any reply still on the line.
-                    let start = (arrived
-                        + wire.time(line.len() + 1)
-                        + self.gauge.config.reply_latency
-                        + extra)
-                        .max(tx_free_at);
-                    ready = start + wire.time(out.len());
-                    tx_free_at = ready;
-                }
-                wait_until(ready, self.gauge.config.precise_timing).await;
-                port.write_all(&out).await?;
-                port.flush().await?;
+                let ready = (arrived + plan.delay).max(tx_free_at) + plan.on_wire;
+                tx_free_at = ready;
+                sleep_until_precise(ready);
+                port.write_all(&plan.bytes)?;
+                port.flush()?;
                 self.handle.lock().stats.replies += 1;
             }
         }
@@ -812,14 +878,32 @@ impl<S: ForceSource> Simulator<S> {
     }
 }
 
+struct Planned {
+    bytes: Vec<u8>,
+    delay: Duration,
+    on_wire: Duration,
+}
+
+/// Sleep until `end`, then spin the last 150 µs (a thread's wake-up is late by tens of µs).
+fn sleep_until_precise(end: std::time::Instant) {
+    let spin = Duration::from_micros(150);
+    let rest = end.saturating_duration_since(std::time::Instant::now());
+    if rest > spin {
+        std::thread::sleep(rest - spin);
+    }
+    while std::time::Instant::now() < end {
+        std::hint::spin_loop();
+    }
+}
+
 /// A pseudo-terminal pair for serving the simulator where a serial device path is expected.
 ///
-/// The simulator serves `master`; a driver (or any serial program) opens `path`. The slave side
-/// is kept open here so that a client closing and reopening the path does not end the session.
+/// The simulator serves the master side; a driver (or any serial program) opens `path`. The
+/// slave side is kept open (by the [`PtyGuard`]) so that a client closing and reopening the path
+/// does not end the session.
 #[cfg(unix)]
 pub struct Pty {
-    /// The master side, for [`Simulator::serve`].
-    pub master: tokio_serial::SerialStream,
+    master: serialport::TTYPort,
     /// The slave device path (`/dev/pts/N`).
     pub path: String,
     slave: serialport::TTYPort,
@@ -827,7 +911,7 @@ pub struct Pty {
 
 #[cfg(unix)]
 impl Pty {
-    /// Open a pty pair. Needs a tokio runtime (the master is registered with its reactor).
+    /// Open a pty pair.
     pub fn open() -> std::io::Result<Pty> {
         use serialport::SerialPort;
         // The slave from `pair` holds no flock and no TIOCEXCL, so a client can open the path
@@ -837,7 +921,6 @@ impl Pty {
         let path = slave
             .name()
             .ok_or_else(|| std::io::Error::other("pty slave has no path"))?;
-        let master = tokio_serial::SerialStream::try_from(master).map_err(std::io::Error::from)?;
         Ok(Pty {
             master,
             path,
@@ -845,9 +928,16 @@ impl Pty {
         })
     }
 
-    /// Split off the master for serving, keeping the slave open for as long as the returned
-    /// guard lives.
-    pub fn into_parts(self) -> (tokio_serial::SerialStream, String, PtyGuard) {
+    /// The master as an async stream for [`Simulator::serve`] (needs a tokio runtime), the
+    /// path, and the guard that keeps the slave open.
+    pub fn into_parts(self) -> std::io::Result<(tokio_serial::SerialStream, String, PtyGuard)> {
+        let master =
+            tokio_serial::SerialStream::try_from(self.master).map_err(std::io::Error::from)?;
+        Ok((master, self.path, PtyGuard { _slave: self.slave }))
+    }
+
+    /// The master as a blocking port for [`Simulator::serve_blocking`], the path, and the guard.
+    pub fn into_blocking(self) -> (serialport::TTYPort, String, PtyGuard) {
         (self.master, self.path, PtyGuard { _slave: self.slave })
     }
 }
@@ -879,17 +969,8 @@ async fn wait_until(deadline: tokio::time::Instant, precise: bool) {
     }
     // Sleep on the blocking pool (a thread's sleep is precise to tens of µs, tokio's timer to
     // 1 ms), and spin the last stretch. If the pool is gone the reply is only late.
-    let _ = tokio::task::spawn_blocking(move || {
-        let end = std::time::Instant::now() + rest;
-        let spin = Duration::from_micros(150);
-        if rest > spin {
-            std::thread::sleep(rest - spin);
-        }
-        while std::time::Instant::now() < end {
-            std::hint::spin_loop();
-        }
-    })
-    .await;
+    let end = std::time::Instant::now() + rest;
+    let _ = tokio::task::spawn_blocking(move || sleep_until_precise(end)).await;
 }
 
 fn garbage_line(rng: &mut ChaCha8Rng) -> Vec<u8> {

@@ -11,7 +11,7 @@ use gauge::{DriverConfig, Gauge, HealthState, SystemClock, open_serial};
 
 #[tokio::test]
 async fn driver_reads_the_simulator_over_a_pty() {
-    let (master, path, guard) = Pty::open().unwrap().into_parts();
+    let (master, path, guard) = Pty::open().unwrap().into_parts().unwrap();
     let src = SettableForce::new(0.0);
     let sim = Simulator::new(
         SimConfig {
