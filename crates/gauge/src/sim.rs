@@ -452,7 +452,7 @@ impl<S: ForceSource> SimGauge<S> {
         }
         let pending = (t_ns - next) / dt + 1;
         if pending > MAX_CATCH_UP as u64 {
-            next = t_ns - (MAX_CATCH_UP as u64 - 1) * dt;
+            next = t_ns.saturating_sub((MAX_CATCH_UP as u64 - 1) * dt);
         }
         while next <= t_ns {
             let noise: f64 = StandardNormal.sample(&mut self.rng);
@@ -472,6 +472,16 @@ impl<S: ForceSource> SimGauge<S> {
             Mode::PeakTension => self.state.peak_tension_n,
             Mode::PeakCompression => self.state.peak_compression_n,
         }
+    }
+
+    /// The current reading at `t_ns` as the driver would report it with the default polarity:
+    /// filtered, tared, quantised in the selected unit, back in newtons (compression positive).
+    /// For batch runs that need the gauge's force label without formatting and parsing text.
+    pub fn current_reading_n(&mut self, t_ns: u64) -> f64 {
+        self.advance(t_ns);
+        let unit = self.state.unit;
+        let (step, _) = self.config.capacity.step(unit);
+        quantise(self.state.current_n / unit.newtons_per_unit(), step) * unit.newtons_per_unit()
     }
 
     /// Format a compression-positive value in newtons as the gauge prints it now.
@@ -1046,6 +1056,22 @@ mod tests {
         assert_eq!(first, "0.063 N");
         let settled = g.handle_line("?C", 10_000_000 + 20 * dt).unwrap();
         assert_eq!(settled, "1.000 N");
+    }
+
+    #[test]
+    fn batch_reading_matches_the_printed_reply() {
+        let cfg = SimConfig {
+            bias_n: 0.0123,
+            ..SimConfig::default()
+        };
+        let mut a = SimGauge::new(cfg.clone(), ConstantForce(0.5));
+        let mut b = SimGauge::new(cfg, ConstantForce(0.5));
+        for i in 1..50u64 {
+            let t = i * 1_000_000;
+            let printed = a.handle_line("?C", t).unwrap();
+            let n: f64 = printed.trim_end_matches(" N").parse().unwrap();
+            assert!((b.current_reading_n(t) - n).abs() < 1e-12, "{printed}");
+        }
     }
 
     #[test]
