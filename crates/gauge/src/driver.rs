@@ -28,6 +28,9 @@ use crate::codec::{
 use crate::error::{DriverError, FrameError, ReplyError};
 use crate::units::Unit;
 
+/// Longest wait for the line to go quiet before connect.
+pub const CONNECT_QUIET_LIMIT: Duration = Duration::from_secs(1);
+
 /// One reading of the gauge.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ForceReading {
@@ -405,7 +408,7 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
         // A bare CR ends any half-sent command in the gauge's buffer; whatever it answers is
         // drained with any other stale input.
         g.write(b"\r").await?;
-        g.drain(g.config.ack_window).await?;
+        g.drain_before_connect().await?;
 
         g.info.model =
             g.identity(IdentityField::Model)
@@ -490,9 +493,13 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
         }
     }
 
-    /// Discard input until it has been quiet for `quiet`. Returns (lines, partial bytes) dropped.
-    async fn drain(&mut self, quiet: Duration) -> Result<(usize, usize), DriverError> {
-        let (mut lines, _) = self.decoder.clear();
+    /// Discard input until quiet for the acknowledgement window, for at most
+    /// [`CONNECT_QUIET_LIMIT`]; a gauge that keeps talking is an error.
+    async fn drain_before_connect(&mut self) -> Result<(), DriverError> {
+        let quiet = self.config.ack_window;
+        let give_up = Instant::now() + CONNECT_QUIET_LIMIT;
+        self.decoder.clear();
+        let mut lines = 0usize;
         loop {
             tokio::select! {
                 r = self.port.read(&mut self.buf) => {
@@ -503,10 +510,17 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
                     }
                 }
                 () = tokio::time::sleep(quiet) => break,
+                () = tokio::time::sleep_until(give_up) => {
+                    return Err(DriverError::Unsolicited { lines, waited: CONNECT_QUIET_LIMIT });
+                }
             }
         }
-        let (more, partial) = self.decoder.clear();
-        Ok((lines + more, partial))
+        self.decoder.clear();
+        if lines > 1 {
+            // One line is the answer to the bare CR (`*10` on a real gauge); more were stale.
+            debug!(lines, "discarded stale input before connect");
+        }
+        Ok(())
     }
 
     /// Query a text reply; `Ok(None)` if the gauge answers `*10` (field not supported).

@@ -180,6 +180,17 @@ pub enum DriverError {
         /// The error code.
         code: GaugeErrorCode,
     },
+    /// Input never went quiet before connect: the gauge sends data unasked (automatic or
+    /// continuous output enabled in its menu, or another program polling the same port).
+    #[error(
+        "gauge sent {lines} unsolicited lines and was not quiet within {waited:?}; turn off automatic output"
+    )]
+    Unsolicited {
+        /// Lines discarded.
+        lines: usize,
+        /// How long the driver waited for quiet.
+        waited: Duration,
+    },
     /// The configuration is inconsistent.
     #[error("invalid gauge configuration: {0}")]
     Config(String),

@@ -479,3 +479,27 @@ async fn a_zero_during_polling_does_not_flag_the_gauge_stale() {
     assert!(!states.contains(&HealthState::Stale), "{states:?}");
     assert!(sim.stats().commands > 20);
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_gauge_that_streams_unasked_fails_connect() {
+    use tokio::io::AsyncWriteExt;
+    let (port, mut fake) = tokio::io::duplex(4096);
+    tokio::spawn(async move {
+        loop {
+            if fake.write_all(b"0.000 N\r\n").await.is_err() {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    });
+    let start = tokio::time::Instant::now();
+    let err = Gauge::connect(port, DriverConfig::default(), clock())
+        .await
+        .err()
+        .unwrap();
+    assert!(
+        matches!(&err, DriverError::Unsolicited { lines, .. } if *lines > 100),
+        "{err}"
+    );
+    assert!(start.elapsed() <= gauge::driver::CONNECT_QUIET_LIMIT + Duration::from_millis(1));
+}
