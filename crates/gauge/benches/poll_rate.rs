@@ -38,6 +38,7 @@ struct Run {
     mean_latency_us: f64,
     p99_latency_us: f64,
     turnaround_us: f64,
+    median_rate: f64,
     timeouts: u64,
     defects: u64,
 }
@@ -90,6 +91,7 @@ async fn run(name: &'static str, with_unit: bool, wire: bool, blocking: bool, se
     let start = Instant::now();
     let mut latencies = Vec::new();
     let mut turnaround = Vec::new();
+    let mut periods = Vec::new();
     let mut prev: Option<u64> = None;
     while start.elapsed().as_secs_f64() < secs {
         if let Some(r) = h.readings.recv().await {
@@ -97,6 +99,7 @@ async fn run(name: &'static str, with_unit: bool, wire: bool, blocking: bool, se
             if let Some(p) = prev {
                 // From a reply's arrival to the next request: the driver's own share of a poll.
                 turnaround.push(r.request_time_ns.saturating_sub(p));
+                periods.push(r.host_time_ns.saturating_sub(p));
             }
             prev = Some(r.host_time_ns);
         }
@@ -115,6 +118,8 @@ async fn run(name: &'static str, with_unit: bool, wire: bool, blocking: bool, se
         .unwrap_or(0);
     let mean = latencies.iter().sum::<u64>() as f64 / latencies.len().max(1) as f64;
     let mean_turn = turnaround.iter().sum::<u64>() as f64 / turnaround.len().max(1) as f64;
+    periods.sort_unstable();
+    let median_period = periods.get(periods.len() / 2).copied().unwrap_or(1).max(1);
     let bits = 10.0 * (3 + reply_bytes) as f64;
     Run {
         name,
@@ -125,6 +130,7 @@ async fn run(name: &'static str, with_unit: bool, wire: bool, blocking: bool, se
         mean_latency_us: mean / 1e3,
         p99_latency_us: p99 as f64 / 1e3,
         turnaround_us: mean_turn / 1e3,
+        median_rate: 1e9 / median_period as f64,
         timeouts: health.timeouts,
         defects: health.stale + health.parse_errors + health.frame_errors,
     }
@@ -176,14 +182,18 @@ fn main() {
     println!(
         "  wire limit = {BAUD} baud / (10 bits × (3 command bytes + reply bytes)), one request outstanding"
     );
+    println!(
+        "  achieved = polls counted / elapsed; median = 1 / median poll period (robust to preemption on a loaded machine)"
+    );
     for r in &runs {
         println!(
-            "  {:<40} {:>8.1} polls/s  reply {} B  wire limit {:>7.1}/s  achieved {:>6.1}%  RTT median {:>7.1} µs, mean {:>7.1} µs, p99 {:>7.1} µs; driver turnaround mean {:>5.1} µs (alone it would allow {:>5.1}% of the wire)  timeouts {}  defects {}",
+            "  {:<40} {:>8.1} polls/s  reply {} B  wire limit {:>7.1}/s  achieved {:>6.1}%  median {:>6.1}%  RTT median {:>7.1} µs, mean {:>7.1} µs, p99 {:>7.1} µs; driver turnaround mean {:>5.1} µs (alone it would allow {:>5.1}% of the wire)  timeouts {}  defects {}",
             r.name,
             r.polls_per_s,
             r.reply_bytes,
             r.wire_limit,
             100.0 * r.polls_per_s / r.wire_limit,
+            100.0 * r.median_rate / r.wire_limit,
             r.median_latency_us,
             r.mean_latency_us,
             r.p99_latency_us,
