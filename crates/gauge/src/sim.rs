@@ -1059,6 +1059,29 @@ mod tests {
     }
 
     #[test]
+    fn displayed_reading_follows_mode_and_its_own_filter() {
+        let src = SettableForce::new(0.0);
+        let mut g = SimGauge::new(quiet(), src.clone());
+        g.handle_line("FLTC10", 0);
+        // One second at 7 kHz fills the 1024-sample window.
+        g.handle_line("?C", 1_000_000_000);
+        src.set(1.0);
+        let dt = g.sample_period_ns();
+        let t = 1_000_000_000 + 8 * dt;
+        // The current reading (FLTP0) has the step; the displayed one (2^10 samples) barely moves.
+        assert_eq!(g.handle_line("?C", t).as_deref(), Some("1.000 N"));
+        assert_eq!(g.handle_line("?", t).as_deref(), Some("0.008 N"));
+        src.set(-0.5);
+        g.handle_line("?C", t + dt);
+        g.handle_line("PT", t + dt);
+        assert_eq!(g.handle_line("?", t + dt).as_deref(), Some("-0.500 N"));
+        g.handle_line("PC", t + dt);
+        assert_eq!(g.handle_line("?", t + dt).as_deref(), Some("1.000 N"));
+        g.handle_line("CLR", t + dt);
+        assert_eq!(g.handle_line("?", t + dt).as_deref(), Some("-0.500 N"));
+    }
+
+    #[test]
     fn batch_reading_matches_the_printed_reply() {
         let cfg = SimConfig {
             bias_n: 0.0123,
