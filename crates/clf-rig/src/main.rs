@@ -1,9 +1,5 @@
-//! The `clf-rig` command line.
+//! The `clf-rig` command line (see the library docs for the subcommands and exit codes).
 
-fn main() {
-    eprintln!(
-        "clf-rig {}: no subcommands are available yet",
-        env!("CARGO_PKG_VERSION")
-    );
-    std::process::exit(2);
+fn main() -> std::process::ExitCode {
+    clf_rig::run()
 }

@@ -1,0 +1,181 @@
+//! The command line, declared with clap's derive API. Parsing only: each subcommand's work lives
+//! in its own file under [`crate::commands`].
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// Acquisition and inference for a continuum robot with a distributed fiber strain sensor.
+///
+/// Logs go to stderr; data (JSON lines, tables) goes to stdout.
+#[derive(Debug, Parser)]
+#[command(name = "clf-rig", version, about, long_about = None)]
+pub struct Cli {
+    /// More log output (repeat for more: -v debug, -vv trace). RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    /// Less log output (-q warnings only, -qq errors only).
+    #[arg(short = 'q', long = "log-quiet", action = clap::ArgAction::Count, global = true)]
+    pub log_quiet: u8,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+impl Cli {
+    /// `-v` count minus `-q` count, for [`crate::logging::init`].
+    pub fn verbosity(&self) -> i8 {
+        let v = i8::try_from(self.verbose).unwrap_or(i8::MAX);
+        let q = i8::try_from(self.log_quiet).unwrap_or(i8::MAX);
+        v.saturating_sub(q)
+    }
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the experiment protocol on the rig and record every stream to one MCAP per test id.
+    Record(RecordArgs),
+    /// Run the virtual rig in real time: simulated ODiSI, XM430 and DFG55 until Ctrl-C.
+    Sim(SimArgs),
+    /// Rewrite a truncated recording into a valid one with everything that was complete.
+    Recover(RecoverArgs),
+    /// Build a fixed-rate dataset (CSV or Parquet) from recordings.
+    Dataset(DatasetArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// Rig configuration (TOML), e.g. examples/virtual-rig.toml.
+    #[arg(long, value_name = "FILE")]
+    pub config: PathBuf,
+    /// Test id to run (cv1..cv8, cc1..cc8); repeatable.
+    #[arg(long = "test", value_name = "ID", required_unless_present = "all")]
+    pub tests: Vec<String>,
+    /// Run all 16 test ids, cv1..cv8 then cc1..cc8.
+    #[arg(long, conflicts_with = "tests")]
+    pub all: bool,
+    /// Output folder (default: the configuration's output.dir).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// ODiSI endpoint HOST:PORT, overriding the configuration.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub odisi: Option<String>,
+    /// Motor serial port (U2D2 or pty), overriding the configuration.
+    #[arg(long, value_name = "PATH")]
+    pub motor: Option<String>,
+    /// Gauge serial port, overriding the configuration.
+    #[arg(long, value_name = "PATH")]
+    pub gauge: Option<String>,
+    /// Control port of a `clf-rig sim` started by hand (HOST:PORT, printed in its endpoints
+    /// line): moves the obstacle between test ids and records its truth.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub sim_control: Option<String>,
+    /// No progress display; one summary line per test id on stdout.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Overwrite recordings that already exist in the output folder.
+    #[arg(long)]
+    pub force: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// Rig configuration (TOML); its [virtual_rig] section sets seed and strain rate.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Seed of every random process (overrides the configuration).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Test id placing the obstacle at start (cv1..cv8, cc1..cc8).
+    #[arg(long = "test", value_name = "ID", default_value = "cv1")]
+    pub test: String,
+    /// TCP port of the simulated interrogator on 127.0.0.1 (0 = any free port).
+    #[arg(long, default_value_t = 0)]
+    pub odisi_port: u16,
+    /// TCP port of the JSON-lines control channel on 127.0.0.1 (0 = any free port).
+    #[arg(long, default_value_t = 0)]
+    pub control_port: u16,
+    /// Strain frame rate, Hz (overrides the configuration).
+    #[arg(long)]
+    pub strain_rate_hz: Option<f64>,
+}
+
+#[derive(Debug, Args)]
+pub struct RecoverArgs {
+    /// The truncated recording.
+    #[arg(value_name = "FILE")]
+    pub file: PathBuf,
+    /// Where to write the recovered recording (default: FILE with `.recovered.mcap`).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
+
+/// Where the contact location label comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum LabelSource {
+    /// The virtual rig's `/sim/truth`.
+    Truth,
+    /// Backbone reconstruction from motion-capture markers.
+    Mocap,
+}
+
+#[derive(Debug, Args)]
+pub struct DatasetArgs {
+    /// Recordings to sample.
+    #[arg(value_name = "RECORDINGS", required = true)]
+    pub recordings: Vec<PathBuf>,
+    /// Output table: `.csv` or `.parquet`.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Sample rate, Hz.
+    #[arg(long, default_value_t = 20.0)]
+    pub rate: f64,
+    /// Source of the contact location label.
+    #[arg(long, value_enum, default_value_t = LabelSource::Truth)]
+    pub labels: LabelSource,
+    /// Force at and above which a sample is labelled contact, N.
+    #[arg(long, default_value_t = 0.01)]
+    pub contact_threshold: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn cli_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn record_needs_a_test_or_all() {
+        assert!(Cli::try_parse_from(["clf-rig", "record", "--config", "c.toml"]).is_err());
+        assert!(
+            Cli::try_parse_from([
+                "clf-rig", "record", "--config", "c.toml", "--all", "--test", "cv1"
+            ])
+            .is_err()
+        );
+        let cli = Cli::try_parse_from([
+            "clf-rig", "-vv", "record", "--config", "c.toml", "--test", "cv3",
+        ])
+        .unwrap();
+        assert_eq!(cli.verbosity(), 2);
+        match cli.command {
+            Command::Record(a) => assert_eq!(a.tests, ["cv3"]),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn dataset_defaults() {
+        let cli = Cli::try_parse_from(["clf-rig", "dataset", "a.mcap", "--out", "d.csv"]).unwrap();
+        match cli.command {
+            Command::Dataset(a) => {
+                assert_eq!(a.rate, 20.0);
+                assert_eq!(a.labels, LabelSource::Truth);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+}

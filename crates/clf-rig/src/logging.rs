@@ -1,0 +1,25 @@
+//! Logging to stderr: `-v` raises the level, `-q` lowers it, `RUST_LOG` overrides both.
+//! Data (JSON lines, tables) goes to stdout and never mixes with logs.
+
+use tracing_subscriber::EnvFilter;
+
+/// Install the global subscriber. `verbosity` counts `-v` minus `-q`.
+pub fn init(verbosity: i8) {
+    let level = match verbosity {
+        i8::MIN..=-2 => "error",
+        -1 => "warn",
+        0 => "info",
+        1 => "debug",
+        _ => "trace",
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+        EnvFilter::new(format!(
+            "{level},tract_core=warn,tract_hir=warn,tract_onnx=warn,tract_linalg=warn"
+        ))
+    });
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}

@@ -1,0 +1,63 @@
+//! The `clf-rig` process: exit codes, help, configuration errors naming the key.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::{Command, Output};
+
+fn clf_rig(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_clf-rig"))
+        .args(args)
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("run clf-rig")
+}
+
+#[test]
+fn help_lists_the_subcommands_on_stdout_and_exits_0() {
+    let out = clf_rig(&["--help"]);
+    assert_eq!(out.status.code(), Some(0));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for sub in ["record", "sim", "recover", "dataset"] {
+        assert!(text.contains(sub), "{sub} missing from:\n{text}");
+    }
+    let out = clf_rig(&["record", "--help"]);
+    assert_eq!(out.status.code(), Some(0));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for flag in [
+        "--config", "--test", "--all", "--out", "--odisi", "--motor", "--gauge", "--quiet",
+    ] {
+        assert!(text.contains(flag), "{flag} missing from:\n{text}");
+    }
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    let out = clf_rig(&["record", "--config", "x.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--test"));
+    let out = clf_rig(&["no-such-command"]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn a_bad_configuration_names_the_key_and_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(&path, "[protocol]\nstop_force_n = 0.5\n").unwrap();
+    let out = clf_rig(&[
+        "record",
+        "--config",
+        path.to_str().unwrap(),
+        "--test",
+        "cv3",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("safety.hard_force_limit_n"), "{err}");
+    assert!(out.stdout.is_empty(), "nothing on stdout: {:?}", out.stdout);
+
+    let out = clf_rig(&["record", "--config", "/nonexistent/c.toml", "--all"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/c.toml"));
+}
