@@ -268,7 +268,10 @@ impl Instruction<'_> {
     }
 
     /// Append the (unstuffed) parameter bytes to `out`.
-    fn params(&self, out: &mut Vec<u8>) -> Result<(), ProtocolError> {
+    ///
+    /// # Errors
+    /// As [`encode_instruction`].
+    pub fn params(&self, out: &mut Vec<u8>) -> Result<(), ProtocolError> {
         match *self {
             Self::Ping | Self::Action | Self::Reboot => {}
             Self::Read { addr, len } => {
@@ -429,6 +432,24 @@ pub fn encode_instruction(
     }
     let code = instruction.code();
     frame(id, std::iter::once(code).chain(params.iter().copied()), out)
+}
+
+/// Append an instruction packet from a raw instruction code and its unstuffed parameters.
+///
+/// # Errors
+/// [`ProtocolError::InvalidId`] and [`ProtocolError::FrameTooLong`].
+pub fn encode_raw(
+    id: u8,
+    instruction: u8,
+    params: &[u8],
+    out: &mut Vec<u8>,
+) -> Result<usize, ProtocolError> {
+    check_bus_id(id)?;
+    frame(
+        id,
+        std::iter::once(instruction).chain(params.iter().copied()),
+        out,
+    )
 }
 
 /// Append a status packet from device `id` with error byte `error` and `params`.
