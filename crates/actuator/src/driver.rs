@@ -466,7 +466,8 @@ impl<P: AsyncRead + AsyncWrite + Unpin> PortTask<P> {
             .attempts(id, instruction, params, expect_len, 1 + self.retries)
             .await;
         match r {
-            Ok(Some(reply)) if reply.flags.alert => {
+            // The reply to Reboot still carries the alert the reboot clears.
+            Ok(Some(reply)) if reply.flags.alert && instruction != protocol::inst::REBOOT => {
                 let bits = self.read_hw_error(id).await.unwrap_or(0);
                 tracing::error!(id, bits, "hardware error reported; turning torque off");
                 let _ = self.torque_off().await;
@@ -597,10 +598,19 @@ impl<P: AsyncRead + AsyncWrite + Unpin> PortTask<P> {
         }
         let timeout = self.timeout_for(self.tx_buf.len(), expect_len);
         let deadline = tokio::time::Instant::now() + timeout;
+        // A framing error (noise, a truncated or corrupted packet) does not end the wait: the
+        // reply may still follow. It is reported if nothing good arrives in time.
+        let mut framing: Option<ProtocolError> = None;
         loop {
             // Look at what is buffered first.
             while let Some(r) = self.finder.next_packet() {
-                let p = r?;
+                let p = match r {
+                    Ok(p) => p,
+                    Err(e) => {
+                        framing = Some(e);
+                        continue;
+                    }
+                };
                 if p.instruction != protocol::inst::STATUS {
                     // An echo of our own packet (some adapters) or another master: skip.
                     continue;
@@ -636,10 +646,13 @@ impl<P: AsyncRead + AsyncWrite + Unpin> PortTask<P> {
             }
             let n = match tokio::time::timeout_at(deadline, self.port.read(&mut self.buf)).await {
                 Err(_) => {
-                    return Err(Error::Timeout {
-                        id,
-                        timeout_us: u64::try_from(timeout.as_micros()).unwrap_or(u64::MAX),
-                    });
+                    return Err(framing.map_or(
+                        Error::Timeout {
+                            id,
+                            timeout_us: u64::try_from(timeout.as_micros()).unwrap_or(u64::MAX),
+                        },
+                        Error::Protocol,
+                    ));
                 }
                 Ok(r) => r?,
             };
