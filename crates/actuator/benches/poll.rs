@@ -12,7 +12,9 @@
 //! 16-byte state (120..135): L_inst = 14, L_status = 27
 //!   → 41 × 10 / 57 600 s + 500 µs = 7.118 ms + 0.500 ms = 7.618 ms → 131.3 polls/s
 //! ```
-//! (RDT = Return Delay Time(9) = 250 × 2 µs, the factory default.)
+//! (RDT = Return Delay Time(9) = 250 × 2 µs, the factory default.) A baseline in the same run
+//! measures the same exchange with the simulator answering at once: the software and pty
+//! overhead alone.
 //!
 //! `cargo bench -p actuator --bench poll`
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -24,14 +26,8 @@ use actuator::sim::{Pacing, ServeOptions, SimConfig, SimHandle, serve, wire_time
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use tokio_serial::SerialPort as _;
 
-fn poll(c: &mut Criterion) {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    let rdt = Duration::from_micros(500);
-    let (dxl, _slave) = rt.block_on(async {
+fn rig(rt: &tokio::runtime::Runtime, pacing: Pacing) -> (Xm430, tokio_serial::SerialStream) {
+    rt.block_on(async {
         let (master, slave) = tokio_serial::SerialStream::pair().unwrap();
         let path = slave.name().unwrap();
         let sim = SimHandle::new(SimConfig::default());
@@ -39,18 +35,40 @@ fn poll(c: &mut Criterion) {
             master,
             sim,
             ServeOptions {
-                pacing: Pacing::Wire,
+                pacing,
                 capture: None,
             },
         ));
         let dxl = Xm430::open(&path, DriverConfig::default()).unwrap();
         dxl.ping().await.unwrap();
         (dxl, slave)
-    });
+    })
+}
+
+fn poll(c: &mut Criterion) {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let rdt = Duration::from_micros(500);
+    let (fast, _slave_fast) = rig(&rt, Pacing::Immediate);
+    let (dxl, _slave) = rig(&rt, Pacing::Wire);
     let mut g = c.benchmark_group("pty_57600");
     g.throughput(Throughput::Elements(1));
     g.sample_size(20);
     g.measurement_time(Duration::from_secs(5));
+    g.bench_function("poll_10_bytes_unpaced_baseline", |b| {
+        b.iter_custom(|iters| {
+            rt.block_on(async {
+                let t0 = Instant::now();
+                for _ in 0..iters {
+                    fast.poll().await.unwrap();
+                }
+                t0.elapsed()
+            })
+        });
+    });
     for (name, status_len) in [("poll_10_bytes", 21usize), ("state_16_bytes", 27)] {
         let t_wire = wire_time(14 + status_len, 57_600) + rdt;
         let mut measured = Duration::ZERO;

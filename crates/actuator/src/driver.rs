@@ -590,8 +590,9 @@ impl<P: AsyncRead + AsyncWrite + Unpin> PortTask<P> {
         self.tx_buf.clear();
         protocol::encode_raw(id, instruction, params, &mut self.tx_buf)?;
         self.finder.clear();
+        // No flush: on a serial port it is tcdrain(), which blocks the executor thread for the
+        // whole transmission; the kernel sends the bytes anyway.
         self.port.write_all(&self.tx_buf).await?;
-        self.port.flush().await?;
         let broadcast = id == protocol::BROADCAST_ID;
         if broadcast && instruction != protocol::inst::PING {
             return Ok(None);
@@ -826,14 +827,12 @@ impl Xm430 {
     /// # Errors
     /// Any transport or device error.
     pub async fn reboot(&mut self) -> Result<()> {
+        self.home_ticks = None;
+        self.transact(&Instruction::Reboot, Some(0)).await?;
         self.tx
             .send(Msg::ClearFault)
             .await
-            .map_err(|_| Error::Closed)?;
-        self.home_ticks = None;
-        self.transact(&Instruction::Reboot, Some(0))
-            .await
-            .map(|_| ())
+            .map_err(|_| Error::Closed)
     }
 
     /// Bring-up: ping and model check; torque off; Return Delay Time (if set), Operating Mode 4

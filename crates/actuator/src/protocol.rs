@@ -1305,6 +1305,40 @@ mod tests {
     }
 
     #[test]
+    fn packets_between_noise_are_all_recovered() {
+        // Deterministic pseudo-random packets (with stuffing-prone data) separated by noise
+        // that never contains a header.
+        let mut x: u32 = 0x9E37_79B9;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            x
+        };
+        let mut stream = Vec::new();
+        let mut sent = Vec::new();
+        for _ in 0..300 {
+            let gap = (next() % 5) as usize;
+            stream.resize(stream.len() + gap, 0x11);
+            let len = (next() % 12) as usize;
+            let data: Vec<u8> = (0..len)
+                .map(|_| [0xFF, 0xFD, 0x00, 0x42][(next() % 4) as usize])
+                .collect();
+            encode_status(1, 0, &data, &mut stream).unwrap();
+            sent.push(data);
+        }
+        let mut f = PacketFinder::new();
+        let mut got = Vec::new();
+        for chunk in stream.chunks(7) {
+            f.push(chunk);
+            while let Some(r) = f.next_packet() {
+                got.push(r.unwrap().status().unwrap().data.to_vec());
+            }
+        }
+        assert_eq!(got, sent);
+    }
+
+    #[test]
     fn arbitrary_bytes_never_panic() {
         // A deterministic pseudo-random stream with many header fragments.
         let mut x: u32 = 0x1234_5678;

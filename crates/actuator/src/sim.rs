@@ -843,8 +843,11 @@ impl SimHandle {
 /// How the shell times its replies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Pacing {
-    /// Like the wire, to within tens of µs (tokio sleep to the last millisecond, then a short
-    /// blocking sleep). For pty use and benches.
+    /// Like the wire, to within tens of µs: a tokio sleep to 2 ms before the deadline, then a
+    /// blocking `std::thread::sleep` for the rest (tokio's timer has 1 ms resolution). The
+    /// blocking part holds one executor thread for up to 2 ms per reply: run the simulator on a
+    /// multi-threaded runtime (as the example binary does) or use `Coarse`. For pty use and
+    /// benches; not for paused-time tests.
     #[default]
     Wire,
     /// Like the wire at tokio's millisecond timer resolution only (for paused-time tests).
@@ -908,8 +911,8 @@ where
             let delay = wire_time(inst_len + outcome.reply_len, baud) + rdt;
             let deadline = sim.clock.instant_of(rx) + delay;
             pace(opts.pacing, deadline).await;
+            // No flush: on a serial port it is a blocking tcdrain().
             port.write_all(&out).await?;
-            port.flush().await?;
         }
     }
 }
