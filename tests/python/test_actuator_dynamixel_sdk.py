@@ -18,9 +18,9 @@ import subprocess
 import time
 from pathlib import Path
 
+import dynamixel_sdk as dxl  # pip install dynamixel-sdk (not skipped when missing: it fails)
+import dynamixel_sdk.port_handler as sdk_port_handler
 import pytest
-
-dxl = pytest.importorskip("dynamixel_sdk", reason="pip install dynamixel-sdk")
 
 REPO = Path(__file__).resolve().parents[2]
 BAUD = 57600
@@ -68,10 +68,16 @@ class Sim:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-        assert self.proc.returncode == 0, f"simulator exited with {self.proc.returncode}"
+        assert self.proc.returncode == 0, (
+            f"simulator exited with {self.proc.returncode}"
+        )
 
 
 def open_sdk(path: str):
+    # The SDK waits `bytes x 10 / baud + 2 x LATENCY_TIMER + 2` ms for a reply (LATENCY_TIMER =
+    # 16 ms, the FTDI default). A loaded CI machine can take longer than that to schedule the
+    # simulator, and the SDK's reader busy-waits, so allow more; the bytes sent do not change.
+    sdk_port_handler.LATENCY_TIMER = 100
     port = dxl.PortHandler(path)
     assert port.openPort()
     assert port.setBaudRate(BAUD)
@@ -214,7 +220,15 @@ def test_rust_driver_sends_the_sdk_bytes(examples: Path, tmp_path: Path) -> None
     sim = Sim(examples, capture=rust_capture)
     try:
         run = subprocess.run(
-            [str(examples / "xm430_ops"), "--port", sim.pty, "--baud", str(BAUD)],
+            [
+                str(examples / "xm430_ops"),
+                "--port",
+                sim.pty,
+                "--baud",
+                str(BAUD),
+                "--margin-ms",
+                "200",
+            ],
             check=True,
             capture_output=True,
             text=True,
@@ -222,11 +236,14 @@ def test_rust_driver_sends_the_sdk_bytes(examples: Path, tmp_path: Path) -> None
         )
     finally:
         sim.close()
-    rust_results = [json.loads(line) for line in run.stdout.splitlines() if line.strip()]
+    rust_results = [
+        json.loads(line) for line in run.stdout.splitlines() if line.strip()
+    ]
 
     sdk_bytes = sdk_capture.read_bytes()
     rust_bytes = rust_capture.read_bytes()
-    # 11 packets: ping (10) + 3 reads (14 each) + ... ; at least the ping must be there.
+    # Eleven instruction packets, the first the e-Manual's ping.
+    assert sdk_bytes.count(bytes.fromhex("FFFFFD00")) == len(sdk_results) == 11
     assert sdk_bytes.startswith(bytes.fromhex("FFFFFD0001030001194E"))
     assert rust_bytes == sdk_bytes, (
         f"captures differ:\n sdk  {sdk_bytes.hex(' ')}\n rust {rust_bytes.hex(' ')}"
@@ -235,7 +252,10 @@ def test_rust_driver_sends_the_sdk_bytes(examples: Path, tmp_path: Path) -> None
     assert [r["op"] for r in rust_results] == [r["op"] for r in sdk_results]
     for rust, sdk in zip(rust_results, sdk_results):
         if "error" in sdk:
-            assert rust["ok"] is False and rust["error"] == sdk["error"] == 7, (rust, sdk)
+            assert rust["ok"] is False and rust["error"] == sdk["error"] == 7, (
+                rust,
+                sdk,
+            )
         else:
             assert rust["ok"] is True, rust
             assert rust["value"] == sdk["value"], (rust, sdk)

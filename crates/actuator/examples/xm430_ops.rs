@@ -25,6 +25,10 @@ struct Args {
     /// Servo id.
     #[arg(long, default_value_t = 1)]
     id: u8,
+    /// Latency margin added to each computed timeout, ms (no retries are made, so that the
+    /// bytes on the wire are exactly the sequence; a loaded machine needs a generous margin).
+    #[arg(long, default_value_t = 20)]
+    margin_ms: u64,
 }
 
 fn err_code(e: &Error) -> Value {
@@ -53,6 +57,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
         id: args.id,
         baud: args.baud,
         retries: 0,
+        latency_margin: std::time::Duration::from_millis(args.margin_ms),
         ..DriverConfig::default()
     };
     let dxl = Xm430::open(&args.port, cfg)?;
