@@ -13,9 +13,12 @@
 //!   motor move (Torque Enable = 1, any Goal item) is refused with [`Error::Faulted`] until an
 //!   explicit [`Xm430::reboot`] (operator action).
 //! - **Dropping the handle turns torque off.** `Drop` cannot be async, so the handle owns only
-//!   the channel: when the last sender goes away the port task notices, sends Torque Enable = 0
-//!   and ends. This needs the tokio runtime to be alive; at the end of a program prefer
-//!   [`Xm430::shutdown`], which awaits the torque-off and reports its result.
+//!   the channel: when it goes away the port task notices, sends Torque Enable = 0 and ends.
+//!   [`Xm430::open`] (real ports) runs the port task on its own thread with its own runtime and
+//!   the handle's `Drop` joins that thread, so the torque-off is sent even when the caller's
+//!   runtime is ending or gone. [`Xm430::spawn`] (any stream) runs it as a task of the caller's
+//!   runtime, which must keep running for the torque-off to go out. Either way
+//!   [`Xm430::shutdown`] awaits the torque-off and reports its result.
 //! - **Software travel limits**: positions in mm are checked against [`TravelLimits`] before a
 //!   packet is built (extended position mode ignores the servo's own position limits).
 //! - **Device errors** (Data Limit, Access, ...) are returned as [`Error::Device`]; a failed goal
@@ -350,6 +353,23 @@ pub struct Xm430 {
     tx: mpsc::Sender<Msg>,
     cfg: DriverConfig,
     home_ticks: Option<i64>,
+    /// The port thread of [`Xm430::open`], joined on drop.
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for Xm430 {
+    fn drop(&mut self) {
+        // Close the channel (the port task then turns torque off) and, for a port thread, wait
+        // for it: the torque-off is then sent even when the program is ending. Bounded by the
+        // request timeouts (well under a second).
+        let (closed, _) = mpsc::channel(1);
+        drop(std::mem::replace(&mut self.tx, closed));
+        if let Some(t) = self.thread.take()
+            && t.join().is_err()
+        {
+            tracing::error!("the XM430 port thread panicked");
+        }
+    }
 }
 
 impl std::fmt::Debug for Msg {
@@ -468,6 +488,10 @@ impl<P: AsyncRead + AsyncWrite + Unpin> PortTask<P> {
         match r {
             // The reply to Reboot still carries the alert the reboot clears.
             Ok(Some(reply)) if reply.flags.alert && instruction != protocol::inst::REBOOT => {
+                if let Some(FaultReason::Hardware { bits }) = self.fault {
+                    // Already handled: torque was turned off when the alert first came.
+                    return Err(Error::HardwareAlert { id, bits });
+                }
                 let bits = self.read_hw_error(id).await.unwrap_or(0);
                 tracing::error!(id, bits, "hardware error reported; turning torque off");
                 let _ = self.torque_off().await;
@@ -667,52 +691,107 @@ impl<P: AsyncRead + AsyncWrite + Unpin> PortTask<P> {
     }
 }
 
+fn port_task<P>(port: P, rx: mpsc::Receiver<Msg>, cfg: &DriverConfig) -> PortTask<P> {
+    PortTask {
+        port,
+        rx,
+        finder: PacketFinder::new(),
+        buf: vec![0; 1024],
+        tx_buf: Vec::with_capacity(64),
+        id: cfg.id,
+        baud: cfg.baud,
+        // The servo's default until bring-up reads the real value.
+        return_delay: Duration::from_micros(500),
+        margin: cfg.latency_margin,
+        retries: cfg.retries,
+        fault: None,
+    }
+}
+
+fn open_serial(path: &str, baud: u32) -> Result<tokio_serial::SerialStream> {
+    use tokio_serial::SerialPortBuilderExt as _;
+    tokio_serial::new(path, baud)
+        .data_bits(tokio_serial::DataBits::Eight)
+        .parity(tokio_serial::Parity::None)
+        .stop_bits(tokio_serial::StopBits::One)
+        .flow_control(tokio_serial::FlowControl::None)
+        .open_native_async()
+        .map_err(|source| Error::Open {
+            path: path.to_owned(),
+            source,
+        })
+}
+
 impl Xm430 {
-    /// Start the port task on `port` (requires a tokio runtime).
+    /// Start the port task on `port` as a task of the current tokio runtime (tests, in-memory
+    /// streams, ports created by the caller). Dropping the handle makes the task turn torque
+    /// off, which needs that runtime to keep running; see [`Xm430::open`] for a port that does
+    /// not depend on it.
+    ///
+    /// # Panics
+    /// Outside a tokio runtime.
     pub fn spawn<P>(port: P, cfg: DriverConfig) -> Self
     where
         P: AsyncRead + AsyncWrite + Unpin + Send + 'static,
     {
         let (tx, rx) = mpsc::channel(cfg.queue.max(1));
-        let task = PortTask {
-            port,
-            rx,
-            finder: PacketFinder::new(),
-            buf: vec![0; 1024],
-            tx_buf: Vec::with_capacity(64),
-            id: cfg.id,
-            baud: cfg.baud,
-            // The servo's default until bring-up reads the real value.
-            return_delay: Duration::from_micros(500),
-            margin: cfg.latency_margin,
-            retries: cfg.retries,
-            fault: None,
-        };
-        tokio::spawn(task.run());
+        tokio::spawn(port_task(port, rx, &cfg).run());
         Self {
             tx,
             cfg,
             home_ticks: None,
+            thread: None,
         }
     }
 
-    /// Open a serial port (U2D2, or a pty path) at `cfg.baud`, 8N1, and start the driver.
+    /// Open a serial port (a U2D2, or a pty path) at `cfg.baud`, 8N1, on a dedicated port
+    /// thread with its own single-threaded runtime. The handle can be used from any runtime.
+    /// Dropping it turns torque off and joins the thread, so the torque-off is sent even at the
+    /// end of a program (the drop blocks for that long: one request, a few ms).
     ///
     /// # Errors
-    /// [`Error::Open`] if the port cannot be opened.
+    /// [`Error::Open`] if the port cannot be opened, [`Error::Io`] if the thread cannot start.
     pub fn open(path: &str, cfg: DriverConfig) -> Result<Self> {
-        use tokio_serial::SerialPortBuilderExt as _;
-        let port = tokio_serial::new(path, cfg.baud)
-            .data_bits(tokio_serial::DataBits::Eight)
-            .parity(tokio_serial::Parity::None)
-            .stop_bits(tokio_serial::StopBits::One)
-            .flow_control(tokio_serial::FlowControl::None)
-            .open_native_async()
-            .map_err(|source| Error::Open {
-                path: path.to_owned(),
-                source,
+        let (tx, rx) = mpsc::channel(cfg.queue.max(1));
+        let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<()>>(1);
+        let path_owned = path.to_owned();
+        let task_cfg = cfg.clone();
+        let thread = std::thread::Builder::new()
+            .name("xm430-port".into())
+            .spawn(move || {
+                let rt = match tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                {
+                    Ok(rt) => rt,
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(Error::Io(e)));
+                        return;
+                    }
+                };
+                rt.block_on(async move {
+                    match open_serial(&path_owned, task_cfg.baud) {
+                        Ok(port) => {
+                            let _ = ready_tx.send(Ok(()));
+                            port_task(port, rx, &task_cfg).run().await;
+                        }
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e));
+                        }
+                    }
+                });
             })?;
-        Ok(Self::spawn(port, cfg))
+        let opened = ready_rx.recv().unwrap_or(Err(Error::Closed));
+        if let Err(e) = opened {
+            let _ = thread.join();
+            return Err(e);
+        }
+        Ok(Self {
+            tx,
+            cfg,
+            home_ticks: None,
+            thread: Some(thread),
+        })
     }
 
     /// Settings.
@@ -1042,7 +1121,8 @@ impl Xm430 {
             if s.current_ma.abs() >= h.current_threshold_ma {
                 break Some(self.stop().await?);
             }
-            if !s.moving && s.ticks == target {
+            if !s.moving {
+                // Reached the end of the search (or stopped short) without contact.
                 break None;
             }
         };

@@ -54,8 +54,10 @@
 //! See [`driver`] for the design: the port is owned by a task; dropping the handle, an I/O
 //! error, an exhausted retry budget or a hardware alert make that task send Torque Enable = 0
 //! and (for the fatal cases) refuse every motion command until an explicit reboot. A goal the
-//! servo refuses is followed by a stop (hold the present position). The drop path needs a live
-//! tokio runtime; call [`driver::Xm430::shutdown`] at the end of a program.
+//! servo refuses is followed by a stop (hold the present position). A driver made by
+//! [`driver::Xm430::open`] owns a port thread that its `Drop` joins, so the torque-off goes out
+//! even at the end of a program; one made by [`driver::Xm430::spawn`] needs its runtime alive.
+//! [`driver::Xm430::shutdown`] awaits the torque-off and reports the result.
 //!
 //! # Bringing up a real XM430
 //! 1. **Wiring.** XM430 TTL (3-pin JST EH) to a ROBOTIS **U2D2**; power the servo with 12 V

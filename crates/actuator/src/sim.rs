@@ -843,11 +843,9 @@ impl SimHandle {
 /// How the shell times its replies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Pacing {
-    /// Like the wire, to within tens of µs: a tokio sleep to 2 ms before the deadline, then a
-    /// blocking `std::thread::sleep` for the rest (tokio's timer has 1 ms resolution). The
-    /// blocking part holds one executor thread for up to 2 ms per reply: run the simulator on a
-    /// multi-threaded runtime (as the example binary does) or use `Coarse`. For pty use and
-    /// benches; not for paused-time tests.
+    /// Like the wire, to within tens of µs: the wait runs as `std::thread::sleep` on tokio's
+    /// blocking pool (tokio's own timer has 1 ms resolution). Real time only: for paused-time
+    /// tests use `Coarse`. For pty use and benches.
     #[default]
     Wire,
     /// Like the wire at tokio's millisecond timer resolution only (for paused-time tests).
@@ -922,14 +920,18 @@ async fn pace(p: Pacing, deadline: tokio::time::Instant) {
         Pacing::Immediate => {}
         Pacing::Coarse => tokio::time::sleep_until(deadline).await,
         Pacing::Wire => {
-            let coarse = deadline.checked_sub(Duration::from_millis(2));
-            if let Some(c) = coarse {
-                tokio::time::sleep_until(c).await;
-            }
             let now = tokio::time::Instant::now();
             if deadline > now {
-                // Sub-millisecond remainder: tokio's timer has 1 ms resolution.
-                std::thread::sleep(deadline - now);
+                // tokio's timer has 1 ms resolution and, on a busy machine, wakes late: sleep on
+                // a blocking-pool thread instead (nanosleep, ~50 µs slack), leaving the executor
+                // free.
+                let d = deadline - now;
+                if tokio::task::spawn_blocking(move || std::thread::sleep(d))
+                    .await
+                    .is_err()
+                {
+                    tokio::time::sleep_until(deadline).await;
+                }
             }
         }
     }

@@ -36,3 +36,59 @@ async fn bring_up_and_move_over_a_pty() {
     assert!(!sim.snapshot().torque_enabled);
     drop(slave);
 }
+
+fn sim_on_pty(rt: &tokio::runtime::Runtime) -> (SimHandle, String, tokio_serial::SerialStream) {
+    rt.block_on(async {
+        let (master, slave) = tokio_serial::SerialStream::pair().unwrap();
+        let path = slave.name().unwrap();
+        let sim = SimHandle::new(SimConfig::default());
+        tokio::spawn(serve(
+            master,
+            sim.clone(),
+            ServeOptions {
+                pacing: Pacing::Wire,
+                capture: None,
+            },
+        ));
+        (sim, path, slave)
+    })
+}
+
+#[test]
+fn dropping_an_opened_driver_turns_torque_off_even_after_its_runtime_is_gone() {
+    let sim_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let (sim, path, _slave) = sim_on_pty(&sim_rt);
+    // The application's runtime ends while the handle is still alive (e.g. returned from
+    // `main`'s async block); the port thread does not depend on it.
+    let app_rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let dxl = app_rt.block_on(async {
+        let mut d = Xm430::open(&path, DriverConfig::default()).unwrap();
+        d.bring_up().await.unwrap();
+        d.set_home_here().await.unwrap();
+        d.move_to_mm(8.0).await.unwrap();
+        d
+    });
+    drop(app_rt);
+    assert!(sim.snapshot().torque_enabled);
+    assert!(sim.snapshot().moving);
+    drop(dxl); // joins the port thread, which sends Torque Enable = 0 first
+    let s = sim.snapshot();
+    assert!(!s.torque_enabled);
+    assert!(!s.moving);
+}
+
+#[test]
+fn opening_a_missing_port_is_a_typed_error() {
+    let e = Xm430::open("/dev/this-port-does-not-exist", DriverConfig::default()).unwrap_err();
+    assert!(
+        matches!(e, actuator::driver::Error::Open { ref path, .. } if path.contains("does-not-exist")),
+        "{e}"
+    );
+}
