@@ -1171,6 +1171,52 @@ mod tests {
     use super::*;
 
     #[test]
+    fn error_messages_carry_the_numbers() {
+        let e = Error::Protocol(ProtocolError::CrcMismatch {
+            expected: 0x1234,
+            computed: 0xABCD,
+        });
+        assert_eq!(
+            e.to_string(),
+            "protocol: CRC mismatch: packet says 0x1234, bytes give 0xabcd"
+        );
+        let e = Error::HardwareAlert { id: 1, bits: 0x24 };
+        assert_eq!(
+            e.to_string(),
+            "id 1: hardware error status 0x24 (overheating, overload); torque turned off"
+        );
+        let e = Error::OutsideTravel {
+            requested_mm: 25.0,
+            min_mm: -2.0,
+            max_mm: 20.0,
+        };
+        assert_eq!(
+            e.to_string(),
+            "25 mm is outside the travel limits [-2, 20] mm"
+        );
+        let e = Error::Device {
+            id: 1,
+            instruction: 3,
+            error: DeviceError::Access,
+        };
+        assert_eq!(
+            e.to_string(),
+            "id 1 refused instruction 0x03: access error (0x07)"
+        );
+        let e = Error::RetriesExhausted {
+            attempts: 4,
+            last: Box::new(Error::Timeout {
+                id: 1,
+                timeout_us: 26_576,
+            }),
+        };
+        assert_eq!(
+            e.to_string(),
+            "gave up after 4 attempts: no reply from id 1 within 26576 us"
+        );
+    }
+
+    #[test]
     fn motion_commands_are_recognised() {
         assert!(is_motion(protocol::inst::WRITE, &[64, 0, 1]));
         assert!(!is_motion(protocol::inst::WRITE, &[64, 0, 0]));

@@ -551,6 +551,24 @@ impl Xm430Core {
         self.advance(t_ns);
     }
 
+    /// Write one item at `t_ns` under the same rules as a Write instruction (for a virtual rig
+    /// that drives the servo without a byte stream).
+    ///
+    /// # Errors
+    /// The device error a Write instruction would report.
+    pub fn write_item(&mut self, t_ns: u64, item: &Item, value: i64) -> Result<(), DeviceError> {
+        self.advance(t_ns);
+        let (b, n) = item.encode(value);
+        self.write(t_ns, item.addr, b.get(..n).unwrap_or_default())
+    }
+
+    /// Read one item at `t_ns` (Present* items brought up to date first).
+    #[must_use]
+    pub fn read_item(&mut self, t_ns: u64, item: &Item) -> i64 {
+        self.advance(t_ns);
+        self.get(item)
+    }
+
     /// Handle one received packet at `t_ns`; any reply is appended to `out`.
     pub fn handle(&mut self, pkt: &protocol::Packet<'_>, t_ns: u64, out: &mut Vec<u8>) -> Outcome {
         let my_id = self.id();
@@ -1090,6 +1108,23 @@ mod tests {
         assert_eq!(write(&mut c, 1_300_000_000, 64, &[1]).error, None);
         c.inject(1_300_000_000, Fault::Overload);
         assert!(!c.snapshot(1_300_000_001).torque_enabled);
+    }
+
+    #[test]
+    fn direct_item_access_follows_the_same_rules() {
+        let mut c = Xm430Core::new(SimConfig::default(), 0);
+        c.write_item(0, &ct::OPERATING_MODE, 4).unwrap();
+        c.write_item(0, &ct::TORQUE_ENABLE, 1).unwrap();
+        assert_eq!(
+            c.write_item(0, &ct::DRIVE_MODE, 1),
+            Err(DeviceError::Access)
+        );
+        assert_eq!(
+            c.write_item(0, &ct::PRESENT_POSITION, 1),
+            Err(DeviceError::Access)
+        );
+        c.write_item(0, &ct::GOAL_POSITION, -4096).unwrap();
+        assert_eq!(c.read_item(60_000_000_000, &ct::PRESENT_POSITION), -4096);
     }
 
     #[test]
