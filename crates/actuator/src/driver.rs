@@ -82,6 +82,9 @@ pub struct DriverConfig {
     pub travel: TravelLimits,
     /// Depth of the request channel to the port task.
     pub queue: usize,
+    /// Wait after a Reboot before the next request (the servo restarts; the duration is not
+    /// documented by ROBOTIS, 500 ms is a conservative guess).
+    pub reboot_settle: Duration,
 }
 
 impl Default for DriverConfig {
@@ -99,6 +102,7 @@ impl Default for DriverConfig {
             screw: BallScrew::default(),
             travel: TravelLimits::default(),
             queue: 8,
+            reboot_settle: Duration::from_millis(500),
         }
     }
 }
@@ -571,6 +575,15 @@ impl<P: AsyncRead + AsyncWrite + Unpin> PortTask<P> {
                 Err(e @ (Error::Io(_) | Error::Protocol(ProtocolError::InvalidId { .. }))) => {
                     return Err(e);
                 }
+                Err(
+                    e @ Error::Device {
+                        error: DeviceError::Crc,
+                        ..
+                    },
+                ) => {
+                    tracing::debug!(attempt, error = %e, "retrying");
+                    last = Some(e);
+                }
                 Err(e @ Error::Device { .. }) => return Err(e),
                 Err(e) => {
                     tracing::debug!(attempt, error = %e, "retrying");
@@ -657,11 +670,12 @@ impl<P: AsyncRead + AsyncWrite + Unpin> PortTask<P> {
                     });
                 }
                 if s.flags.error == Some(DeviceError::Crc) {
-                    // The servo saw a corrupted instruction: worth a retry.
-                    return Err(Error::Protocol(ProtocolError::CrcMismatch {
-                        expected: 0,
-                        computed: 0,
-                    }));
+                    // The servo saw a corrupted instruction: retried by `attempts`.
+                    return Err(Error::Device {
+                        id,
+                        instruction,
+                        error: DeviceError::Crc,
+                    });
                 }
                 return Ok(Some(Reply {
                     flags: s.flags,
@@ -689,6 +703,16 @@ impl<P: AsyncRead + AsyncWrite + Unpin> PortTask<P> {
             self.finder.push(self.buf.get(..n).unwrap_or_default());
         }
     }
+}
+
+/// `N` bytes of `d` at `at` (the reply length is checked before, so this fails only on a bug).
+fn field<const N: usize>(d: &[u8], at: usize) -> Result<[u8; N]> {
+    d.get(at..at + N)
+        .and_then(|b| <[u8; N]>::try_from(b).ok())
+        .ok_or(Error::UnexpectedLength {
+            expected: at + N,
+            got: d.len(),
+        })
 }
 
 fn port_task<P>(port: P, rx: mpsc::Receiver<Msg>, cfg: &DriverConfig) -> PortTask<P> {
@@ -908,6 +932,7 @@ impl Xm430 {
     pub async fn reboot(&mut self) -> Result<()> {
         self.home_ticks = None;
         self.transact(&Instruction::Reboot, Some(0)).await?;
+        tokio::time::sleep(self.cfg.reboot_settle).await;
         self.tx
             .send(Msg::ClearFault)
             .await
@@ -978,9 +1003,9 @@ impl Xm430 {
         let d = &r.data;
         Ok(FastState {
             host_time_ns: r.host_time_ns,
-            current_raw: i16::from_le_bytes([d[0], d[1]]),
-            velocity_raw: i32::from_le_bytes([d[2], d[3], d[4], d[5]]),
-            ticks: i32::from_le_bytes([d[6], d[7], d[8], d[9]]),
+            current_raw: i16::from_le_bytes(field(d, 0)?),
+            velocity_raw: i32::from_le_bytes(field(d, 2)?),
+            ticks: i32::from_le_bytes(field(d, 6)?),
         })
     }
 
@@ -995,20 +1020,21 @@ impl Xm430 {
             .reply(&Instruction::Read { addr: 120, len: 16 }, Some(16))
             .await?;
         let d = &r.data;
-        let ticks = i32::from_le_bytes([d[12], d[13], d[14], d[15]]);
-        let rpm = velocity_units_to_rpm(i32::from_le_bytes([d[8], d[9], d[10], d[11]]));
+        let ticks = i32::from_le_bytes(field(d, 12)?);
+        let rpm = velocity_units_to_rpm(i32::from_le_bytes(field(d, 8)?));
+        let [moving, moving_status] = field(d, 2)?;
         Ok(ActuatorState {
             host_time_ns: r.host_time_ns,
-            realtime_tick: u16::from_le_bytes([d[0], d[1]]),
+            realtime_tick: u16::from_le_bytes(field(d, 0)?),
             ticks,
             position_mm: self
                 .home_ticks
                 .map(|h| self.cfg.screw.ticks_to_mm(i64::from(ticks) - h)),
             velocity_rpm: rpm,
             velocity_mm_s: self.cfg.screw.rpm_to_mm_s(rpm),
-            current_ma: current_units_to_ma(i16::from_le_bytes([d[6], d[7]])),
-            moving: d[2] != 0,
-            moving_status: d[3],
+            current_ma: current_units_to_ma(i16::from_le_bytes(field(d, 6)?)),
+            moving: moving != 0,
+            moving_status,
             hardware_error: 0,
         })
     }

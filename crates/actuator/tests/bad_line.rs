@@ -134,3 +134,15 @@ async fn closed_line_is_an_io_error() {
     assert!(matches!(e, Error::Io(_)), "{e}");
     let _ = ProtocolError::MissingErrorByte;
 }
+
+#[tokio::test(start_paused = true)]
+async fn device_crc_error_is_retried() {
+    let dxl = driver(|n| {
+        if n == 0 {
+            status(1, 0x03, &[])
+        } else {
+            status(1, 0, &[0xFC, 0x03, 46])
+        }
+    });
+    assert_eq!(dxl.ping().await.unwrap().model_number, 1020);
+}
