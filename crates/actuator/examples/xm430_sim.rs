@@ -13,9 +13,8 @@
 use std::io::Write as _;
 
 use actuator::control_table::Model;
-use actuator::sim::{Pacing, ServeOptions, SimConfig, SimHandle, serve};
+use actuator::sim::{Pacing, PtySim, ServeOptions, SimConfig};
 use clap::Parser;
-use tokio_serial::SerialPort as _;
 
 #[derive(Parser, Debug)]
 #[command(about = "Simulated Dynamixel XM430 answering on a pty")]
@@ -51,20 +50,21 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
         "immediate" => Pacing::Immediate,
         other => return Err(format!("unknown pacing {other}").into()),
     };
-    let (master, slave) = tokio_serial::SerialStream::pair()?;
-    let path = slave.name().ok_or("pty has no name")?;
-    let sim = SimHandle::new(SimConfig {
-        id: args.id,
-        model,
-        ..SimConfig::default()
-    });
     let capture = args
         .capture
         .as_ref()
         .map(std::fs::File::create)
         .transpose()?;
+    let sim = PtySim::start(
+        SimConfig {
+            id: args.id,
+            model,
+            ..SimConfig::default()
+        },
+        ServeOptions { pacing, capture },
+    )?;
     let line = serde_json::json!({
-        "pty": path,
+        "pty": sim.path,
         "id": args.id,
         "model_number": model.model_number(),
         "baud": 57_600,
@@ -73,15 +73,12 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
     writeln!(out, "{line}")?;
     out.flush()?;
     drop(out);
-    // Keep our own slave end open: a client closing the pty must not end the master side.
-    let _slave = slave;
-    let stdin_closed = tokio::task::spawn_blocking(|| {
+    // Serve until stdin closes (or the process is killed).
+    tokio::task::spawn_blocking(|| {
         let mut sink = Vec::new();
         let _ = std::io::Read::read_to_end(&mut std::io::stdin(), &mut sink);
-    });
-    tokio::select! {
-        r = serve(master, sim, ServeOptions { pacing, capture }) => r?,
-        _ = stdin_closed => {}
-    }
+    })
+    .await?;
+    drop(sim);
     Ok(())
 }

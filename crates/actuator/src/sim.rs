@@ -933,6 +933,50 @@ where
     }
 }
 
+/// A simulated servo served on a fresh pseudo-terminal by a task of the current runtime.
+/// Clients open [`PtySim::path`] (e.g. `/dev/pts/5`) like a U2D2. Dropping it stops serving.
+#[derive(Debug)]
+pub struct PtySim {
+    /// Handle on the servo.
+    pub handle: SimHandle,
+    /// Path of the pty's client end.
+    pub path: String,
+    // Our own open client end keeps the pty alive while clients come and go.
+    _slave: tokio_serial::SerialStream,
+    task: tokio::task::JoinHandle<std::io::Result<()>>,
+}
+
+impl PtySim {
+    /// Open a pty pair and serve a new simulated servo on it.
+    ///
+    /// # Errors
+    /// If the pty cannot be created or has no name.
+    ///
+    /// # Panics
+    /// Outside a tokio runtime.
+    pub fn start(cfg: SimConfig, opts: ServeOptions) -> std::io::Result<Self> {
+        use tokio_serial::SerialPort as _;
+        let (master, slave) = tokio_serial::SerialStream::pair().map_err(std::io::Error::other)?;
+        let path = slave
+            .name()
+            .ok_or_else(|| std::io::Error::other("pty without a name"))?;
+        let handle = SimHandle::new(cfg);
+        let task = tokio::spawn(serve(master, handle.clone(), opts));
+        Ok(Self {
+            handle,
+            path,
+            _slave: slave,
+            task,
+        })
+    }
+}
+
+impl Drop for PtySim {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
 async fn pace(p: Pacing, deadline: tokio::time::Instant) {
     match p {
         Pacing::Immediate => {}

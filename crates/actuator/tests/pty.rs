@@ -3,22 +3,13 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use actuator::driver::{DriverConfig, Xm430};
-use actuator::sim::{Pacing, ServeOptions, SimConfig, SimHandle, serve};
+use actuator::sim::{Pacing, PtySim, ServeOptions, SimConfig, SimHandle, serve};
 use tokio_serial::SerialPort as _;
 
 #[tokio::test]
 async fn bring_up_and_move_over_a_pty() {
-    let (master, slave) = tokio_serial::SerialStream::pair().unwrap();
-    let path = slave.name().unwrap();
-    let sim = SimHandle::new(SimConfig::default());
-    tokio::spawn(serve(
-        master,
-        sim.clone(),
-        ServeOptions {
-            pacing: Pacing::Wire,
-            capture: None,
-        },
-    ));
+    let pty = PtySim::start(SimConfig::default(), ServeOptions::default()).unwrap();
+    let (sim, path) = (pty.handle.clone(), pty.path.clone());
     let mut dxl = Xm430::open(&path, DriverConfig::default()).unwrap();
     let info = dxl.bring_up().await.unwrap();
     assert_eq!(info.model_number, 1020);
@@ -34,7 +25,6 @@ async fn bring_up_and_move_over_a_pty() {
     assert!(t0.elapsed() >= std::time::Duration::from_millis(65));
     dxl.shutdown().await.unwrap();
     assert!(!sim.snapshot().torque_enabled);
-    drop(slave);
 }
 
 fn sim_on_pty(rt: &tokio::runtime::Runtime) -> (SimHandle, String, tokio_serial::SerialStream) {
