@@ -771,7 +771,9 @@ impl Xm430 {
     /// Open a serial port (a U2D2, or a pty path) at `cfg.baud`, 8N1, on a dedicated port
     /// thread with its own single-threaded runtime. The handle can be used from any runtime.
     /// Dropping it turns torque off and joins the thread, so the torque-off is sent even at the
-    /// end of a program (the drop blocks for that long: one request, a few ms).
+    /// end of a program (the drop blocks for that long: one request, a few ms). If the servo is
+    /// a simulator served by the same single-threaded runtime that drops the handle, it cannot
+    /// answer while the drop blocks; call [`Xm430::shutdown`] first in that case.
     ///
     /// # Errors
     /// [`Error::Open`] if the port cannot be opened, [`Error::Io`] if the thread cannot start.

@@ -107,6 +107,8 @@
 //!   input voltage (constant 12.0 V) and temperature (constant 30 °C); the other hardware
 //!   errors unless injected by writing the core;
 //! - back-driving by the tendon while torque is off (the position freezes);
+//! - Drive Mode bit 0 (reverse direction) and Homing Offset(20): stored, but Present Position is
+//!   not shifted or mirrored by them (the driver keeps its home itself and uses neither);
 //! - the time a reboot takes (the servo answers at once afterwards) and the LED;
 //! - replies to instructions with a bad CRC (the simulator stays silent; a real servo may
 //!   answer with error 0x03); Indirect Address mapping (the bytes are stored, not mapped);
