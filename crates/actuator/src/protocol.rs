@@ -16,7 +16,7 @@
 //! done by [`PacketFinder`], a streaming finder that skips noise, checks length and CRC, unstuffs,
 //! and resynchronises after a bad packet by skipping just past the false header.
 
-use crc::{CRC_16_UMTS, Crc};
+use crc::{CRC_16_UMTS, Crc, Table};
 
 /// The four header bytes (`FF FF FD` plus the reserved `00`).
 pub const HEADER: [u8; 4] = [0xFF, 0xFF, 0xFD, 0x00];
@@ -30,7 +30,7 @@ pub const MAX_PACKET_LEN: usize = 1024;
 pub const PREFIX_LEN: usize = 7;
 
 /// CRC-16/BUYPASS, which the `crc` catalogue names CRC-16/UMTS (same parameters).
-const CRC16: Crc<u16> = Crc::<u16>::new(&CRC_16_UMTS);
+const CRC16: Crc<u16, Table<16>> = Crc::<u16, Table<16>>::new(&CRC_16_UMTS);
 
 /// CRC-16/BUYPASS of `bytes`, the Dynamixel Protocol 2.0 checksum.
 #[must_use]
@@ -354,29 +354,31 @@ fn check_bus_id(id: u8) -> Result<(), ProtocolError> {
 /// Append a complete packet: header, id, length, then `body` stuffed, then the CRC.
 /// `body` is the instruction byte followed by the parameters (for a status packet:
 /// `0x55`, error byte, parameters). Returns the number of bytes appended.
-fn frame(
-    id: u8,
-    body: impl Iterator<Item = u8>,
-    out: &mut Vec<u8>,
-) -> Result<usize, ProtocolError> {
+fn frame(id: u8, head: &[u8], params: &[u8], out: &mut Vec<u8>) -> Result<usize, ProtocolError> {
     let start = out.len();
+    out.reserve(PREFIX_LEN + head.len() + params.len() + 2);
     out.extend_from_slice(&HEADER);
     out.push(id);
     out.extend_from_slice(&[0, 0]);
     let body_start = out.len();
-    // Stuff while copying: after `FF FF FD` insert an extra `FD`.
-    let mut run = 0u8; // how much of `FF FF FD` the output currently ends with
-    for b in body {
-        out.push(b);
-        run = match (run, b) {
-            (0 | 1, 0xFF) => run + 1,
-            (2, 0xFF) => 2,
-            (2, 0xFD) => {
-                out.push(0xFD);
-                0
-            }
-            _ => 0,
-        };
+    out.extend_from_slice(head);
+    out.extend_from_slice(params);
+    if out[body_start..].windows(3).any(|w| w == STUFF_TRIGGER) {
+        // Rare: stuff. After every `FF FF FD` insert an extra `FD`.
+        let raw: Vec<u8> = out.drain(body_start..).collect();
+        let mut run = 0u8; // how much of `FF FF FD` the output currently ends with
+        for b in raw {
+            out.push(b);
+            run = match (run, b) {
+                (0 | 1, 0xFF) => run + 1,
+                (2, 0xFF) => 2,
+                (2, 0xFD) => {
+                    out.push(0xFD);
+                    0
+                }
+                _ => 0,
+            };
+        }
     }
     let len = out.len() - body_start + 2;
     let total = out.len() - start + 2;
@@ -431,7 +433,7 @@ pub fn encode_instruction(
         }
     }
     let code = instruction.code();
-    frame(id, std::iter::once(code).chain(params.iter().copied()), out)
+    frame(id, &[code], params, out)
 }
 
 /// Append an instruction packet from a raw instruction code and its unstuffed parameters.
@@ -445,11 +447,7 @@ pub fn encode_raw(
     out: &mut Vec<u8>,
 ) -> Result<usize, ProtocolError> {
     check_bus_id(id)?;
-    frame(
-        id,
-        std::iter::once(instruction).chain(params.iter().copied()),
-        out,
-    )
+    frame(id, &[instruction], params, out)
 }
 
 /// Append a status packet from device `id` with error byte `error` and `params`.
@@ -463,14 +461,11 @@ pub fn encode_status(
     out: &mut Vec<u8>,
 ) -> Result<usize, ProtocolError> {
     check_device_id(id)?;
-    frame(
-        id,
-        [inst::STATUS, error]
-            .into_iter()
-            .chain(params.iter().copied()),
-        out,
-    )
+    frame(id, &[inst::STATUS, error], params, out)
 }
+
+/// The sequence after which a stuffing `FD` is inserted.
+const STUFF_TRIGGER: [u8; 3] = [0xFF, 0xFF, 0xFD];
 
 /// Length on the wire of a packet whose unstuffed body (instruction plus parameters, and for
 /// a status packet the error byte) is `body_len` bytes, assuming no stuffing occurs.
@@ -911,7 +906,13 @@ impl PacketFinder {
             // Unstuff the parameters into the scratch buffer.
             self.scratch.clear();
             let body = &pkt[PREFIX_LEN..total - 2];
-            let mut i = 0;
+            let mut i = if body.windows(3).any(|w| w == STUFF_TRIGGER) {
+                0
+            } else {
+                // Common case: nothing stuffed.
+                self.scratch.extend_from_slice(body);
+                body.len()
+            };
             while i < body.len() {
                 let b = body[i];
                 self.scratch.push(b);
