@@ -39,7 +39,13 @@ fn rig(rt: &tokio::runtime::Runtime, pacing: Pacing) -> (Xm430, tokio_serial::Se
                 capture: None,
             },
         ));
-        let dxl = Xm430::open(&path, DriverConfig::default()).unwrap();
+        // A generous latency margin: on a loaded machine a scheduling stall must not end the
+        // bench (it only lengthens the wait for a reply that is late anyway).
+        let cfg = DriverConfig {
+            latency_margin: Duration::from_millis(200),
+            ..DriverConfig::default()
+        };
+        let dxl = Xm430::open(&path, cfg).unwrap();
         dxl.ping().await.unwrap();
         (dxl, slave)
     })
