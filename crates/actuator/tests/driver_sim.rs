@@ -173,3 +173,31 @@ async fn return_delay_setting_is_applied() {
     dxl.bring_up().await.unwrap();
     assert_eq!(dxl.read_item(&ct::RETURN_DELAY_TIME).await.unwrap(), 0);
 }
+
+#[tokio::test(start_paused = true)]
+async fn reply_timing_follows_baud_rate_and_return_delay() {
+    let (dxl, sim) = rig();
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    // Ping: 10 + 14 bytes at 57 600 baud = 4.167 ms, + 0.5 ms return delay (the paused clock
+    // moves in whole milliseconds).
+    let t0 = tokio::time::Instant::now();
+    dxl.ping().await.unwrap();
+    let e = ms(t0.elapsed());
+    assert!((4.6..6.0).contains(&e), "{e} ms");
+    // Read of 100 bytes: 14 + 111 bytes = 21.70 ms + 0.5 ms.
+    let t0 = tokio::time::Instant::now();
+    dxl.read(0, 100).await.unwrap();
+    let e = ms(t0.elapsed());
+    assert!((22.2..24.0).contains(&e), "{e} ms");
+    // The servo switched to 1 Mbps (its Baud Rate item drives the timing) and no return delay:
+    // 125 bytes take 1.25 ms.
+    let t = sim.clock().now_ns();
+    sim.with_core(|c| {
+        c.write_item(t, &ct::BAUD_RATE, 3).unwrap();
+        c.write_item(t, &ct::RETURN_DELAY_TIME, 0).unwrap();
+    });
+    let t0 = tokio::time::Instant::now();
+    dxl.read(0, 100).await.unwrap();
+    let e = ms(t0.elapsed());
+    assert!((1.2..3.0).contains(&e), "{e} ms");
+}
