@@ -79,7 +79,7 @@
 //!    that `state().ticks` changes by 4096 in the direction you expect for pulling; set
 //!    `BallScrew::direction` (or Drive Mode bit 0) accordingly and the measured lead.
 //! 6. **Homing.** Multi-turn position is reset to within one revolution on every power-up and
-//!    reboot, so home every session: either bring the carriage to its reference with torque off
+//!    reboot, so home after every power-up: either bring the carriage to its reference with torque off
 //!    and call [`driver::Xm430::set_home_here`], or run [`driver::Xm430::home_against_stop`]
 //!    against a mechanical stop with a slow search speed and a current threshold well below the
 //!    Current Limit (start with 200-300 mA and check the free-running current first).
