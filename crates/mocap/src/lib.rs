@@ -1,1 +1,124 @@
 //! Marker frames, backbone reconstruction and contact arc length from motion capture.
+//!
+//! This crate turns motion-capture marker positions into the ground-truth contact location the
+//! localisation labels are built on: where along the manipulator (arc length s, mm from the base)
+//! the body surface meets the force-gauge probe.
+//!
+//! # Marker layout and naming
+//!
+//! Positions are in mm in the motion-capture world frame. Names are exact (a `Subject:` prefix
+//! from Nexus is stripped by the CSV parser):
+//!
+//! | markers | where | used for |
+//! |---|---|---|
+//! | `base_1`, `base_2`, `base_3` | rigid triangle on the base mount, at [`RigGeometry::base_layout_mm`] in the base frame | the base frame: origin at the manipulator base centre, x along the undeformed axis, y in the bending plane, z up (normal to the bending plane) |
+//! | `cm_1` .. `cm_9` | top face of the body (+z), directly above the centreline, at arc lengths [`RigGeometry::backbone_arc_mm`] (default s_i = i·170/9 mm, so `cm_9` is at the tip) and height [`RigGeometry::marker_height_mm`] above the centreline (default 7.5 + 4.7 mm) | the backbone |
+//! | `mount_1`, `mount_2`, `mount_3` | rigid triangle on the gauge mount, at [`ProbeCalibration::mount_layout_mm`] in the mount frame | the probe pose |
+//!
+//! The probe is a circle of radius [`RigGeometry::probe_radius_mm`] (default 2 mm) in the bending
+//! plane, centred at [`ProbeCalibration::probe_centre_mm`] in the mount frame. The body is a tube
+//! of radius [`RigGeometry::body_radius_mm`] (7.5 mm) around the centreline. The number of
+//! backbone markers follows the length of `backbone_arc_mm` (`cm_1..cm_n`).
+//!
+//! # What happens to a frame ([`label_frame`])
+//!
+//! 1. **Base frame**: the three base markers are checked for rigidity against their layout
+//!    (every inter-marker distance within [`Tolerances::rigid_mm`]) and fitted to it by least
+//!    squares (Kabsch). All other markers are expressed in the base frame.
+//! 2. **Backbone** ([`reconstruct_backbone`]): the marker height is removed along z and the
+//!    centreline is fitted in the bending plane as an inextensible curve clamped at the base
+//!    whose curvature is piecewise linear with nodes at 0, at the marker arc lengths and at L.
+//!    The fit matches each marker at its known arc length (Levenberg–Marquardt) with a small
+//!    penalty on changes of the curvature slope ([`FitOptions::smoothing_mm2`]). The length is
+//!    exactly L by construction. This represents the shapes the rig makes — curvature falling
+//!    linearly toward the base proximal to a point contact and constant distal to it.
+//!    **Occlusion**: a missing (occluded, absent or NaN) backbone marker is left out of the fit
+//!    and flagged ([`Flag::BackboneMarkerMissing`], plus [`Flag::NonFiniteMarker`] for NaN);
+//!    the smoothness term bridges the gap, and if the tip marker is missing the curvature is
+//!    extrapolated from the last two nodes. With fewer than
+//!    [`Tolerances::min_backbone_markers`] (default 7 of 9, i.e. up to two occluded) the frame
+//!    is refused with [`MocapError::TooFewBackboneMarkers`].
+//! 3. **Probe** ([`probe_in_base`]): the mount markers are checked for rigidity against the
+//!    calibrated layout and fitted to it; the probe centre follows from the calibrated offset.
+//! 4. **Contact** ([`locate_contact`]): the contact arc length is the centreline point closest
+//!    (in the bending plane) to the probe centre — where a frictionless contact between the tube
+//!    and the circle sits.
+//!
+//! # The residual
+//!
+//! [`Contact::gap_mm`] is the in-plane distance from the centreline to the probe centre minus
+//! (r + r_p): the gap between body surface and probe circle. During contact it should be about 0
+//! (with 0.1 mm marker noise, a few tenths of a mm); a positive value is a gap (no contact yet,
+//! or the offset is wrong), a negative one an overlap (the offset or radii are wrong). Beyond
+//! ±[`Tolerances::contact_gap_mm`] the label is invalid. The backbone fit has its own residuals:
+//! [`FrameLabel::backbone_rms_mm`] (in-plane marker misfit) and
+//! [`FrameLabel::out_of_plane_rms_mm`].
+//!
+//! # What is flagged, what is refused
+//!
+//! Refused with a typed [`MocapError`]: a missing or NaN base or mount marker
+//! ([`MocapError::MissingMarker`], [`MocapError::NonFinitePosition`]), duplicate names, a base
+//! or mount triangle that is not rigid ([`MocapError::NonRigid`]: which pair, expected and
+//! measured distance) or degenerate, too few backbone markers, a fit that does not converge.
+//! Flagged on the [`FrameLabel`] (see [`Flag`] and [`Flag::severity`]): occluded or NaN
+//! backbone markers (warning); poor backbone fit, out-of-plane backbone, probe far from the body
+//! ([`Flag::ProbeFar`]) or overlapping it, probe out of the bending plane, closest point at the
+//! base or tip (all invalidating: [`FrameLabel::location_mm`] is then `None`). A label is never
+//! silently wrong: check `location_mm()`, or read `flags`.
+//!
+//! # Calibrating the probe offset
+//!
+//! See [`calibrate`]. Either configure [`ProbeCalibration`] (mount-marker layout and probe
+//! centre measured on the mount, in one frame), or record a touch:
+//! - take the mount layout from any frame with [`mount_layout_from_frame`];
+//! - record frames while the body presses on the fixed probe with a changing bend (the contact
+//!   phase of an approach run, gauge force above the contact threshold) and call
+//!   [`calibrate_probe_from_touch`]: it finds the centre whose distance to every frame's
+//!   centreline is r + r_p and reports RMS gap, uncertainty and normal spread, refusing
+//!   ill-conditioned touches;
+//! - or, with a touch at a known arc length, [`calibrate_probe_at_arc`].
+//!
+//! To relabel a recording with another calibration, call [`relabel`] with the frames, a
+//! [`LabelConfig`] and the new [`ProbeCalibration`]: plain inputs, one result per frame.
+//!
+//! # Inputs
+//!
+//! [`MarkerFrame`]s from the virtual rig's marker stream, or Vicon Nexus Trajectories CSV
+//! through [`parse_nexus_csv`] (columns documented in [`vicon_csv`]); [`write_nexus_csv`] writes
+//! the same format from frames.
+
+pub mod accuracy;
+pub mod backbone;
+pub mod calibrate;
+pub mod config;
+pub mod curve;
+pub mod error;
+pub mod flag;
+pub mod frame;
+pub mod label;
+mod lm;
+pub mod rigid;
+pub mod vicon_csv;
+
+/// `a <= b`, false when either is NaN (so a NaN measurement never passes a tolerance check).
+pub(crate) fn at_most(a: f64, b: f64) -> bool {
+    a <= b
+}
+
+pub use accuracy::{AccuracySummary, compare_locations};
+pub use backbone::{BackboneFit, base_pose, reconstruct_backbone};
+pub use calibrate::{
+    ProbeSide, TouchCalibration, TouchLimits, calibrate_probe_at_arc, calibrate_probe_from_touch,
+    mount_layout_from_frame,
+};
+pub use config::{FitOptions, LabelConfig, ProbeCalibration, RigGeometry, Tolerances};
+pub use curve::{CurvatureProfile, PlanarCurve};
+pub use error::{MocapError, RigidBody};
+pub use flag::{Flag, Severity};
+pub use frame::{BASE_MARKERS, MOUNT_MARKERS, Marker, MarkerFrame, backbone_marker_name};
+pub use label::{
+    Contact, FrameLabel, ProbeEstimate, label_frame, label_frame_with_backbone, locate_contact,
+    probe_in_base, relabel,
+};
+pub use rigid::Pose;
+pub use vicon_csv::{NexusTrajectories, parse_nexus_csv, write_nexus_csv};
