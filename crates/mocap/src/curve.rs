@@ -171,17 +171,25 @@ impl CurvatureProfile {
         let mut jac = Vec::with_capacity(s.len());
         let (mut x, mut y, mut at) = (0.0, 0.0, 0.0);
         let mut d = vec![[0.0f64; 2]; nk];
+        // Φ_j is the full hat area for nodes wholly behind u, zero for nodes ahead of it.
+        let full: Vec<f64> = (0..nk)
+            .map(|j| self.hat_integral(j, self.nodes_mm[nk - 1]))
+            .collect();
         let integrand = |u: f64, w: f64, x: &mut f64, y: &mut f64, d: &mut [[f64; 2]]| {
+            let k = self.segment(u);
             let th = self.angle(u);
             let (sn, cs) = th.sin_cos();
             *x += w * cs;
             *y += w * sn;
-            for (j, dj) in d.iter_mut().enumerate() {
-                let phi = self.hat_integral(j, u);
-                if phi != 0.0 {
-                    dj[0] -= w * phi * sn;
-                    dj[1] += w * phi * cs;
-                }
+            let (ws, wc) = (w * sn, w * cs);
+            for (j, dj) in d.iter_mut().enumerate().take((k + 2).min(nk)) {
+                let phi = if j < k {
+                    full[j]
+                } else {
+                    self.hat_integral(j, u)
+                };
+                dj[0] -= phi * ws;
+                dj[1] += phi * wc;
             }
         };
         for &target in s {

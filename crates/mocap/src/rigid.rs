@@ -74,6 +74,20 @@ pub(crate) fn triangle_area(p: &[[f64; 3]; 3]) -> f64 {
 /// Smallest triangle area accepted for a layout or a measurement, mm².
 pub(crate) const MIN_TRIANGLE_AREA_MM2: f64 = 25.0;
 
+/// Refuse a nearly collinear triangle.
+pub(crate) fn check_triangle(body: RigidBody, tri: &[[f64; 3]; 3]) -> Result<(), MocapError> {
+    let area = triangle_area(tri);
+    if crate::at_most(MIN_TRIANGLE_AREA_MM2, area) {
+        Ok(())
+    } else {
+        Err(MocapError::DegenerateTriangle {
+            body,
+            area_mm2: area,
+            min_mm2: MIN_TRIANGLE_AREA_MM2,
+        })
+    }
+}
+
 /// Check that measured inter-marker distances match the layout within `tolerance_mm`.
 pub(crate) fn check_rigid(
     body: RigidBody,
@@ -82,6 +96,7 @@ pub(crate) fn check_rigid(
     measured: &[[f64; 3]; 3],
     tolerance_mm: f64,
 ) -> Result<(), MocapError> {
+    check_triangle(body, layout)?;
     for (i, j) in [(0usize, 1usize), (0, 2), (1, 2)] {
         let expected = (Vector3::from(layout[i]) - Vector3::from(layout[j])).norm();
         let got = (Vector3::from(measured[i]) - Vector3::from(measured[j])).norm();
@@ -106,16 +121,8 @@ pub(crate) fn fit_pose(
     layout: &[[f64; 3]; 3],
     measured: &[[f64; 3]; 3],
 ) -> Result<Pose, MocapError> {
-    for tri in [layout, measured] {
-        let area = triangle_area(tri);
-        if !crate::at_most(MIN_TRIANGLE_AREA_MM2, area) {
-            return Err(MocapError::DegenerateTriangle {
-                body,
-                area_mm2: area,
-                min_mm2: MIN_TRIANGLE_AREA_MM2,
-            });
-        }
-    }
+    check_triangle(body, layout)?;
+    check_triangle(body, measured)?;
     let a: Vec<Vector3<f64>> = layout.iter().map(|p| Vector3::from(*p)).collect();
     let b: Vec<Vector3<f64>> = measured.iter().map(|p| Vector3::from(*p)).collect();
     let ca = a.iter().sum::<Vector3<f64>>() / 3.0;

@@ -4,7 +4,7 @@
 mod common;
 
 use common::*;
-use mocap::{LabelConfig, ProbeCalibration};
+use mocap::{Flag, LabelConfig, ProbeCalibration};
 
 #[test]
 fn generator_is_self_consistent() {
@@ -42,4 +42,75 @@ fn all_markers_visible() {
     assert_eq!(s.compared, 16 * 11 * 3);
     assert!(s.rms_mm <= 0.5, "{s:?}");
     assert!(s.max_abs_mm <= 1.0, "{s:?}");
+}
+
+/// Occlude each backbone marker in turn on every frame (5 force levels × 16 test ids).
+#[test]
+fn one_backbone_marker_occluded() {
+    let config = LabelConfig::default();
+    let cal = ProbeCalibration::default();
+    let mut all_est = Vec::new();
+    let mut all_truth = Vec::new();
+    for i in 0..9 {
+        let (frames, truth) = dataset(&config, &cal, 5, 1, 100 + i as u64, &[i]);
+        let (s, labels) = contact_accuracy(&frames, &truth, &config, &cal);
+        eprintln!(
+            "cm_{} occluded: rms {:.3} mm, max {:.3} mm, missing {}",
+            i + 1,
+            s.rms_mm,
+            s.max_abs_mm,
+            s.missing
+        );
+        for l in &labels {
+            let l = l.as_ref().unwrap();
+            assert!(l.flags.contains(&Flag::BackboneMarkerMissing {
+                name: format!("cm_{}", i + 1)
+            }));
+            assert_eq!(l.backbone_markers_used, 8);
+            all_est.push(l.location_mm());
+        }
+        all_truth.extend(truth);
+    }
+    let s = mocap::compare_locations(&all_est, &all_truth).unwrap();
+    eprintln!("one occluded, all: {s:?}");
+    assert_eq!(s.missing, 0);
+    assert!(s.rms_mm <= 1.0, "{s:?}");
+}
+
+/// Two backbone markers occluded (every adjacent pair, the worst case for a gap): still
+/// labelled and flagged; the figures are reported, the bound asserted is looser.
+#[test]
+fn two_backbone_markers_occluded() {
+    let config = LabelConfig::default();
+    let cal = ProbeCalibration::default();
+    let mut est = Vec::new();
+    let mut truth_all = Vec::new();
+    for i in 0..8 {
+        let (frames, truth) = dataset(&config, &cal, 3, 1, 200 + i as u64, &[i, i + 1]);
+        let (s, labels) = contact_accuracy(&frames, &truth, &config, &cal);
+        eprintln!(
+            "cm_{}+cm_{} occluded: rms {:.3} mm, max {:.3} mm, missing {}",
+            i + 1,
+            i + 2,
+            s.rms_mm,
+            s.max_abs_mm,
+            s.missing
+        );
+        for (k, l) in labels.iter().enumerate() {
+            let l = l.as_ref().unwrap();
+            if !l.is_valid() {
+                eprintln!(
+                    "frame {k}: truth {:.2} {:?} {:?}",
+                    truth[k], l.contact, l.flags
+                );
+            }
+            assert_eq!(l.backbone_markers_used, 7);
+            est.push(l.location_mm());
+        }
+        truth_all.extend(truth);
+    }
+    let s = mocap::compare_locations(&est, &truth_all).unwrap();
+    eprintln!("two adjacent occluded, all: {s:?}");
+    assert_eq!(s.missing, 0);
+    assert!(s.rms_mm <= 2.0, "{s:?}");
 }

@@ -73,7 +73,7 @@ impl TrueShape {
         if b <= a {
             return [0.0, 0.0];
         }
-        let n = (((b - a) / 0.1).ceil() as usize).max(1) * 2;
+        let n = (((b - a) / 0.5).ceil() as usize).max(1) * 2;
         let h = (b - a) / n as f64;
         let (mut x, mut y) = (0.0, 0.0);
         for i in 0..=n {
@@ -154,6 +154,32 @@ fn contact_residual(shape: &TrueShape, c: [f64; 2], rc: f64) -> [f64; 2] {
     [dist - rc, (t.cos() * d[0] + t.sin() * d[1]) / dist]
 }
 
+/// Newton on (κ_f, s_c) with a finite-difference Jacobian, from the current values.
+fn solve_contact(cur: &mut TrueShape, c: [f64; 2], rc: f64) {
+    for _ in 0..50 {
+        let r = contact_residual(cur, c, rc);
+        if r[0].abs() < 1e-10 && r[1].abs() < 1e-12 {
+            break;
+        }
+        let (hk, hs) = (1e-8, 1e-5);
+        let mut sk = *cur;
+        sk.kappa_free += hk;
+        let rk = contact_residual(&sk, c, rc);
+        let mut ss = *cur;
+        ss.s_c += hs;
+        let rs = contact_residual(&ss, c, rc);
+        let j = [
+            [(rk[0] - r[0]) / hk, (rs[0] - r[0]) / hs],
+            [(rk[1] - r[1]) / hk, (rs[1] - r[1]) / hs],
+        ];
+        let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+        let dk = -(j[1][1] * r[0] - j[0][1] * r[1]) / det;
+        let ds = -(-j[1][0] * r[0] + j[0][0] * r[1]) / det;
+        cur.kappa_free += dk;
+        cur.s_c += ds;
+    }
+}
+
 /// Build a scenario with `steps` force levels from 0 to the stop force.
 pub fn scenario(test: &TestId, config: &LabelConfig, steps: usize) -> Scenario {
     let rc = config.geometry.contact_distance_mm();
@@ -169,37 +195,22 @@ pub fn scenario(test: &TestId, config: &LabelConfig, steps: usize) -> Scenario {
     let c = [p[0] + rc * n[0], p[1] + rc * n[1]];
     let mut shapes = vec![(0.0, onset)];
     let mut cur = onset;
+    let mut f_done = 0.0;
     for i in 1..steps {
         let f = STOP_FORCE_N * i as f64 / (steps - 1) as f64;
-        cur.a = f / EI_NMM2;
-        // Newton on (κ_f, s_c) with a finite-difference Jacobian.
-        for _ in 0..50 {
-            let r = contact_residual(&cur, c, rc);
-            if r[0].abs() < 1e-10 && r[1].abs() < 1e-12 {
-                break;
-            }
-            let (hk, hs) = (1e-8, 1e-5);
-            let mut sk = cur;
-            sk.kappa_free += hk;
-            let rk = contact_residual(&sk, c, rc);
-            let mut ss = cur;
-            ss.s_c += hs;
-            let rs = contact_residual(&ss, c, rc);
-            let j = [
-                [(rk[0] - r[0]) / hk, (rs[0] - r[0]) / hs],
-                [(rk[1] - r[1]) / hk, (rs[1] - r[1]) / hs],
-            ];
-            let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
-            let dk = -(j[1][1] * r[0] - j[0][1] * r[1]) / det;
-            let ds = -(-j[1][0] * r[0] + j[0][0] * r[1]) / det;
-            cur.kappa_free += dk;
-            cur.s_c += ds;
+        // Continuation in force sub-steps of at most 5 mN keeps Newton on the physical branch.
+        let sub = ((f - f_done) / 0.005).ceil().max(1.0) as usize;
+        for k in 1..=sub {
+            cur.a = (f_done + (f - f_done) * k as f64 / sub as f64) / EI_NMM2;
+            solve_contact(&mut cur, c, rc);
         }
+        f_done = f;
         let r = contact_residual(&cur, c, rc);
         assert!(
-            r[0].abs() < 1e-8 && r[1].abs() < 1e-8,
-            "{}: contact solve failed at F = {f}: {r:?}",
-            test.name
+            r[0].abs() < 1e-8 && r[1].abs() < 1e-8 && cur.s_c > test.s_k - 1.0 && cur.s_c < l,
+            "{}: contact solve failed at F = {f}: {r:?}, s_c {}",
+            test.name,
+            cur.s_c
         );
         shapes.push((f, cur));
     }
