@@ -38,6 +38,8 @@ pub struct BackboneFit {
     pub max_residual_mm: f64,
     /// RMS distance of the markers from the plane z = marker height, mm.
     pub out_of_plane_rms_mm: f64,
+    /// Arc length of the most distal backbone marker the fit used, mm.
+    pub last_seen_mm: f64,
     /// Levenberg–Marquardt iterations.
     pub iterations: usize,
     /// Warnings and invalidating conditions found while reconstructing.
@@ -234,6 +236,7 @@ pub fn reconstruct_backbone(
         rms_residual_mm: rms,
         max_residual_mm: max,
         out_of_plane_rms_mm: rms_z,
+        last_seen_mm: data.last().map(|(s, _)| *s).unwrap_or(0.0),
         iterations: res.iterations,
         flags,
     })

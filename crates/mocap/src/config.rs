@@ -103,6 +103,8 @@ pub struct Tolerances {
     pub contact_gap_mm: f64,
     /// Largest distance of the probe centre from the bending plane, mm.
     pub probe_out_of_plane_mm: f64,
+    /// Largest distance a contact may lie distal to the last visible backbone marker, mm.
+    pub max_extrapolation_mm: f64,
 }
 
 impl Default for Tolerances {
@@ -114,6 +116,7 @@ impl Default for Tolerances {
             out_of_plane_mm: 2.0,
             contact_gap_mm: 1.5,
             probe_out_of_plane_mm: 5.0,
+            max_extrapolation_mm: 10.0,
         }
     }
 }
@@ -165,6 +168,10 @@ impl LabelConfig {
         positive(
             "tolerances.probe_out_of_plane_mm",
             self.tolerances.probe_out_of_plane_mm,
+        )?;
+        non_negative(
+            "tolerances.max_extrapolation_mm",
+            self.tolerances.max_extrapolation_mm,
         )?;
         if self.tolerances.min_backbone_markers < 3 {
             return Err(MocapError::InvalidConfig {

@@ -35,6 +35,13 @@ pub enum Flag {
     ProbePenetrates { gap_mm: f64, tolerance_mm: f64 },
     /// The probe centre is farther from the bending plane than the tolerance.
     ProbeOutOfPlane { offset_mm: f64, tolerance_mm: f64 },
+    /// The contact lies distal to the last visible backbone marker by more than the tolerance
+    /// (tip markers occluded): the curve there is extrapolated, not measured.
+    ContactBeyondMarkers {
+        s_mm: f64,
+        last_seen_mm: f64,
+        tolerance_mm: f64,
+    },
     /// The closest centreline point is the base or the tip: the probe is not beside the body.
     ContactAtEnd { s_mm: f64 },
 }
@@ -49,6 +56,7 @@ impl Flag {
             | Flag::ProbeFar { .. }
             | Flag::ProbePenetrates { .. }
             | Flag::ProbeOutOfPlane { .. }
+            | Flag::ContactBeyondMarkers { .. }
             | Flag::ContactAtEnd { .. } => Severity::Invalid,
         }
     }

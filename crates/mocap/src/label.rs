@@ -114,6 +114,13 @@ pub fn locate_contact(
             });
         }
     }
+    if !crate::at_most(s - fit.last_seen_mm, tol.max_extrapolation_mm) {
+        flags.push(Flag::ContactBeyondMarkers {
+            s_mm: s,
+            last_seen_mm: fit.last_seen_mm,
+            tolerance_mm: tol.max_extrapolation_mm,
+        });
+    }
     let z = probe_centre_mm[2];
     if !crate::at_most(z.abs(), tol.probe_out_of_plane_mm) {
         flags.push(Flag::ProbeOutOfPlane {

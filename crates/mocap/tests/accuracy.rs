@@ -78,7 +78,8 @@ fn one_backbone_marker_occluded() {
 }
 
 /// Two backbone markers occluded (every adjacent pair, the worst case for a gap): still
-/// labelled and flagged; the figures are reported, the bound asserted is looser.
+/// labelled and flagged. With both tip markers gone, contacts more than 10 mm beyond `cm_7`
+/// are flagged `ContactBeyondMarkers` (invalid) instead of labelled from an extrapolation.
 #[test]
 fn two_backbone_markers_occluded() {
     let config = LabelConfig::default();
@@ -89,7 +90,7 @@ fn two_backbone_markers_occluded() {
         let (frames, truth) = dataset(&config, &cal, 3, 1, 200 + i as u64, &[i, i + 1]);
         let (s, labels) = contact_accuracy(&frames, &truth, &config, &cal);
         eprintln!(
-            "cm_{}+cm_{} occluded: rms {:.3} mm, max {:.3} mm, missing {}",
+            "cm_{}+cm_{} occluded: rms {:.3} mm, max {:.3} mm, not labelled {}",
             i + 1,
             i + 2,
             s.rms_mm,
@@ -98,19 +99,25 @@ fn two_backbone_markers_occluded() {
         );
         for (k, l) in labels.iter().enumerate() {
             let l = l.as_ref().unwrap();
-            if !l.is_valid() {
-                eprintln!(
-                    "frame {k}: truth {:.2} {:?} {:?}",
-                    truth[k], l.contact, l.flags
-                );
-            }
             assert_eq!(l.backbone_markers_used, 7);
-            est.push(l.location_mm());
+            let beyond = truth[k] > 132.2 + 10.0;
+            if i == 7 && beyond {
+                assert!(
+                    l.flags
+                        .iter()
+                        .any(|f| matches!(f, Flag::ContactBeyondMarkers { .. })),
+                    "{:?}",
+                    l.flags
+                );
+            } else {
+                assert!(l.is_valid(), "{:?}", l.flags);
+                est.push(l.location_mm());
+                truth_all.push(truth[k]);
+            }
         }
-        truth_all.extend(truth);
     }
     let s = mocap::compare_locations(&est, &truth_all).unwrap();
-    eprintln!("two adjacent occluded, all: {s:?}");
+    eprintln!("two adjacent occluded, labelled frames: {s:?}");
     assert_eq!(s.missing, 0);
-    assert!(s.rms_mm <= 2.0, "{s:?}");
+    assert!(s.rms_mm <= 1.0, "{s:?}");
 }
