@@ -85,18 +85,9 @@ pub enum MocapError {
         given: usize,
         required: usize,
     },
-    /// The touch frames do not pin the probe centre down (contact normals nearly all parallel).
-    #[error(
-        "probe calibration is ill-conditioned: centre uncertainty {uncertainty_mm:.3} mm exceeds {limit_mm:.3} mm (contact normals span {normal_spread_deg:.2} deg)"
-    )]
-    CalibrationIllConditioned {
-        uncertainty_mm: f64,
-        limit_mm: f64,
-        normal_spread_deg: f64,
-    },
-    /// The calibration fit leaves large gaps between the body surface and the probe.
-    #[error("probe calibration residual RMS {rms_gap_mm:.3} mm exceeds {limit_mm:.3} mm")]
-    CalibrationResidual { rms_gap_mm: f64, limit_mm: f64 },
+    /// The calibration residual (scatter of the per-frame estimates) is above the limit.
+    #[error("probe calibration residual RMS {rms_mm:.3} mm exceeds {limit_mm:.3} mm")]
+    CalibrationResidual { rms_mm: f64, limit_mm: f64 },
     /// A frame given for calibration cannot be used.
     #[error("calibration frame {frame} is unusable: {flag:?}")]
     CalibrationFrameFlagged { frame: u64, flag: crate::flag::Flag },

@@ -68,15 +68,16 @@
 //!
 //! # Calibrating the probe offset
 //!
-//! See [`calibrate`]. Either configure [`ProbeCalibration`] (mount-marker layout and probe
-//! centre measured on the mount, in one frame), or record a touch:
-//! - take the mount layout from any frame with [`mount_layout_from_frame`];
-//! - record frames while the body presses on the fixed probe with a changing bend (the contact
-//!   phase of an approach run, gauge force above the contact threshold) and call
-//!   [`calibrate_probe_from_touch`]: it finds the centre whose distance to every frame's
-//!   centreline is r + r_p and reports RMS gap, uncertainty and normal spread, refusing
-//!   ill-conditioned touches;
-//! - or, with a touch at a known arc length, [`calibrate_probe_at_arc`].
+//! See [`calibrate`]. The calibration is the mount-marker layout plus the probe-circle centre,
+//! both in one frame attached to the mount:
+//! - **configured**: measure both on the mount (CAD, calipers) and fill [`ProbeCalibration`];
+//! - **pointer touch** (recommended): take the layout from any frame with
+//!   [`mount_layout_from_frame`], record a second or two with a tracked pointer marker (or a
+//!   temporary marker) held on the probe axis at a known height above the bending plane, and
+//!   call [`calibrate_probe_from_pointer`]; it returns the mean centre and the scatter of the
+//!   per-frame estimates (the residual), refusing a scatter above your limit;
+//! - **touch at a known arc length**: one frame with the body touching the probe at a marked
+//!   arc length on a known side, [`calibrate_probe_at_arc`].
 //!
 //! To relabel a recording with another calibration, call [`relabel`] with the frames, a
 //! [`LabelConfig`] and the new [`ProbeCalibration`]: plain inputs, one result per frame.
@@ -108,7 +109,7 @@ pub(crate) fn at_most(a: f64, b: f64) -> bool {
 pub use accuracy::{AccuracySummary, compare_locations};
 pub use backbone::{BackboneFit, base_pose, reconstruct_backbone};
 pub use calibrate::{
-    ProbeSide, TouchCalibration, TouchLimits, calibrate_probe_at_arc, calibrate_probe_from_touch,
+    PointerCalibration, ProbeSide, calibrate_probe_at_arc, calibrate_probe_from_pointer,
     mount_layout_from_frame,
 };
 pub use config::{FitOptions, LabelConfig, ProbeCalibration, RigGeometry, Tolerances};

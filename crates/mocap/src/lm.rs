@@ -6,16 +6,16 @@ pub(crate) struct LmResult {
     pub params: Vec<f64>,
     pub iterations: usize,
     pub converged: bool,
-    /// JᵀJ at the solution (for conditioning and uncertainty).
-    pub jtj: DMatrix<f64>,
 }
 
 fn cost_of(r: &[f64]) -> f64 {
     r.iter().map(|v| v * v).sum()
 }
 
-/// Minimise Σ rᵢ(x)² starting at `x0`. `residuals` writes the residual vector (fixed length)
+/// Minimise Σ rᵢ(x)² starting at `x0` (finite-difference Jacobian; used by the tests of the
+/// solver itself). `residuals` writes the residual vector (fixed length)
 /// for a parameter vector; `fd_step` is the finite-difference step of each parameter.
+#[cfg(test)]
 pub(crate) fn minimise<F>(
     mut residuals: F,
     x0: Vec<f64>,
@@ -73,13 +73,12 @@ where
     let mut trial = Vec::new();
     let mut converged = false;
     let mut iterations = 0;
-    let mut jtj = DMatrix::<f64>::zeros(n, n);
     while iterations < max_iterations {
         iterations += 1;
         if iterations > 1 {
             eval(&x, &mut r, Some(&mut jac));
         }
-        jtj = jac.transpose() * &jac;
+        let jtj = jac.transpose() * &jac;
         let g = jac.transpose() * DVector::from_column_slice(&r);
         let mut improved = false;
         for _ in 0..30 {
@@ -126,7 +125,6 @@ where
         params: x,
         iterations,
         converged,
-        jtj,
     }
 }
 
