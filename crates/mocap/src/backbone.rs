@@ -100,8 +100,28 @@ pub fn reconstruct_backbone(
     config: &LabelConfig,
 ) -> Result<BackboneFit, MocapError> {
     config.validate()?;
-    let geom = &config.geometry;
     let pose = base_pose(frame, config)?;
+    fit_in_base(frame, config, pose)
+}
+
+/// Reconstruct the backbone of one frame with a known base pose (base → world), e.g. one
+/// averaged over a run by [`crate::estimate_static_setup`]; the frame's base markers are not
+/// used.
+pub fn reconstruct_backbone_with_base(
+    frame: &MarkerFrame,
+    config: &LabelConfig,
+    base_pose: &Pose,
+) -> Result<BackboneFit, MocapError> {
+    config.validate()?;
+    fit_in_base(frame, config, *base_pose)
+}
+
+fn fit_in_base(
+    frame: &MarkerFrame,
+    config: &LabelConfig,
+    pose: Pose,
+) -> Result<BackboneFit, MocapError> {
+    let geom = &config.geometry;
     let to_base = pose.inverse();
 
     let mut flags = Vec::new();

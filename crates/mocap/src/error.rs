@@ -64,6 +64,15 @@ pub enum MocapError {
         area_mm2: f64,
         min_mm2: f64,
     },
+    /// A rigid body that should be static over a run moved (marker scatter above the limit).
+    #[error(
+        "{body} moved during the run: marker scatter {scatter_mm:.3} mm RMS exceeds {limit_mm:.3} mm"
+    )]
+    SetupMoved {
+        body: RigidBody,
+        scatter_mm: f64,
+        limit_mm: f64,
+    },
     /// A configuration value is out of its valid range.
     #[error("invalid configuration: {field} = {value}: {reason}")]
     InvalidConfig {

@@ -99,6 +99,7 @@ pub mod frame;
 pub mod label;
 mod lm;
 pub mod rigid;
+pub mod setup;
 pub mod vicon_csv;
 
 /// `a <= b`, false when either is NaN (so a NaN measurement never passes a tolerance check).
@@ -107,7 +108,7 @@ pub(crate) fn at_most(a: f64, b: f64) -> bool {
 }
 
 pub use accuracy::{AccuracySummary, compare_locations};
-pub use backbone::{BackboneFit, base_pose, reconstruct_backbone};
+pub use backbone::{BackboneFit, base_pose, reconstruct_backbone, reconstruct_backbone_with_base};
 pub use calibrate::{
     PointerCalibration, ProbeSide, calibrate_probe_at_arc, calibrate_probe_from_pointer,
     mount_layout_from_frame,
@@ -122,4 +123,5 @@ pub use label::{
     probe_in_base, relabel,
 };
 pub use rigid::Pose;
+pub use setup::{StaticSetup, estimate_static_setup, label_frame_static, relabel_static};
 pub use vicon_csv::{NexusTrajectories, parse_nexus_csv, write_nexus_csv};

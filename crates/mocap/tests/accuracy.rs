@@ -121,3 +121,24 @@ fn two_backbone_markers_occluded() {
     assert_eq!(s.missing, 0);
     assert!(s.rms_mm <= 1.0, "{s:?}");
 }
+
+/// Fixed base and gauge over a run: poses averaged over the run's frames.
+#[test]
+fn static_setup_per_run() {
+    let config = LabelConfig::default();
+    let cal = ProbeCalibration::default();
+    let (frames, truth) = dataset(&config, &cal, 11, 3, 1, &[]);
+    let mut est = Vec::new();
+    // 33 frames per test id (11 force levels × 3 repetitions, same jig position)
+    for run in frames.chunks(33) {
+        let (setup, labels) = mocap::relabel_static(run, &config, &cal, 0.5).unwrap();
+        assert_eq!(setup.mount_frames, 33);
+        assert!(setup.mount_scatter_mm < 0.25, "{setup:?}");
+        est.extend(labels.iter().map(|l| l.as_ref().unwrap().location_mm()));
+    }
+    let s = mocap::compare_locations(&est, &truth).unwrap();
+    eprintln!("static setup per run: {s:?}");
+    assert_eq!(s.missing, 0);
+    assert!(s.rms_mm <= 0.25, "{s:?}");
+    assert!(s.max_abs_mm <= 0.75, "{s:?}");
+}

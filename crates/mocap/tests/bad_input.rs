@@ -24,7 +24,7 @@ fn clean_frame(
         &cal,
         &shape,
         sc.probe_centre,
-        t.jig_angle,
+        sc.gauge_dir,
         &mut rng,
         3,
         &[],
@@ -325,7 +325,7 @@ fn relabel_with_another_calibration() {
                 &cal,
                 s,
                 sc.probe_centre,
-                t.jig_angle,
+                sc.gauge_dir,
                 &mut rng,
                 i as u64,
                 &[],
@@ -345,4 +345,47 @@ fn relabel_with_another_calibration() {
         let d = (x.contact.s_mm - y.contact.s_mm).abs();
         assert!(d > 0.3 && d < 2.0, "{d}");
     }
+}
+
+#[test]
+fn a_mount_bumped_during_the_run_is_an_error() {
+    let config = LabelConfig::default();
+    let cal = ProbeCalibration::default();
+    let t = &test_ids()[2];
+    let sc = scenario(t, &config, 6);
+    let mut rng = Rng::new(21);
+    let mut frames: Vec<MarkerFrame> = sc
+        .shapes
+        .iter()
+        .enumerate()
+        .map(|(i, (_, s))| {
+            make_frame(
+                &config,
+                &cal,
+                s,
+                sc.probe_centre,
+                sc.gauge_dir,
+                &mut rng,
+                i as u64,
+                &[],
+            )
+        })
+        .collect();
+    assert!(mocap::estimate_static_setup(&frames, &config, &cal, 0.5).is_ok());
+    for f in frames.iter_mut().skip(3) {
+        for m in f
+            .markers
+            .iter_mut()
+            .filter(|m| m.name.starts_with("mount_"))
+        {
+            m.position_mm[1] += 2.0;
+        }
+    }
+    assert!(matches!(
+        mocap::estimate_static_setup(&frames, &config, &cal, 0.5),
+        Err(MocapError::SetupMoved {
+            body: RigidBody::Mount,
+            ..
+        })
+    ));
 }

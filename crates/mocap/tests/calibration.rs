@@ -31,7 +31,7 @@ fn touch_frames(
                 &cal,
                 s,
                 sc.probe_centre,
-                t.jig_angle,
+                sc.gauge_dir,
                 &mut rng,
                 n,
                 &[],

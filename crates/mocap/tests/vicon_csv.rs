@@ -44,7 +44,7 @@ fn fixture_frames() -> (Vec<MarkerFrame>, Vec<f64>) {
             &cal,
             shape,
             sc.probe_centre,
-            t.jig_angle,
+            sc.gauge_dir,
             &mut rng,
             frame_no,
             occlude,

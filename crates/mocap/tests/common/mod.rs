@@ -142,6 +142,9 @@ pub struct Scenario {
     pub test: TestId,
     /// Probe-circle centre, base frame, mm (z = 0).
     pub probe_centre: [f64; 2],
+    /// Unit direction of the gauge axis from the probe toward the mount (base frame): the
+    /// onset contact normal turned by the jig angle. Fixed for the run.
+    pub gauge_dir: [f64; 2],
     /// (force N, shape) from onset (F = 0) to the stop force.
     pub shapes: Vec<(f64, TrueShape)>,
 }
@@ -214,9 +217,11 @@ pub fn scenario(test: &TestId, config: &LabelConfig, steps: usize) -> Scenario {
         );
         shapes.push((f, cur));
     }
+    let (sj, cj) = test.jig_angle.sin_cos();
     Scenario {
         test: test.clone(),
         probe_centre: c,
+        gauge_dir: [cj * n[0] - sj * n[1], sj * n[0] + cj * n[1]],
         shapes,
     }
 }
@@ -228,17 +233,13 @@ pub fn world_from_base() -> (Matrix3<f64>, Vector3<f64>) {
     (*r.matrix(), Vector3::new(412.0, -237.5, 903.0))
 }
 
-/// Mount pose (mount → base) for a probe centre `c` whose gauge axis makes `jig_angle` with
-/// the contact normal `n` (unit, from body to probe). Mount +x points from the mount to the
-/// probe tip, mount z = base z.
+/// Mount pose (mount → base) for a probe centre `c` and gauge direction `u` (unit, from the
+/// probe toward the mount). Mount +x points from the mount to the probe tip, mount z = base z.
 pub fn mount_from(
     c: [f64; 2],
-    n: [f64; 2],
-    jig_angle: f64,
+    u: [f64; 2],
     cal: &ProbeCalibration,
 ) -> (Matrix3<f64>, Vector3<f64>) {
-    let (s, co) = jig_angle.sin_cos();
-    let u = [co * n[0] - s * n[1], s * n[0] + co * n[1]];
     let x = Vector3::new(-u[0], -u[1], 0.0);
     let z = Vector3::new(0.0, 0.0, 1.0);
     let y = z.cross(&x);
@@ -255,7 +256,7 @@ pub fn make_frame(
     cal: &ProbeCalibration,
     shape: &TrueShape,
     probe_centre: [f64; 2],
-    jig_angle: f64,
+    gauge_dir: [f64; 2],
     rng: &mut Rng,
     frame_no: u64,
     occlude: &[usize],
@@ -287,11 +288,7 @@ pub fn make_frame(
             markers.push(Marker::new(name, pos));
         }
     }
-    // Contact normal from the body to the probe at the true contact point.
-    let foot = shape.point(shape.s_c);
-    let d = [probe_centre[0] - foot[0], probe_centre[1] - foot[1]];
-    let dn = (d[0] * d[0] + d[1] * d[1]).sqrt();
-    let (rm, tm) = mount_from(probe_centre, [d[0] / dn, d[1] / dn], jig_angle, cal);
+    let (rm, tm) = mount_from(probe_centre, gauge_dir, cal);
     for (i, p) in cal.mount_layout_mm.iter().enumerate() {
         let q = rm * Vector3::from(*p) + tm;
         markers.push(Marker::new(format!("mount_{}", i + 1), noisy(q)));
@@ -325,7 +322,7 @@ pub fn dataset(
                     cal,
                     shape,
                     sc.probe_centre,
-                    t.jig_angle,
+                    sc.gauge_dir,
                     &mut rng,
                     n,
                     occlude,
