@@ -79,8 +79,34 @@
 //! - **touch at a known arc length**: one frame with the body touching the probe at a marked
 //!   arc length on a known side, [`calibrate_probe_at_arc`].
 //!
-//! To relabel a recording with another calibration, call [`relabel`] with the frames, a
-//! [`LabelConfig`] and the new [`ProbeCalibration`]: plain inputs, one result per frame.
+//! # Static setup
+//!
+//! The base mount and the gauge jig do not move during a run. [`estimate_static_setup`]
+//! averages their markers over the run's frames (checking that they stayed put:
+//! [`MocapError::SetupMoved`]), and [`label_frame_static`] labels each frame against the
+//! averaged poses. This removes most of the per-frame pose noise (see the figures below).
+//!
+//! # Relabelling
+//!
+//! To relabel a recording with another calibration, call [`relabel`] (per-frame poses) or
+//! [`relabel_static`] (one run, averaged poses) with the frames, a [`LabelConfig`] and the new
+//! [`ProbeCalibration`]: plain inputs, one result per frame, in order.
+//!
+//! # Accuracy
+//!
+//! Measured by `cargo test -p mocap --test accuracy` against a generator of physically shaped
+//! runs (`tests/common/mod.rs`: 16 test ids, 8 jig locations 15–145 mm on both sides, onset to
+//! 0.1 N, curvature constant distal to the contact and falling linearly proximal to it, the
+//! probe circle touching the body surface, 0.1 mm Gaussian noise per coordinate on every
+//! marker, world frame rotated and shifted): contact arc length error 0.23 mm RMS, 0.71 mm
+//! worst over 528 frames with all markers; 0.23 mm RMS, 0.94 mm worst with any one backbone
+//! marker occluded (720 frames); 0.07 mm RMS, 0.20 mm worst against a static setup.
+//!
+//! # For simulators
+//!
+//! [`synthesize_markers`] places noise-free markers for a known centreline and mount pose by
+//! the layout rules above, and [`mount_pose_for_probe`] builds the default mount's pose from a
+//! probe centre and gauge direction.
 //!
 //! # Inputs
 //!
@@ -100,6 +126,7 @@ pub mod label;
 mod lm;
 pub mod rigid;
 pub mod setup;
+pub mod synth;
 pub mod vicon_csv;
 
 /// `a <= b`, false when either is NaN (so a NaN measurement never passes a tolerance check).
@@ -124,4 +151,5 @@ pub use label::{
 };
 pub use rigid::Pose;
 pub use setup::{StaticSetup, estimate_static_setup, label_frame_static, relabel_static};
+pub use synth::{mount_pose_for_probe, synthesize_markers};
 pub use vicon_csv::{NexusTrajectories, parse_nexus_csv, write_nexus_csv};

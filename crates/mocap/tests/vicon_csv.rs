@@ -74,7 +74,10 @@ fn fixture_is_what_the_generator_writes() {
     let path = fixture_path();
     if std::env::var_os("MOCAP_REGENERATE_FIXTURES").is_some() {
         std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-        std::fs::write(&path, &generated).unwrap();
+        // write then rename, so the other tests never read a half-written file
+        let tmp = path.with_extension("csv.tmp");
+        std::fs::write(&tmp, &generated).unwrap();
+        std::fs::rename(&tmp, &path).unwrap();
     }
     let committed = std::fs::read_to_string(&path).expect("fixture present");
     let a = parse_nexus_csv(&committed, FIXTURE_START_NS).unwrap();
