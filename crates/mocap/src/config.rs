@@ -126,8 +126,8 @@ impl Default for Tolerances {
 pub struct FitOptions {
     /// Sample spacing of the reconstructed centreline, mm.
     pub step_mm: f64,
-    /// Integration step (Simpson) used while fitting, mm. θ is piecewise quadratic, so a few mm
-    /// already integrate to better than 1e-6 mm.
+    /// Integration step (Simpson, cells also end at every curvature node) used while fitting,
+    /// mm. θ is quadratic within a cell, so 5 mm integrates to about 1e-5 mm over the length.
     pub fit_step_mm: f64,
     /// Weight of the curvature-smoothness term, mm² (0 disables it).
     pub smoothing_mm2: f64,
@@ -139,7 +139,7 @@ impl Default for FitOptions {
     fn default() -> Self {
         Self {
             step_mm: 0.5,
-            fit_step_mm: 2.0,
+            fit_step_mm: 5.0,
             smoothing_mm2: 20.0,
             max_iterations: 60,
         }

@@ -118,14 +118,27 @@ impl CurvatureProfile {
         ]
     }
 
+    /// End of the integration cell starting at `at`: at most `step` on, never past `target`
+    /// or the next node (θ is one polynomial per cell, so Simpson stays accurate).
+    fn cell_end(&self, at: f64, step: f64, target: f64) -> f64 {
+        let node = self
+            .nodes_mm
+            .iter()
+            .copied()
+            .find(|&n| n > at)
+            .unwrap_or(f64::INFINITY);
+        (at + step).min(target).min(node)
+    }
+
     /// Centreline positions at increasing arc lengths `s` (mm), integrating with cells of at
-    /// most `step` mm. Values of `s` must be sorted ascending and non-negative.
+    /// most `step` mm that end at every node. Values of `s` must be sorted ascending and
+    /// non-negative.
     pub(crate) fn positions_at(&self, s: &[f64], step: f64) -> Vec<[f64; 2]> {
         let mut out = Vec::with_capacity(s.len());
         let (mut x, mut y, mut at) = (0.0, 0.0, 0.0);
         for &target in s {
             while at < target {
-                let next = (at + step).min(target);
+                let next = self.cell_end(at, step, target);
                 let d = self.simpson(at, next);
                 x += d[0];
                 y += d[1];
@@ -194,7 +207,7 @@ impl CurvatureProfile {
         };
         for &target in s {
             while at < target {
-                let next = (at + step).min(target);
+                let next = self.cell_end(at, step, target);
                 let h = (next - at) / 6.0;
                 integrand(at, h, &mut x, &mut y, &mut d);
                 integrand(0.5 * (at + next), 4.0 * h, &mut x, &mut y, &mut d);
@@ -387,6 +400,27 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn coarse_fit_integration_matches_fine_sampling() {
+        let nodes = vec![
+            0.0, 18.9, 37.8, 56.7, 75.6, 94.4, 113.3, 132.2, 151.1, 170.0,
+        ];
+        let k: Vec<f64> = nodes
+            .iter()
+            .map(|s| 0.002 + 1e-4 * (120.0f64 - s).max(0.0))
+            .collect();
+        let p = CurvatureProfile::new(nodes, k).unwrap();
+        let targets = [10.0, 60.0, 113.3, 170.0];
+        let coarse = p.positions_at(&targets, 5.0);
+        let fine = p.positions_at(&targets, 0.05);
+        for (a, b) in coarse.iter().zip(&fine) {
+            assert!(
+                (a[0] - b[0]).abs() < 1e-5 && (a[1] - b[1]).abs() < 1e-5,
+                "{a:?} {b:?}"
+            );
         }
     }
 
