@@ -205,12 +205,13 @@ pub struct ProbeCalibration {
 }
 
 impl Default for ProbeCalibration {
-    /// Default mount: markers in the mount's y–z plane, the gauge axis along mount +x and the
-    /// probe centre 80 mm ahead of the marker plane.
+    /// Default mount (the virtual rig's): mount x along the gauge axis in the compression
+    /// direction (from the probe toward the gauge), z up (normal to the bending plane), origin
+    /// 40 mm behind the probe centre; markers 15 mm above the bending plane.
     fn default() -> Self {
         Self {
-            mount_layout_mm: [[0.0, -30.0, 0.0], [0.0, 30.0, 0.0], [0.0, 0.0, 40.0]],
-            probe_centre_mm: [80.0, 0.0, 0.0],
+            mount_layout_mm: [[0.0, -20.0, 15.0], [0.0, 20.0, 15.0], [30.0, 0.0, 15.0]],
+            probe_centre_mm: [-40.0, 0.0, 0.0],
         }
     }
 }

@@ -98,9 +98,13 @@
 //! runs (`tests/common/mod.rs`: 16 test ids, 8 jig locations 15–145 mm on both sides, onset to
 //! 0.1 N, curvature constant distal to the contact and falling linearly proximal to it, the
 //! probe circle touching the body surface, 0.1 mm Gaussian noise per coordinate on every
-//! marker, world frame rotated and shifted): contact arc length error 0.23 mm RMS, 0.71 mm
-//! worst over 528 frames with all markers; 0.23 mm RMS, 0.94 mm worst with any one backbone
-//! marker occluded (720 frames); 0.07 mm RMS, 0.20 mm worst against a static setup.
+//! marker, world frame rotated and shifted, default layouts): contact arc length error
+//! 0.19 mm RMS, 0.67 mm worst over 528 frames with all markers; 0.20 mm RMS, 0.74 mm worst with
+//! any one backbone marker occluded (720 frames); 0.19 mm RMS, 0.65 mm worst with two adjacent
+//! markers occluded (378 labelled frames; with `cm_8` and `cm_9` both gone, contacts more than
+//! 10 mm beyond `cm_7` are flagged instead); 0.07 mm RMS, 0.20 mm worst against a static setup.
+//! Most of the per-frame error is the gauge-mount pose: the probe centre sits ~50 mm from the
+//! mount markers, so their noise moves it along the body.
 //!
 //! # For simulators
 //!

@@ -3,7 +3,7 @@
 //! The base mount and the gauge jig are fixed to the optical table during a run (the gauge is
 //! moved only between jig locations). Averaging their markers over the run's frames removes
 //! most of the per-frame pose noise from the labels: with 0.1 mm marker noise the contact
-//! arc-length error falls from about 0.23 mm to about 0.07 mm RMS in the test generator. The
+//! arc-length error falls from about 0.19 mm to about 0.07 mm RMS in the test generator. The
 //! scatter of each marker about its mean is checked, so a bumped jig is an error, not a
 //! silently averaged pose.
 

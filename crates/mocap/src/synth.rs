@@ -47,8 +47,8 @@ pub fn synthesize_markers(
 
 /// Mount pose in the base frame that puts the probe centre at `centre_mm` (bending plane)
 /// with the gauge axis along `toward_mount` (unit, from the probe toward the gauge body), for
-/// calibrations whose mount +x is the gauge axis pointing at the tip and whose mount z is
-/// normal to the bending plane — as [`ProbeCalibration::default`].
+/// calibrations whose mount +x is that direction and whose mount z is normal to the bending
+/// plane — as [`ProbeCalibration::default`] and the virtual rig.
 pub fn mount_pose_for_probe(
     centre_mm: [f64; 2],
     toward_mount: [f64; 2],
@@ -60,7 +60,7 @@ pub fn mount_pose_for_probe(
     } else {
         (1.0, 0.0)
     };
-    let x = Vector3::new(-ux, -uy, 0.0);
+    let x = Vector3::new(ux, uy, 0.0);
     let z = Vector3::new(0.0, 0.0, 1.0);
     let y = z.cross(&x);
     let r = Matrix3::from_columns(&[x, y, z]);
@@ -102,6 +102,11 @@ mod tests {
         let rc = config.geometry.contact_distance_mm();
         let c = [p[0] + rc * n[0], p[1] + rc * n[1]];
         let mount = mount_pose_for_probe(c, n, &cal);
+        // the default puts the mount origin 40 mm behind the probe along the gauge axis
+        let o = mount.apply([0.0; 3]);
+        assert!(
+            (o[0] - c[0] - 40.0 * n[0]).abs() < 1e-9 && (o[1] - c[1] - 40.0 * n[1]).abs() < 1e-9
+        );
         let world = Pose::from_axis_angle([0.1, 1.0, 0.2], 2.0, [100.0, 200.0, 300.0]);
         let markers = synthesize_markers(&config, &cal, &world, &backbone, &mount).unwrap();
         let frame = MarkerFrame {

@@ -172,7 +172,7 @@ fn duplicate_marker_is_an_error() {
 fn probe_far_from_the_body_is_flagged_invalid() {
     let (f, _, config, mut cal) = clean_frame("cc6", 3);
     // 20 mm back along the gauge axis: away from the body.
-    cal.probe_centre_mm[0] -= 20.0;
+    cal.probe_centre_mm[0] += 20.0;
     let l = label_frame(&f, &config, &cal).unwrap();
     assert!(
         l.flags
@@ -192,7 +192,7 @@ fn probe_far_from_the_body_is_flagged_invalid() {
 #[test]
 fn probe_inside_the_body_is_flagged_invalid() {
     let (f, _, config, mut cal) = clean_frame("cc6", 3);
-    cal.probe_centre_mm[0] += 5.0;
+    cal.probe_centre_mm[0] -= 5.0;
     let l = label_frame(&f, &config, &cal).unwrap();
     assert!(
         l.flags

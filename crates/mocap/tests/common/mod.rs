@@ -234,13 +234,13 @@ pub fn world_from_base() -> (Matrix3<f64>, Vector3<f64>) {
 }
 
 /// Mount pose (mount → base) for a probe centre `c` and gauge direction `u` (unit, from the
-/// probe toward the mount). Mount +x points from the mount to the probe tip, mount z = base z.
+/// probe toward the mount). Mount +x is `u` (the compression direction), mount z = base z.
 pub fn mount_from(
     c: [f64; 2],
     u: [f64; 2],
     cal: &ProbeCalibration,
 ) -> (Matrix3<f64>, Vector3<f64>) {
-    let x = Vector3::new(-u[0], -u[1], 0.0);
+    let x = Vector3::new(u[0], u[1], 0.0);
     let z = Vector3::new(0.0, 0.0, 1.0);
     let y = z.cross(&x);
     let r = Matrix3::from_columns(&[x, y, z]);
