@@ -389,3 +389,44 @@ fn a_mount_bumped_during_the_run_is_an_error() {
         })
     ));
 }
+
+#[test]
+fn static_setup_survives_occluded_base_and_mount_markers() {
+    let config = LabelConfig::default();
+    let cal = ProbeCalibration::default();
+    let t = &test_ids()[12];
+    let sc = scenario(t, &config, 11);
+    let mut rng = Rng::new(31);
+    let mut frames: Vec<MarkerFrame> = sc
+        .shapes
+        .iter()
+        .enumerate()
+        .map(|(i, (_, s))| {
+            make_frame(
+                &config,
+                &cal,
+                s,
+                sc.probe_centre,
+                sc.gauge_dir,
+                &mut rng,
+                i as u64,
+                &[],
+            )
+        })
+        .collect();
+    let truth: Vec<f64> = sc.shapes.iter().map(|(_, s)| s.s_c).collect();
+    marker_mut(&mut frames[2], "mount_2").occluded = true;
+    marker_mut(&mut frames[5], "base_1").occluded = true;
+    marker_mut(&mut frames[7], "mount_3").position_mm = [f64::NAN; 3];
+    // per frame: those three frames are refused
+    let per_frame = relabel(&frames, &config, &cal);
+    assert_eq!(per_frame.iter().filter(|r| r.is_err()).count(), 3);
+    // static: the poses come from the other frames, every frame is labelled
+    let (setup, labels) = mocap::relabel_static(&frames, &config, &cal, 0.5).unwrap();
+    assert_eq!(setup.base_frames, 10);
+    assert_eq!(setup.mount_frames, 9);
+    for (l, s) in labels.iter().zip(&truth) {
+        let est = l.as_ref().unwrap().location_mm().unwrap();
+        assert!((est - s).abs() < 1.0, "{est} vs {s}");
+    }
+}
