@@ -142,3 +142,24 @@ fn static_setup_per_run() {
     assert!(s.rms_mm <= 0.25, "{s:?}");
     assert!(s.max_abs_mm <= 0.75, "{s:?}");
 }
+
+/// A base layout measured 2° off (rotation about z) tilts the clamped base tangent; backbone
+/// and probe are both expressed in the same (wrong) base frame, so the contact arc length
+/// barely moves.
+#[test]
+fn base_layout_error_of_two_degrees() {
+    let config = LabelConfig::default();
+    let cal = ProbeCalibration::default();
+    let (frames, truth) = dataset(&config, &cal, 6, 1, 1, &[]);
+    let mut off = config.clone();
+    let (s, c) = 2f64.to_radians().sin_cos();
+    for p in &mut off.geometry.base_layout_mm {
+        let (x, y) = (p[0], p[1]);
+        p[0] = c * x - s * y;
+        p[1] = s * x + c * y;
+    }
+    let (sum, _) = contact_accuracy(&frames, &truth, &off, &cal);
+    eprintln!("base layout 2 deg off: {sum:?}");
+    assert_eq!(sum.missing, 0);
+    assert!(sum.rms_mm <= 0.5 && sum.max_abs_mm <= 1.0, "{sum:?}");
+}
