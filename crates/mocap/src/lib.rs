@@ -20,6 +20,13 @@
 //! of radius [`RigGeometry::body_radius_mm`] (7.5 mm) around the centreline. The number of
 //! backbone markers follows the length of `backbone_arc_mm` (`cm_1..cm_n`).
 //!
+//! The defaults are the virtual rig's (crates/rig-sim): base markers at (−20, ∓25, 10) and
+//! (−50, 0, 10) mm in the base frame; mount markers at (0, ∓20, 15) and (30, 0, 15) mm in a mount
+//! frame whose x is the gauge axis in the compression direction (from the probe toward the
+//! gauge), z normal to the bending plane, origin 40 mm behind the probe centre, so the probe
+//! centre is (−40, 0, 0). A real rig measures its own and puts them in the configuration (serde:
+//! JSON/TOML).
+//!
 //! # What happens to a frame ([`label_frame`])
 //!
 //! 1. **Base frame**: the three base markers are checked for rigidity against their layout
@@ -34,8 +41,9 @@
 //!    linearly toward the base proximal to a point contact and constant distal to it.
 //!    **Occlusion**: a missing (occluded, absent or NaN) backbone marker is left out of the fit
 //!    and flagged ([`Flag::BackboneMarkerMissing`], plus [`Flag::NonFiniteMarker`] for NaN);
-//!    the smoothness term bridges the gap, and if the tip marker is missing the curvature is
-//!    extrapolated from the last two nodes. With fewer than
+//!    the smoothness term bridges the gap (and beyond a missing tip marker continues the
+//!    curvature slope). A contact more than [`Tolerances::max_extrapolation_mm`] (10 mm) beyond
+//!    the last visible marker is flagged invalid ([`Flag::ContactBeyondMarkers`]). With fewer than
 //!    [`Tolerances::min_backbone_markers`] (default 7 of 9, i.e. up to two occluded) the frame
 //!    is refused with [`MocapError::TooFewBackboneMarkers`].
 //! 3. **Probe** ([`probe_in_base`]): the mount markers are checked for rigidity against the
@@ -48,7 +56,7 @@
 //!
 //! [`Contact::gap_mm`] is the in-plane distance from the centreline to the probe centre minus
 //! (r + r_p): the gap between body surface and probe circle. During contact it should be about 0
-//! (with 0.1 mm marker noise, a few tenths of a mm); a positive value is a gap (no contact yet,
+//! (with 0.1 mm marker noise, within ±0.4 mm); a positive value is a gap (no contact yet,
 //! or the offset is wrong), a negative one an overlap (the offset or radii are wrong). Beyond
 //! ±[`Tolerances::contact_gap_mm`] the label is invalid. The backbone fit has its own residuals:
 //! [`FrameLabel::backbone_rms_mm`] (in-plane marker misfit) and
@@ -62,8 +70,8 @@
 //! measured distance) or degenerate, too few backbone markers, a fit that does not converge.
 //! Flagged on the [`FrameLabel`] (see [`Flag`] and [`Flag::severity`]): occluded or NaN
 //! backbone markers (warning); poor backbone fit, out-of-plane backbone, probe far from the body
-//! ([`Flag::ProbeFar`]) or overlapping it, probe out of the bending plane, closest point at the
-//! base or tip (all invalidating: [`FrameLabel::location_mm`] is then `None`). A label is never
+//! ([`Flag::ProbeFar`]) or overlapping it, probe out of the bending plane, contact beyond the
+//! last visible marker, closest point at the base or tip (all invalidating: [`FrameLabel::location_mm`] is then `None`). A label is never
 //! silently wrong: check `location_mm()`, or read `flags`.
 //!
 //! # Calibrating the probe offset
