@@ -212,7 +212,8 @@ fn fit_in_base(
             }
         }
     };
-    let scale = vec![1e-7; nn];
+    // A curvature change of 1e-9 /mm moves the tip by ~1e-5 mm: converged below that.
+    let scale = vec![1e-6; nn];
     let res = lm::minimise_with_jacobian(eval, vec![kappa0; nn], &scale, config.fit.max_iterations);
     profile.set_kappa(&res.params);
     let curve = PlanarCurve::new(profile, geom.length_mm, config.fit.step_mm);

@@ -33,9 +33,9 @@ impl Default for RigGeometry {
             marker_height_mm: 7.5 + 4.7,
             backbone_arc_mm: (1..=9).map(|i| f64::from(i) * length_mm / 9.0).collect(),
             base_layout_mm: [
-                [-15.0, -30.0, 20.0],
-                [-15.0, 30.0, 20.0],
-                [-55.0, 0.0, 20.0],
+                [-20.0, -25.0, 10.0],
+                [-20.0, 25.0, 10.0],
+                [-50.0, 0.0, 10.0],
             ],
         }
     }
@@ -104,6 +104,8 @@ pub struct Tolerances {
     /// Largest distance of the probe centre from the bending plane, mm.
     pub probe_out_of_plane_mm: f64,
     /// Largest distance a contact may lie distal to the last visible backbone marker, mm.
+    /// Default: one nominal marker spacing (170/9 mm), so a missing tip marker alone costs no
+    /// labels while two missing distal markers do for contacts beyond the gap.
     pub max_extrapolation_mm: f64,
 }
 
@@ -116,7 +118,7 @@ impl Default for Tolerances {
             out_of_plane_mm: 2.0,
             contact_gap_mm: 1.5,
             probe_out_of_plane_mm: 5.0,
-            max_extrapolation_mm: 10.0,
+            max_extrapolation_mm: 170.0 / 9.0,
         }
     }
 }

@@ -42,7 +42,8 @@
 //!    **Occlusion**: a missing (occluded, absent or NaN) backbone marker is left out of the fit
 //!    and flagged ([`Flag::BackboneMarkerMissing`], plus [`Flag::NonFiniteMarker`] for NaN);
 //!    the smoothness term bridges the gap (and beyond a missing tip marker continues the
-//!    curvature slope). A contact more than [`Tolerances::max_extrapolation_mm`] (10 mm) beyond
+//!    curvature slope). A contact more than [`Tolerances::max_extrapolation_mm`] (one marker
+//!    spacing, 18.9 mm) beyond
 //!    the last visible marker is flagged invalid ([`Flag::ContactBeyondMarkers`]). With fewer than
 //!    [`Tolerances::min_backbone_markers`] (default 7 of 9, i.e. up to two occluded) the frame
 //!    is refused with [`MocapError::TooFewBackboneMarkers`].
@@ -109,8 +110,8 @@
 //! marker, world frame rotated and shifted, default layouts): contact arc length error
 //! 0.19 mm RMS, 0.67 mm worst over 528 frames with all markers; 0.20 mm RMS, 0.74 mm worst with
 //! any one backbone marker occluded (720 frames); 0.19 mm RMS, 0.65 mm worst with two adjacent
-//! markers occluded (378 labelled frames; with `cm_8` and `cm_9` both gone, contacts more than
-//! 10 mm beyond `cm_7` are flagged instead); 0.07 mm RMS, 0.20 mm worst against a static setup.
+//! markers occluded (with `cm_8` and `cm_9` both gone, contacts more than one marker spacing
+//! beyond `cm_7` are flagged instead); 0.07 mm RMS, 0.20 mm worst against a static setup.
 //! Most of the per-frame error is the gauge-mount pose: the probe centre sits ~50 mm from the
 //! mount markers, so their noise moves it along the body.
 //!

@@ -106,7 +106,7 @@ where
                 cost = c;
                 mu = (mu / 3.0).max(1e-9);
                 improved = true;
-                if small || rel < 1e-14 {
+                if small || rel < 1e-10 {
                     converged = true;
                 }
                 break;

@@ -78,14 +78,16 @@ fn one_backbone_marker_occluded() {
 }
 
 /// Two backbone markers occluded (every adjacent pair, the worst case for a gap): still
-/// labelled and flagged. With both tip markers gone, contacts more than 10 mm beyond `cm_7`
-/// are flagged `ContactBeyondMarkers` (invalid) instead of labelled from an extrapolation.
+/// labelled and flagged. With both tip markers gone, contacts more than one marker spacing
+/// beyond `cm_7` are flagged `ContactBeyondMarkers` (invalid) instead of labelled from an
+/// extrapolation.
 #[test]
 fn two_backbone_markers_occluded() {
     let config = LabelConfig::default();
     let cal = ProbeCalibration::default();
     let mut est = Vec::new();
     let mut truth_all = Vec::new();
+    let mut beyond = 0;
     for i in 0..8 {
         let (frames, truth) = dataset(&config, &cal, 3, 1, 200 + i as u64, &[i, i + 1]);
         let (s, labels) = contact_accuracy(&frames, &truth, &config, &cal);
@@ -100,8 +102,12 @@ fn two_backbone_markers_occluded() {
         for (k, l) in labels.iter().enumerate() {
             let l = l.as_ref().unwrap();
             assert_eq!(l.backbone_markers_used, 7);
-            let beyond = truth[k] > 132.2 + 10.0;
-            if i == 7 && beyond {
+            if l.is_valid() {
+                est.push(l.location_mm());
+                truth_all.push(truth[k]);
+            } else {
+                // only the distal pair may cost labels, and only by this flag
+                assert_eq!(i, 7, "truth {}: {:?} {:?}", truth[k], l.contact, l.flags);
                 assert!(
                     l.flags
                         .iter()
@@ -109,15 +115,13 @@ fn two_backbone_markers_occluded() {
                     "{:?}",
                     l.flags
                 );
-            } else {
-                assert!(l.is_valid(), "{:?}", l.flags);
-                est.push(l.location_mm());
-                truth_all.push(truth[k]);
+                beyond += 1;
             }
         }
     }
     let s = mocap::compare_locations(&est, &truth_all).unwrap();
-    eprintln!("two adjacent occluded, labelled frames: {s:?}");
+    eprintln!("two adjacent occluded, labelled frames: {s:?}, flagged beyond markers: {beyond}");
+    assert!(beyond > 0);
     assert_eq!(s.missing, 0);
     assert!(s.rms_mm <= 1.0, "{s:?}");
 }

@@ -101,7 +101,12 @@ fn fixture_is_what_the_generator_writes() {
 
 #[test]
 fn fixture_parses_and_labels_within_target() {
-    let text = std::fs::read_to_string(fixture_path()).unwrap();
+    // While regenerating, the file may be rewritten under this test: check the new text.
+    let text = if std::env::var_os("MOCAP_REGENERATE_FIXTURES").is_some() {
+        fixture_text()
+    } else {
+        std::fs::read_to_string(fixture_path()).unwrap()
+    };
     let t = parse_nexus_csv(&text, FIXTURE_START_NS).unwrap();
     assert_eq!(t.rate_hz, FIXTURE_RATE_HZ);
     assert_eq!(t.frames.len(), 12);
