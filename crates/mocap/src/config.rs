@@ -182,6 +182,13 @@ impl LabelConfig {
                 reason: "at least 3 markers are needed to fit a curve",
             });
         }
+        if self.tolerances.min_backbone_markers > self.geometry.backbone_arc_mm.len() {
+            return Err(MocapError::InvalidConfig {
+                field: "tolerances.min_backbone_markers",
+                value: self.tolerances.min_backbone_markers as f64,
+                reason: "more than the configured backbone markers",
+            });
+        }
         positive("fit.step_mm", self.fit.step_mm)?;
         positive("fit.fit_step_mm", self.fit.fit_step_mm)?;
         non_negative("fit.smoothing_mm2", self.fit.smoothing_mm2)?;

@@ -291,6 +291,15 @@ fn invalid_configuration_is_an_error() {
             ..
         })
     ));
+    let (f, _, mut config, _) = clean_frame("cv3", 2);
+    config.tolerances.min_backbone_markers = 10;
+    assert!(matches!(
+        label_frame(&f, &config, &ProbeCalibration::default()),
+        Err(MocapError::InvalidConfig {
+            field: "tolerances.min_backbone_markers",
+            ..
+        })
+    ));
     let (f, _, config, mut cal) = clean_frame("cv3", 2);
     cal.probe_centre_mm[1] = f64::NAN;
     assert!(matches!(
