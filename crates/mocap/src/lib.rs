@@ -59,7 +59,10 @@
 //! (r + r_p): the gap between body surface and probe circle. During contact it should be about 0
 //! (with 0.1 mm marker noise, within ±0.4 mm); a positive value is a gap (no contact yet,
 //! or the offset is wrong), a negative one an overlap (the offset or radii are wrong). Beyond
-//! ±[`Tolerances::contact_gap_mm`] the label is invalid. The backbone fit has its own residuals:
+//! ±[`Tolerances::contact_gap_mm`] the label is invalid. Whether the body is *in contact* is
+//! the force gauge's call (the paper's contact label is F > 0.01 N); markers give *where*: a
+//! frame just before contact with a gap under the tolerance still gets a location. The backbone
+//! fit has its own residuals:
 //! [`FrameLabel::backbone_rms_mm`] (in-plane marker misfit) and
 //! [`FrameLabel::out_of_plane_rms_mm`].
 //!
