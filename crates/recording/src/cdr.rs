@@ -276,7 +276,11 @@ impl<'a> CdrReader<'a> {
     }
 
     /// `float32[]` into `out` (cleared first; the allocation is kept).
-    pub fn f32_seq_into(&mut self, field: &'static str, out: &mut Vec<f32>) -> Result<(), CdrError> {
+    pub fn f32_seq_into(
+        &mut self,
+        field: &'static str,
+        out: &mut Vec<f32>,
+    ) -> Result<(), CdrError> {
         let len = self.seq_len(field, 4)?;
         let bytes = self.take(len * 4, field)?;
         out.clear();
@@ -362,7 +366,17 @@ mod tests {
         let mut r = CdrReader::new(b).unwrap();
         let mut out = Vec::new();
         let err = r.f32_seq_into("strain", &mut out).unwrap_err();
-        assert!(matches!(err, CdrError::SequenceTooLong { field: "strain", len: 3, .. }), "{err}");
+        assert!(
+            matches!(
+                err,
+                CdrError::SequenceTooLong {
+                    field: "strain",
+                    len: 3,
+                    ..
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]
@@ -371,8 +385,14 @@ mod tests {
             CdrReader::new(&[0, 0, 0, 0, 1]),
             Err(CdrError::UnsupportedEncapsulation { .. })
         ));
-        assert!(matches!(CdrReader::new(&[0, 1]), Err(CdrError::TooShort { len: 2 })));
+        assert!(matches!(
+            CdrReader::new(&[0, 1]),
+            Err(CdrError::TooShort { len: 2 })
+        ));
         let mut r = CdrReader::new(&[0, 1, 0, 0, 2]).unwrap();
-        assert!(matches!(r.bool("moving"), Err(CdrError::InvalidBool { value: 2, .. })));
+        assert!(matches!(
+            r.bool("moving"),
+            Err(CdrError::InvalidBool { value: 2, .. })
+        ));
     }
 }

@@ -66,7 +66,9 @@ pub enum RecordingError {
     },
     #[error("{path}: not an MCAP file (starts with {start:02x?})")]
     NotMcap { path: PathBuf, start: Vec<u8> },
-    #[error("{path}: topic {topic} has schema `{schema}` (encoding `{encoding}`), expected `{expected}`")]
+    #[error(
+        "{path}: topic {topic} has schema `{schema}` (encoding `{encoding}`), expected `{expected}`"
+    )]
     UnknownSchema {
         path: PathBuf,
         topic: String,
@@ -107,7 +109,9 @@ pub enum RecordingError {
         #[source]
         source: CdrError,
     },
-    #[error("{path}: message on {topic} at t = {log_time_ns} ns is for a channel never declared ({channel_id})")]
+    #[error(
+        "{path}: message on {topic} at t = {log_time_ns} ns is for a channel never declared ({channel_id})"
+    )]
     UnknownChannel {
         path: PathBuf,
         topic: String,

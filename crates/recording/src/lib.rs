@@ -6,3 +6,14 @@ pub mod msg;
 
 pub use error::{CdrError, RecordingError, Result};
 pub use msg::*;
+pub mod reader;
+pub mod recover;
+pub mod writer;
+
+pub use reader::{
+    ChannelInfo, MessageRef, Partial, ReadEnd, ReadFilter, RecordingReader, TimedMessage,
+    read_topic,
+};
+pub use recover::{RecoverReport, recover, recovered_path};
+pub use writer::{RecordingInfo, RecordingWriter, WriteSummary, WriterOptions};
+pub mod synth;

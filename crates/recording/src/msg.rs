@@ -734,7 +734,10 @@ mod tests {
         assert_eq!(&back, m);
         // Every proper prefix fails with a typed error rather than a panic or a wrong value.
         for cut in 0..bytes.len() {
-            assert!(M::from_cdr(&bytes[..cut], 0).is_err(), "prefix {cut} decoded");
+            assert!(
+                M::from_cdr(&bytes[..cut], 0).is_err(),
+                "prefix {cut} decoded"
+            );
         }
     }
 

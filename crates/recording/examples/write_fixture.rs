@@ -1,0 +1,152 @@
+//! Writes a short recording with every topic, and a JSON file of every value written, for the
+//! Python check (`tests/python/test_recording_mcap.py`) that reads it with tools written
+//! elsewhere (`mcap`, `mcap-ros2-support`).
+//!
+//! `cargo run -p recording --example write_fixture -- OUT.mcap OUT.json`
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use recording::synth::{SynthConfig, SynthRig, write_any};
+use recording::*;
+use serde_json::{Value, json};
+
+fn f(v: f64) -> Value {
+    // JSON has no NaN: null stands for it (the Python side maps it back).
+    if v.is_finite() { json!(v) } else { Value::Null }
+}
+
+fn f32s(v: &[f32]) -> Value {
+    Value::Array(v.iter().map(|x| f(f64::from(*x))).collect())
+}
+
+fn fields(m: &AnyMessage) -> Value {
+    match m {
+        AnyMessage::Strain(s) => json!({
+            "host_time_ns": s.host_time_ns, "sequence": s.sequence, "channel": s.channel,
+            "device_year": s.device_time.year, "device_month": s.device_time.month,
+            "device_day": s.device_time.day, "device_hour": s.device_time.hour,
+            "device_minute": s.device_time.minute, "device_second": s.device_time.second,
+            "device_millisecond": s.device_time.millisecond,
+            "device_time_zone": s.device_time.time_zone,
+            "gauge_pitch_mm": f(f64::from(s.gauge_pitch_mm)),
+            "first_gauge_location_mm": f(f64::from(s.first_gauge_location_mm)),
+            "strain": f32s(&s.strain), "quality": s.quality,
+        }),
+        AnyMessage::OdisiMetadata(m) => json!({ "data": m.json }),
+        AnyMessage::ActuatorState(a) => json!({
+            "host_time_ns": a.host_time_ns, "realtime_tick": a.realtime_tick, "ticks": a.ticks,
+            "position_mm": f(a.position_mm), "velocity_rpm": f(a.velocity_rpm),
+            "velocity_mm_s": f(a.velocity_mm_s), "current_ma": f(a.current_ma),
+            "moving": a.moving, "moving_status": a.moving_status,
+            "hardware_error": a.hardware_error,
+        }),
+        AnyMessage::ActuatorCommand(c) => json!({
+            "host_time_ns": c.host_time_ns, "kind": c.kind.to_u8(),
+            "goal_position_mm": f(c.goal_position_mm), "goal_ticks": c.goal_ticks,
+            "profile_velocity_mm_s": f(c.profile_velocity_mm_s), "reason": c.reason,
+        }),
+        AnyMessage::Force(x) => json!({
+            "host_time_ns": x.host_time_ns, "force_n": f(x.force_n), "unit": x.unit, "raw": x.raw,
+        }),
+        AnyMessage::Markers(m) => json!({
+            "host_time_ns": m.host_time_ns, "frame": m.frame,
+            "markers": m.markers.iter().map(|k| json!({
+                "name": k.name,
+                "position_mm": k.position_mm.iter().map(|v| f(*v)).collect::<Vec<_>>(),
+                "occluded": k.occluded,
+            })).collect::<Vec<_>>(),
+        }),
+        AnyMessage::ProtocolEvent(e) => json!({
+            "host_time_ns": e.host_time_ns, "kind": e.kind.to_u8(), "test_id": e.test_id,
+            "repetition": e.repetition, "phase": e.phase, "reason": e.reason,
+        }),
+        AnyMessage::ContactEstimate(e) => json!({
+            "host_time_ns": e.host_time_ns, "frame_host_time_ns": e.frame_host_time_ns,
+            "contact_probability": f(e.contact_probability), "contact": e.contact,
+            "location_mm": f(e.location_mm), "refined_location_mm": f(e.refined_location_mm),
+            "force_n": f(e.force_n), "force_distribution": f32s(&e.force_distribution),
+        }),
+        AnyMessage::ContactTruth(t) => json!({
+            "host_time_ns": t.host_time_ns, "contact": t.contact,
+            "location_mm": f(t.location_mm), "force_n": f(t.force_n),
+        }),
+    }
+}
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let mcap_path = args.next().expect("usage: write_fixture OUT.mcap OUT.json");
+    let json_path = args.next().expect("usage: write_fixture OUT.mcap OUT.json");
+    let cfg = SynthConfig {
+        duration_s: 1.2,
+        strain_hz: 200.0,
+        metadata_period_s: 1.0,
+        cycle_s: 1.0,
+        ..Default::default()
+    };
+    let info = RecordingInfo {
+        virtual_rig: true,
+        test_id: "cv3".into(),
+        software_version: env!("CARGO_PKG_VERSION").into(),
+        rig_config_json: json!({"gauges": cfg.gauges, "pitch_mm": 0.65}).to_string(),
+        sim_params_json: json!({"noise_ue": 3.0}).to_string(),
+        sim_seed: Some(cfg.seed),
+        extra: Default::default(),
+    };
+    let start = cfg.start_ns;
+    let mut messages: Vec<AnyMessage> = SynthRig::new(cfg).collect();
+    // Cases the synthetic streams do not produce on their own.
+    if let Some(AnyMessage::Strain(s)) = messages
+        .iter_mut()
+        .find(|m| matches!(m, AnyMessage::Strain(_)))
+    {
+        s.strain[5] = f32::NAN;
+        s.quality[5] = QUALITY_UNAVAILABLE;
+    }
+    messages.insert(
+        3,
+        AnyMessage::ActuatorCommand(ActuatorCommand {
+            host_time_ns: start + 1,
+            kind: CommandKind::GoalPosition,
+            goal_position_mm: 6.0,
+            goal_ticks: 3072,
+            profile_velocity_mm_s: 1.5,
+            reason: "approach cv3 rep 1 (ünïcode ok)".into(),
+        }),
+    );
+    messages.push(AnyMessage::ActuatorCommand(ActuatorCommand {
+        host_time_ns: start + 1_200_000_000,
+        kind: CommandKind::Stop,
+        goal_position_mm: f64::NAN,
+        goal_ticks: 0,
+        profile_velocity_mm_s: 0.0,
+        reason: "force limit 0.10 N reached".into(),
+    }));
+    let mut w = RecordingWriter::create(&mcap_path, &info, WriterOptions::default()).unwrap();
+    let mut expected = Vec::new();
+    for m in &messages {
+        write_any(&mut w, m).unwrap();
+        let log_time = match m {
+            AnyMessage::Strain(x) => x.host_time_ns,
+            AnyMessage::OdisiMetadata(x) => x.host_time_ns,
+            AnyMessage::ActuatorState(x) => x.host_time_ns,
+            AnyMessage::ActuatorCommand(x) => x.host_time_ns,
+            AnyMessage::Force(x) => x.host_time_ns,
+            AnyMessage::Markers(x) => x.host_time_ns,
+            AnyMessage::ProtocolEvent(x) => x.host_time_ns,
+            AnyMessage::ContactEstimate(x) => x.host_time_ns,
+            AnyMessage::ContactTruth(x) => x.host_time_ns,
+        };
+        expected.push(json!({
+            "topic": m.topic().name(),
+            "type": m.topic().type_name(),
+            "log_time_ns": log_time,
+            "fields": fields(m),
+        }));
+    }
+    w.finish().unwrap();
+    let doc = json!({
+        "metadata": { "clf_rig": info.to_map() },
+        "messages": expected,
+    });
+    std::fs::write(&json_path, serde_json::to_string(&doc).unwrap()).unwrap();
+}

@@ -1,0 +1,174 @@
+"""Reads a clf-rig recording with public MCAP tools and checks every value against what the
+Rust writer says it wrote.
+
+The recording and a JSON of the values written come from the Rust example
+`crates/recording/examples/write_fixture.rs`, built and run by this test. Decoding goes through
+the `mcap` package and `mcap-ros2-support` (`mcap_ros2.decoder.DecoderFactory`); the schema
+texts are parsed with the rosidl parser vendored by `mcap-ros2-support`.
+
+Run: /work/.venv-dev/bin/python -m pytest tests/python/test_recording_mcap.py
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2._vendor.rosidl_adapter.parser import parse_message_string
+from mcap_ros2.decoder import DecoderFactory
+
+REPO = Path(__file__).resolve().parents[2]
+MSG_DIR = REPO / "ros" / "clf_msgs" / "msg"
+
+EXPECTED_TYPES = {
+    "/odisi/strain": "clf_msgs/msg/StrainFrame",
+    "/odisi/metadata": "std_msgs/msg/String",
+    "/actuator/state": "clf_msgs/msg/ActuatorState",
+    "/actuator/command": "clf_msgs/msg/ActuatorCommand",
+    "/gauge/force": "clf_msgs/msg/Force",
+    "/mocap/markers": "clf_msgs/msg/Markers",
+    "/protocol/event": "clf_msgs/msg/ProtocolEvent",
+    "/clf/estimate": "clf_msgs/msg/ContactEstimate",
+    "/sim/truth": "clf_msgs/msg/ContactTruth",
+}
+
+
+def _cargo_target_dir() -> Path:
+    out = subprocess.run(
+        ["cargo", "metadata", "--format-version", "1", "--no-deps"],
+        cwd=REPO,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    return Path(json.loads(out)["target_directory"])
+
+
+@pytest.fixture(scope="module")
+def fixture(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    subprocess.run(
+        ["cargo", "build", "-q", "-p", "recording", "--examples"], cwd=REPO, check=True
+    )
+    exe = _cargo_target_dir() / "debug" / "examples" / "write_fixture"
+    out = tmp_path_factory.mktemp("recording")
+    mcap_path, json_path = out / "fixture.mcap", out / "fixture.json"
+    subprocess.run([str(exe), str(mcap_path), str(json_path)], check=True)
+    return mcap_path, json.loads(json_path.read_text())
+
+
+def _same(expected, actual, where: str) -> None:
+    """Compare a JSON value with a decoded one: null is NaN; floats within f32/f64 rounding."""
+    if isinstance(expected, dict):
+        for key, value in expected.items():
+            _same(value, _get(actual, key), f"{where}.{key}")
+        return
+    if isinstance(expected, list):
+        actual = list(actual)
+        assert len(actual) == len(expected), f"{where}: length {len(actual)} != {len(expected)}"
+        for i, (e, a) in enumerate(zip(expected, actual)):
+            _same(e, a, f"{where}[{i}]")
+        return
+    if expected is None:
+        assert isinstance(actual, float) and math.isnan(actual), f"{where}: {actual!r} is not NaN"
+        return
+    if isinstance(expected, bool):
+        assert actual is expected or actual == expected, f"{where}: {actual!r} != {expected!r}"
+        return
+    if isinstance(expected, float):
+        # f32 fields come back as the Python float of the f32; serde_json printed the same
+        # f32 widened to f64, so they agree to f32 precision.
+        assert actual == pytest.approx(expected, rel=1e-6, abs=1e-30), f"{where}: {actual} != {expected}"
+        return
+    assert actual == expected, f"{where}: {actual!r} != {expected!r}"
+
+
+def _get(obj, key):
+    if isinstance(obj, dict):
+        return obj[key]
+    return getattr(obj, key)
+
+
+def test_every_message_decodes_to_the_values_written(fixture) -> None:
+    mcap_path, doc = fixture
+    expected = doc["messages"]
+    decoded = []
+    with mcap_path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, ros_msg in reader.iter_decoded_messages(log_time_order=False):
+            decoded.append((schema, channel, message, ros_msg))
+    assert len(decoded) == len(expected)
+    topics_seen = set()
+    for i, ((schema, channel, message, ros_msg), exp) in enumerate(zip(decoded, expected)):
+        assert channel.topic == exp["topic"], i
+        assert schema.name == exp["type"] == EXPECTED_TYPES[channel.topic]
+        assert message.log_time == exp["log_time_ns"]
+        _same(exp["fields"], ros_msg, f"message {i} on {channel.topic}")
+        topics_seen.add(channel.topic)
+    assert topics_seen == set(EXPECTED_TYPES), topics_seen
+
+
+def test_summary_profile_statistics_and_channels(fixture) -> None:
+    mcap_path, doc = fixture
+    with mcap_path.open("rb") as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    assert header.profile == "ros2"
+    assert summary is not None and summary.statistics is not None
+    stats = summary.statistics
+    assert stats.message_count == len(doc["messages"])
+    assert stats.channel_count == len(EXPECTED_TYPES)
+    assert stats.chunk_count >= 2  # 1.2 s of data, chunks closed every second
+    for channel in summary.channels.values():
+        assert channel.message_encoding == "cdr"
+        assert "offered_qos_profiles" in channel.metadata
+        schema = summary.schemas[channel.schema_id]
+        assert schema.encoding == "ros2msg"
+        assert schema.name == EXPECTED_TYPES[channel.topic]
+    assert summary.chunk_indexes and all(c.compression == "zstd" for c in summary.chunk_indexes)
+    assert metadata["clf_rig"] == doc["metadata"]["clf_rig"]
+    assert metadata["clf_rig"]["rig"] == "virtual"
+
+
+def _split_ros2msg(name: str, text: str) -> list[tuple[str, str]]:
+    """Split MCAP ros2msg schema data into (type name, definition) per the ros2msg rules."""
+    parts = re.split(r"^={80}\n", text, flags=re.MULTILINE)
+    out = [(name, parts[0])]
+    for part in parts[1:]:
+        first, _, rest = part.partition("\n")
+        assert first.startswith("MSG: "), first
+        out.append((first[len("MSG: "):], rest))
+    return out
+
+
+def test_schema_texts_are_the_msg_files_and_parse(fixture) -> None:
+    mcap_path, _ = fixture
+    with mcap_path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    for schema in summary.schemas.values():
+        text = schema.data.decode()
+        for type_name, definition in _split_ros2msg(schema.name, text):
+            pkg, kind, msg = type_name.split("/")
+            assert kind == "msg"
+            spec = parse_message_string(pkg, msg, definition)
+            assert spec.fields, type_name
+            if pkg == "clf_msgs":
+                assert definition == (MSG_DIR / f"{msg}.msg").read_text(), type_name
+            else:
+                assert [(f.type.type, f.name) for f in spec.fields] == [("string", "data")]
+    strain = next(s for s in summary.schemas.values() if s.name.endswith("StrainFrame"))
+    spec = parse_message_string("clf_msgs", "StrainFrame", strain.data.decode())
+    assert [f.name for f in spec.fields][:3] == ["host_time_ns", "sequence", "channel"]
+    assert {c.name: c.value for c in spec.constants} == {
+        "QUALITY_STEPS": 250,
+        "QUALITY_UNAVAILABLE": 255,
+    }
+    markers = next(s for s in summary.schemas.values() if s.name.endswith("/Markers"))
+    names = [n for n, _ in _split_ros2msg(markers.name, markers.data.decode())]
+    assert names == ["clf_msgs/msg/Markers", "clf_msgs/msg/Marker"]
