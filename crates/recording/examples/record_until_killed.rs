@@ -59,7 +59,7 @@ fn main() {
         w.poll(now_ns()).unwrap();
         if matches!(m, AnyMessage::Strain(_)) {
             strain += 1;
-            if strain % 100 == 0 {
+            if strain.is_multiple_of(100) {
                 writeln!(out, "{t}").unwrap();
                 out.flush().unwrap();
             }
