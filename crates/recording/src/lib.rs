@@ -16,4 +16,9 @@ pub use reader::{
 };
 pub use recover::{RecoverReport, recover, recovered_path};
 pub use writer::{RecordingInfo, RecordingWriter, WriteSummary, WriterOptions};
+pub mod dataset;
 pub mod synth;
+pub use dataset::{
+    Dataset, DatasetBuilder, DatasetOptions, LocationSource, RecordingReport, Regions,
+    TruthLocation, build_dataset, gaussian_targets,
+};

@@ -1,0 +1,632 @@
+//! Dataset builder: recordings in, fixed-rate samples out (the paper's 20 Hz by default).
+//!
+//! # Sampling
+//! Ticks lie on a grid of period `1 / rate_hz` aligned to the Unix epoch (a tick is a whole
+//! multiple of the period in ns), from the first tick at or after the recording's first strain
+//! frame to its last strain frame. Aligning to the epoch rather than to the first frame makes the
+//! sample times of a recording the same however it is cut or recovered.
+//!
+//! # Resampling rule, per stream
+//! Every stream uses its **latest value at or before the tick** (a value stamped exactly at the
+//! tick counts), by MCAP log time = host receive time. Nothing is interpolated, so a sample only
+//! holds values the rig had actually produced by that instant, as the live cascade would.
+//! - `/odisi/strain`: the latest frame's `strain[first_gauge .. first_gauge + gauge_count]` (µε, NaN
+//!   kept as NaN). A frame with fewer gauges than that is an error
+//!   ([`RecordingError::GaugeCountMismatch`]), as in the model bundle's rule.
+//! - `/actuator/state`: `position_mm` (tendon travel from home, mm).
+//! - `/gauge/force`: `force_n` (N, sign convention applied by the driver).
+//! - contact label: `force_n >= contact_threshold_n` (0.01 N by default) on that same force value.
+//! - contact location: the location source's latest value (`/sim/truth` `location_mm`, or the
+//!   mocap reconstruction from `/mocap/markers`), reported only when the label is contact (NaN
+//!   otherwise, and NaN when the source has no valid value then).
+//! - test id and repetition: those of the latest `/protocol/event` `TEST_START` at or before the
+//!   tick, unless a `TEST_END` or `ABORT` came after it (then `""` and 0: between tests). A
+//!   recording with no protocol events takes the test id of its file metadata and repetition 0.
+//!
+//! A sample is dropped (and counted in [`RecordingReport`]) when strain, motor or force has no
+//! value yet at the tick, or when its latest value is older than `max_age_ns` (250 ms by
+//! default): a stream that stopped does not get silently repeated.
+//!
+//! # Force targets
+//! [`gaussian_targets`] gives the CNN–FiLM regression target of `docs/bundle-format.md`:
+//! `tau_j = F exp(-(s_j - s_c)^2 / (2 sigma^2))` over `R` regions of width `w = L / R`, centres
+//! `s_j = (j + 0.5) w`; all zeros without contact; all NaN for a contact sample whose location is
+//! unknown (filter those out before training).
+
+use std::path::{Path, PathBuf};
+
+use crate::cdr::CdrReader;
+use crate::error::{RecordingError, Result};
+use crate::msg::{
+    ActuatorState, ContactTruth, EventKind, Force, ProtocolEvent, RosMessage, StrainFrame, Topic,
+};
+use crate::reader::{MessageRef, Partial, RecordingReader};
+
+/// Region layout of the force distribution (`regions` in `bundle.json`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Regions {
+    pub count: usize,
+    pub length_mm: f64,
+}
+
+impl Default for Regions {
+    fn default() -> Self {
+        Self {
+            count: 64,
+            length_mm: 170.0,
+        }
+    }
+}
+
+impl Regions {
+    /// Region width `w = L / R`, mm.
+    pub fn width_mm(&self) -> f64 {
+        self.length_mm / self.count as f64
+    }
+
+    /// Centre of region `j`, `s_j = (j + 0.5) w`, mm from the base.
+    pub fn centre_mm(&self, j: usize) -> f64 {
+        (j as f64 + 0.5) * self.width_mm()
+    }
+}
+
+/// Fill `out` (one value per region) with the Gaussian-encoded force target.
+/// `location_mm` NaN with `force_n > 0` gives NaN everywhere; `contact == false` gives zeros.
+pub fn gaussian_targets(
+    contact: bool,
+    force_n: f64,
+    location_mm: f64,
+    regions: &Regions,
+    sigma_mm: f64,
+    out: &mut [f32],
+) {
+    if !contact {
+        out.fill(0.0);
+        return;
+    }
+    if !location_mm.is_finite() {
+        out.fill(f32::NAN);
+        return;
+    }
+    let two_s2 = 2.0 * sigma_mm * sigma_mm;
+    for (j, v) in out.iter_mut().enumerate() {
+        let d = regions.centre_mm(j) - location_mm;
+        *v = (force_n * (-(d * d) / two_s2).exp()) as f32;
+    }
+}
+
+/// Where contact locations come from.
+pub trait LocationSource {
+    /// Topic the source reads.
+    fn topic(&self) -> Topic;
+    /// What the location is for, in error messages.
+    fn describe(&self) -> &'static str;
+    /// The location (mm from the base) this message implies: `Some(NaN)` when it says there is
+    /// none, `None` when the message carries no information.
+    fn location_mm(
+        &mut self,
+        message: &MessageRef<'_>,
+    ) -> std::result::Result<Option<f64>, crate::CdrError>;
+}
+
+/// Location from the virtual rig's ground truth (`/sim/truth`).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TruthLocation;
+
+impl LocationSource for TruthLocation {
+    fn topic(&self) -> Topic {
+        Topic::ContactTruth
+    }
+
+    fn describe(&self) -> &'static str {
+        "contact location from /sim/truth"
+    }
+
+    fn location_mm(
+        &mut self,
+        m: &MessageRef<'_>,
+    ) -> std::result::Result<Option<f64>, crate::CdrError> {
+        let t = ContactTruth::from_cdr(m.data, m.log_time_ns)?;
+        Ok(Some(if t.contact { t.location_mm } else { f64::NAN }))
+    }
+}
+
+/// How samples are made.
+#[derive(Debug, Clone)]
+pub struct DatasetOptions {
+    /// Sample rate, Hz (the paper: 20).
+    pub rate_hz: f64,
+    /// Gauges per sample (the robot's 263).
+    pub gauge_count: usize,
+    /// First gauge of the window in the frame.
+    pub first_gauge: usize,
+    /// Contact when the gauge force is at least this, N.
+    pub contact_threshold_n: f64,
+    /// Oldest value a sample may use, ns.
+    pub max_age_ns: u64,
+}
+
+impl Default for DatasetOptions {
+    fn default() -> Self {
+        Self {
+            rate_hz: 20.0,
+            gauge_count: 263,
+            first_gauge: 0,
+            contact_threshold_n: 0.01,
+            max_age_ns: 250_000_000,
+        }
+    }
+}
+
+impl DatasetOptions {
+    fn period_ns(&self) -> Result<u64> {
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1e6) {
+            return Err(RecordingError::InvalidOption {
+                option: "rate_hz",
+                value: self.rate_hz.to_string(),
+                reason: "must be in (0, 1e6] Hz",
+            });
+        }
+        if self.gauge_count == 0 {
+            return Err(RecordingError::InvalidOption {
+                option: "gauge_count",
+                value: "0".into(),
+                reason: "must be positive",
+            });
+        }
+        Ok((1e9 / self.rate_hz).round() as u64)
+    }
+}
+
+/// Samples of one or more recordings, column by column (numpy-ready).
+#[derive(Debug, Clone, Default)]
+pub struct Dataset {
+    pub gauge_count: usize,
+    pub rate_hz: f64,
+    /// `[len, gauge_count]` row-major, µε.
+    pub strain: Vec<f32>,
+    pub motor_mm: Vec<f64>,
+    pub force_n: Vec<f64>,
+    pub contact: Vec<bool>,
+    /// mm from the base; NaN without contact.
+    pub location_mm: Vec<f64>,
+    pub test_id: Vec<String>,
+    pub repetition: Vec<u8>,
+    /// Tick time, ns since the Unix epoch.
+    pub time_ns: Vec<u64>,
+    /// Seconds since the recording's first sample.
+    pub time_s: Vec<f64>,
+    /// Index into `sources`.
+    pub recording: Vec<u32>,
+    pub sources: Vec<PathBuf>,
+    pub reports: Vec<RecordingReport>,
+}
+
+impl Dataset {
+    pub fn len(&self) -> usize {
+        self.time_ns.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.time_ns.is_empty()
+    }
+
+    /// Strain of sample `i`.
+    pub fn strain_row(&self, i: usize) -> Option<&[f32]> {
+        self.strain
+            .get(i * self.gauge_count..(i + 1) * self.gauge_count)
+    }
+
+    /// `[len, regions.count]` row-major Gaussian force targets (see [`gaussian_targets`]).
+    pub fn force_targets(&self, regions: &Regions, sigma_mm: f64) -> Vec<f32> {
+        let mut out = vec![0.0f32; self.len() * regions.count];
+        for (i, row) in out.chunks_exact_mut(regions.count.max(1)).enumerate() {
+            let (Some(c), Some(f), Some(l)) = (
+                self.contact.get(i),
+                self.force_n.get(i),
+                self.location_mm.get(i),
+            ) else {
+                break;
+            };
+            gaussian_targets(*c, *f, *l, regions, sigma_mm, row);
+        }
+        out
+    }
+
+    /// Check that every column has `len` entries.
+    pub fn check(&self) -> Result<()> {
+        let n = self.len();
+        let cols: [(&'static str, usize); 10] = [
+            ("strain", self.strain.len() / self.gauge_count.max(1)),
+            ("motor_mm", self.motor_mm.len()),
+            ("force_n", self.force_n.len()),
+            ("contact", self.contact.len()),
+            ("location_mm", self.location_mm.len()),
+            ("test_id", self.test_id.len()),
+            ("repetition", self.repetition.len()),
+            ("time_s", self.time_s.len()),
+            ("recording", self.recording.len()),
+            ("time_ns", n),
+        ];
+        for (column, len) in cols {
+            if len != n {
+                return Err(RecordingError::RaggedDataset {
+                    column,
+                    rows: n,
+                    len,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What happened to one recording.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RecordingReport {
+    pub path: PathBuf,
+    pub strain_frames: u64,
+    pub ticks: u64,
+    pub samples: u64,
+    pub dropped_no_motor: u64,
+    pub dropped_no_force: u64,
+    pub dropped_stale_strain: u64,
+    pub dropped_stale_motor: u64,
+    pub dropped_stale_force: u64,
+    /// Strain frames whose log time went backwards (skipped).
+    pub strain_out_of_order: u64,
+    pub contact_samples: u64,
+    /// Contact samples whose location was unknown (NaN).
+    pub contact_without_location: u64,
+    /// Damage that ended the read early (samples before it are kept).
+    pub damage: Option<String>,
+}
+
+/// Scalar time series, sorted by time once the file is read.
+#[derive(Debug, Default)]
+struct Series<T> {
+    t: Vec<u64>,
+    v: Vec<T>,
+}
+
+impl<T: Clone> Series<T> {
+    fn push(&mut self, t: u64, v: T) {
+        self.t.push(t);
+        self.v.push(v);
+    }
+
+    fn sort(&mut self) {
+        if self.t.windows(2).all(|w| w[0] <= w[1]) {
+            return;
+        }
+        let mut idx: Vec<usize> = (0..self.t.len()).collect();
+        idx.sort_by_key(|&i| self.t.get(i).copied().unwrap_or_default());
+        let t = idx.iter().filter_map(|&i| self.t.get(i).copied()).collect();
+        let v = idx.iter().filter_map(|&i| self.v.get(i).cloned()).collect();
+        self.t = t;
+        self.v = v;
+    }
+
+    /// Latest value at or before `tick`, with its time.
+    fn at(&self, tick: u64) -> Option<(u64, &T)> {
+        let n = self.t.partition_point(|&t| t <= tick);
+        let i = n.checked_sub(1)?;
+        Some((*self.t.get(i)?, self.v.get(i)?))
+    }
+}
+
+/// Builds a [`Dataset`] recording by recording.
+pub struct DatasetBuilder {
+    options: DatasetOptions,
+    period_ns: u64,
+    location: Box<dyn LocationSource>,
+    data: Dataset,
+    frame: StrainFrame,
+}
+
+impl DatasetBuilder {
+    pub fn new(options: DatasetOptions, location: Box<dyn LocationSource>) -> Result<Self> {
+        let period_ns = options.period_ns()?;
+        Ok(Self {
+            data: Dataset {
+                gauge_count: options.gauge_count,
+                rate_hz: options.rate_hz,
+                ..Default::default()
+            },
+            options,
+            period_ns,
+            location,
+            frame: StrainFrame::default(),
+        })
+    }
+
+    /// Add the samples of one recording. On an error (damage, wrong gauge count, missing topic,
+    /// unknown schema) the samples made before it are kept, and the report says so.
+    pub fn add_recording(&mut self, path: impl AsRef<Path>) -> Result<&RecordingReport> {
+        let path = path.as_ref();
+        let index = u32::try_from(self.data.sources.len()).unwrap_or(u32::MAX);
+        self.data.sources.push(path.to_path_buf());
+        let mut report = RecordingReport {
+            path: path.to_path_buf(),
+            ..Default::default()
+        };
+        let result = self.read_one(path, index, &mut report);
+        if let Err(e) = &result {
+            report.damage = Some(e.to_string());
+        }
+        self.data.reports.push(report);
+        result?;
+        match self.data.reports.last() {
+            Some(r) => Ok(r),
+            None => Err(RecordingError::NothingRecoverable {
+                path: path.to_path_buf(),
+            }),
+        }
+    }
+
+    pub fn finish(self) -> Dataset {
+        self.data
+    }
+
+    fn read_one(&mut self, path: &Path, index: u32, report: &mut RecordingReport) -> Result<()> {
+        let mut reader = RecordingReader::open(path)?;
+        let period = self.period_ns;
+        let opts = self.options.clone();
+        let location_topic = self.location.topic();
+
+        // Strain ticks are made while streaming (only frames that a tick uses are decoded);
+        // the scalar streams are collected and joined afterwards.
+        let mut ticks: Vec<(u64, u64)> = Vec::new(); // (tick, frame time)
+        let mut strain_rows: Vec<f32> = Vec::new();
+        let mut prev: Vec<u8> = Vec::with_capacity(2048);
+        let mut prev_t: Option<u64> = None;
+        let mut next_tick: u64 = 0;
+        let mut motor = Series::<f64>::default();
+        let mut force = Series::<f64>::default();
+        let mut loc = Series::<f64>::default();
+        let mut events = Series::<(EventKind, String, u8)>::default();
+        let mut seen = [false; Topic::ALL.len()];
+        let frame = &mut self.frame;
+        let location = &mut self.location;
+
+        let mut emit = |tick: u64,
+                        frame_t: u64,
+                        raw: &[u8],
+                        report: &mut RecordingReport,
+                        ticks: &mut Vec<(u64, u64)>,
+                        rows: &mut Vec<f32>|
+         -> Result<()> {
+            report.ticks += 1;
+            if tick - frame_t > opts.max_age_ns {
+                report.dropped_stale_strain += 1;
+                return Ok(());
+            }
+            let mut r = CdrReader::new(raw)
+                .map_err(|source| decode_err(path, Topic::Strain, frame_t, source))?;
+            frame
+                .decode_into(&mut r)
+                .map_err(|source| decode_err(path, Topic::Strain, frame_t, source))?;
+            let end = opts.first_gauge + opts.gauge_count;
+            let Some(window) = frame.strain.get(opts.first_gauge..end) else {
+                return Err(RecordingError::GaugeCountMismatch {
+                    path: path.to_path_buf(),
+                    sequence: frame.sequence,
+                    host_time_ns: frame_t,
+                    expected: opts.gauge_count,
+                    first_gauge: opts.first_gauge,
+                    found: frame.strain.len(),
+                });
+            };
+            rows.extend_from_slice(window);
+            ticks.push((tick, frame_t));
+            Ok(())
+        };
+
+        let result = reader.for_each_message(|m| {
+            let Some(topic) = m.channel.checked_topic(path)? else {
+                return Ok(());
+            };
+            if let Some(s) = Topic::ALL
+                .iter()
+                .position(|t| *t == topic)
+                .and_then(|i| seen.get_mut(i))
+            {
+                *s = true;
+            }
+            let t = m.log_time_ns;
+            match topic {
+                Topic::Strain => {
+                    report.strain_frames += 1;
+                    match prev_t {
+                        None => next_tick = t.div_ceil(period) * period,
+                        Some(p) if t < p => {
+                            report.strain_out_of_order += 1;
+                            return Ok(());
+                        }
+                        Some(p) => {
+                            while next_tick < t {
+                                emit(next_tick, p, &prev, report, &mut ticks, &mut strain_rows)?;
+                                next_tick += period;
+                            }
+                        }
+                    }
+                    prev.clear();
+                    prev.extend_from_slice(m.data);
+                    prev_t = Some(t);
+                }
+                Topic::ActuatorState => {
+                    let a = ActuatorState::from_cdr(m.data, t)
+                        .map_err(|source| decode_err(path, topic, t, source))?;
+                    motor.push(t, a.position_mm);
+                }
+                Topic::Force => {
+                    let f = Force::from_cdr(m.data, t)
+                        .map_err(|source| decode_err(path, topic, t, source))?;
+                    force.push(t, f.force_n);
+                }
+                Topic::ProtocolEvent => {
+                    let e = ProtocolEvent::from_cdr(m.data, t)
+                        .map_err(|source| decode_err(path, topic, t, source))?;
+                    events.push(t, (e.kind, e.test_id, e.repetition));
+                }
+                _ => {}
+            }
+            if topic == location_topic
+                && let Some(l) = location
+                    .location_mm(&m)
+                    .map_err(|source| decode_err(path, topic, t, source))?
+            {
+                loc.push(t, l);
+            }
+            Ok(())
+        });
+        // The last frame also serves a tick stamped exactly at its time.
+        let mut result = result.map(|_| ());
+        if result.is_ok()
+            && let Some(p) = prev_t
+            && next_tick == p
+        {
+            result = emit(next_tick, p, &prev, report, &mut ticks, &mut strain_rows);
+        }
+
+        let seen_topic = |t: Topic| {
+            Topic::ALL
+                .iter()
+                .position(|x| *x == t)
+                .and_then(|i| seen.get(i).copied())
+                .unwrap_or(false)
+        };
+        if result.is_ok() {
+            for (topic, needed_for) in [
+                (Topic::Strain, "the strain of every sample"),
+                (Topic::ActuatorState, "the motor position of every sample"),
+                (Topic::Force, "the force and contact label of every sample"),
+            ] {
+                if !seen_topic(topic) {
+                    result = Err(RecordingError::MissingTopic {
+                        path: path.to_path_buf(),
+                        topic: topic.name(),
+                        needed_for,
+                    });
+                    break;
+                }
+            }
+        }
+
+        motor.sort();
+        force.sort();
+        loc.sort();
+        events.sort();
+        let default_test = reader.info().map(|i| i.test_id).unwrap_or_default();
+        let location_present = seen_topic(location_topic);
+
+        let first_tick = ticks.first().map(|(t, _)| *t).unwrap_or_default();
+        let d = &mut self.data;
+        for (row, (tick, _)) in ticks.iter().enumerate() {
+            let Some((tm, m)) = motor.at(*tick) else {
+                report.dropped_no_motor += 1;
+                continue;
+            };
+            let Some((tf, f)) = force.at(*tick) else {
+                report.dropped_no_force += 1;
+                continue;
+            };
+            if tick - tm > opts.max_age_ns {
+                report.dropped_stale_motor += 1;
+                continue;
+            }
+            if tick - tf > opts.max_age_ns {
+                report.dropped_stale_force += 1;
+                continue;
+            }
+            let contact = *f >= opts.contact_threshold_n;
+            let location = if contact {
+                report.contact_samples += 1;
+                match loc.at(*tick) {
+                    Some((tl, l)) if tick - tl <= opts.max_age_ns && l.is_finite() => *l,
+                    _ => {
+                        report.contact_without_location += 1;
+                        f64::NAN
+                    }
+                }
+            } else {
+                f64::NAN
+            };
+            let (test_id, repetition) = if events.t.is_empty() {
+                (default_test.clone(), 0)
+            } else {
+                let boundary = events
+                    .t
+                    .partition_point(|&t| t <= *tick)
+                    .checked_sub(1)
+                    .and_then(|last| {
+                        (0..=last).rev().find_map(|i| match events.v.get(i) {
+                            Some((EventKind::TestStart, id, rep)) => Some((id.clone(), *rep)),
+                            Some((EventKind::TestEnd | EventKind::Abort, _, _)) => {
+                                Some((String::new(), 0))
+                            }
+                            _ => None,
+                        })
+                    });
+                boundary.unwrap_or_default()
+            };
+            let Some(strain) =
+                strain_rows.get(row * opts.gauge_count..(row + 1) * opts.gauge_count)
+            else {
+                continue;
+            };
+            d.strain.extend_from_slice(strain);
+            d.motor_mm.push(*m);
+            d.force_n.push(*f);
+            d.contact.push(contact);
+            d.location_mm.push(location);
+            d.test_id.push(test_id);
+            d.repetition.push(repetition);
+            d.time_ns.push(*tick);
+            d.time_s.push((tick - first_tick) as f64 * 1e-9);
+            d.recording.push(index);
+            report.samples += 1;
+        }
+        if result.is_ok() && report.contact_samples > 0 && !location_present {
+            result = Err(RecordingError::MissingTopic {
+                path: path.to_path_buf(),
+                topic: location_topic.name(),
+                needed_for: self.location.describe(),
+            });
+        }
+        result
+    }
+}
+
+fn decode_err(path: &Path, topic: Topic, t: u64, source: crate::CdrError) -> RecordingError {
+    RecordingError::Decode {
+        path: path.to_path_buf(),
+        topic: topic.name().to_string(),
+        sequence: 0,
+        log_time_ns: t,
+        source,
+    }
+}
+
+/// Build a dataset from `paths` in order. Stops at the first recording that fails; the samples
+/// made until then (including those of the failing recording before its damage) are returned
+/// with the error.
+pub fn build_dataset<P: AsRef<Path>>(
+    paths: &[P],
+    options: DatasetOptions,
+    location: Box<dyn LocationSource>,
+) -> Result<Partial<Dataset>> {
+    let mut b = DatasetBuilder::new(options, location)?;
+    for p in paths {
+        if let Err(e) = b.add_recording(p) {
+            return Ok(Partial {
+                value: b.finish(),
+                damage: Some(e),
+            });
+        }
+    }
+    Ok(Partial {
+        value: b.finish(),
+        damage: None,
+    })
+}
