@@ -69,20 +69,28 @@ def _same(expected, actual, where: str) -> None:
         return
     if isinstance(expected, list):
         actual = list(actual)
-        assert len(actual) == len(expected), f"{where}: length {len(actual)} != {len(expected)}"
+        assert len(actual) == len(expected), (
+            f"{where}: length {len(actual)} != {len(expected)}"
+        )
         for i, (e, a) in enumerate(zip(expected, actual)):
             _same(e, a, f"{where}[{i}]")
         return
     if expected is None:
-        assert isinstance(actual, float) and math.isnan(actual), f"{where}: {actual!r} is not NaN"
+        assert isinstance(actual, float) and math.isnan(actual), (
+            f"{where}: {actual!r} is not NaN"
+        )
         return
     if isinstance(expected, bool):
-        assert actual is expected or actual == expected, f"{where}: {actual!r} != {expected!r}"
+        assert actual is expected or actual == expected, (
+            f"{where}: {actual!r} != {expected!r}"
+        )
         return
     if isinstance(expected, float):
         # f32 fields come back as the Python float of the f32; serde_json printed the same
         # f32 widened to f64, so they agree to f32 precision.
-        assert actual == pytest.approx(expected, rel=1e-6, abs=1e-30), f"{where}: {actual} != {expected}"
+        assert actual == pytest.approx(expected, rel=1e-6, abs=1e-30), (
+            f"{where}: {actual} != {expected}"
+        )
         return
     assert actual == expected, f"{where}: {actual!r} != {expected!r}"
 
@@ -99,11 +107,15 @@ def test_every_message_decodes_to_the_values_written(fixture) -> None:
     decoded = []
     with mcap_path.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for schema, channel, message, ros_msg in reader.iter_decoded_messages(log_time_order=False):
+        for schema, channel, message, ros_msg in reader.iter_decoded_messages(
+            log_time_order=False
+        ):
             decoded.append((schema, channel, message, ros_msg))
     assert len(decoded) == len(expected)
     topics_seen = set()
-    for i, ((schema, channel, message, ros_msg), exp) in enumerate(zip(decoded, expected)):
+    for i, ((schema, channel, message, ros_msg), exp) in enumerate(
+        zip(decoded, expected)
+    ):
         assert channel.topic == exp["topic"], i
         assert schema.name == exp["type"] == EXPECTED_TYPES[channel.topic]
         assert message.log_time == exp["log_time_ns"]
@@ -131,7 +143,9 @@ def test_summary_profile_statistics_and_channels(fixture) -> None:
         schema = summary.schemas[channel.schema_id]
         assert schema.encoding == "ros2msg"
         assert schema.name == EXPECTED_TYPES[channel.topic]
-    assert summary.chunk_indexes and all(c.compression == "zstd" for c in summary.chunk_indexes)
+    assert summary.chunk_indexes and all(
+        c.compression == "zstd" for c in summary.chunk_indexes
+    )
     assert metadata["clf_rig"] == doc["metadata"]["clf_rig"]
     assert metadata["clf_rig"]["rig"] == "virtual"
 
@@ -143,7 +157,7 @@ def _split_ros2msg(name: str, text: str) -> list[tuple[str, str]]:
     for part in parts[1:]:
         first, _, rest = part.partition("\n")
         assert first.startswith("MSG: "), first
-        out.append((first[len("MSG: "):], rest))
+        out.append((first[len("MSG: ") :], rest))
     return out
 
 
@@ -161,7 +175,9 @@ def test_schema_texts_are_the_msg_files_and_parse(fixture) -> None:
             if pkg == "clf_msgs":
                 assert definition == (MSG_DIR / f"{msg}.msg").read_text(), type_name
             else:
-                assert [(f.type.type, f.name) for f in spec.fields] == [("string", "data")]
+                assert [(f.type.type, f.name) for f in spec.fields] == [
+                    ("string", "data")
+                ]
     strain = next(s for s in summary.schemas.values() if s.name.endswith("StrainFrame"))
     spec = parse_message_string("clf_msgs", "StrainFrame", strain.data.decode())
     assert [f.name for f in spec.fields][:3] == ["host_time_ns", "sequence", "channel"]
@@ -172,3 +188,77 @@ def test_schema_texts_are_the_msg_files_and_parse(fixture) -> None:
     markers = next(s for s in summary.schemas.values() if s.name.endswith("/Markers"))
     names = [n for n, _ in _split_ros2msg(markers.name, markers.data.decode())]
     assert names == ["clf_msgs/msg/Markers", "clf_msgs/msg/Marker"]
+
+
+def test_dataset_tables_read_with_pyarrow_and_csv(fixture) -> None:
+    """The dataset export, read with pyarrow and the csv module; targets recomputed here."""
+    import csv
+
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    mcap_path, doc = fixture
+    exe = _cargo_target_dir() / "debug" / "examples" / "export_dataset"
+    prefix = mcap_path.with_name("dataset")
+    subprocess.run([str(exe), str(prefix), str(mcap_path)], check=True)
+    table = pq.read_table(prefix.with_suffix(".parquet"))
+    with prefix.with_suffix(".csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert table.num_rows == len(rows) > 15  # 1.2 s at 20 Hz, minus the first ticks
+    cols = table.to_pydict()
+    names = table.column_names
+    assert names[:10] == [
+        "recording",
+        "source",
+        "time_ns",
+        "time_s",
+        "test_id",
+        "repetition",
+        "motor_mm",
+        "force_n",
+        "contact",
+        "location_mm",
+    ]
+    assert names[10] == "strain_0" and names[10 + 262] == "strain_262"
+    assert names[10 + 263] == "target_0" and names[-1] == "target_63"
+
+    # Values against the messages written: latest at or before each tick.
+    written = doc["messages"]
+
+    def latest(topic: str, tick: int, field: str):
+        best = None
+        for m in written:
+            if (
+                m["topic"] == topic
+                and m["log_time_ns"] <= tick
+                and (best is None or m["log_time_ns"] >= best["log_time_ns"])
+            ):
+                best = m
+        return best["fields"][field]
+
+    width = 170.0 / 64
+    centres = (np.arange(64) + 0.5) * width
+    for i, row in enumerate(rows):
+        tick = cols["time_ns"][i]
+        assert tick % 50_000_000 == 0
+        assert int(row["time_ns"]) == tick
+        assert cols["motor_mm"][i] == latest("/actuator/state", tick, "position_mm")
+        force = latest("/gauge/force", tick, "force_n")
+        assert cols["force_n"][i] == force == float(row["force_n"])
+        assert cols["contact"][i] == (force >= 0.01) == (row["contact"] == "1")
+        strain = [cols[f"strain_{k}"][i] for k in range(263)]
+        expect = latest("/odisi/strain", tick, "strain")
+        assert all(
+            (e is None and math.isnan(s)) or s == pytest.approx(e, rel=1e-7)
+            for s, e in zip(strain, expect)
+        )
+        tau = np.array([cols[f"target_{j}"][i] for j in range(64)])
+        if cols["contact"][i]:
+            loc = cols["location_mm"][i]
+            assert loc == latest("/sim/truth", tick, "location_mm")
+            ref = force * np.exp(-((centres - loc) ** 2) / (2 * 2.65**2))
+            np.testing.assert_allclose(tau, ref, rtol=1e-6, atol=1e-12)
+        else:
+            assert math.isnan(cols["location_mm"][i]) and row["location_mm"] == "NaN"
+            assert not tau.any()
+    assert any(cols["contact"]) and not all(cols["contact"])

@@ -22,3 +22,5 @@ pub use dataset::{
     Dataset, DatasetBuilder, DatasetOptions, LocationSource, RecordingReport, Regions,
     TruthLocation, build_dataset, gaussian_targets,
 };
+pub mod export;
+pub use export::{TargetColumns, write_csv, write_parquet};
