@@ -40,7 +40,7 @@ use crate::error::{RecordingError, Result};
 use crate::msg::{
     ActuatorState, ContactTruth, EventKind, Force, ProtocolEvent, RosMessage, StrainFrame, Topic,
 };
-use crate::reader::{MessageRef, Partial, RecordingReader};
+use crate::reader::{Partial, RecordingReader};
 
 /// Region layout of the force distribution (`regions` in `bundle.json`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -96,17 +96,24 @@ pub fn gaussian_targets(
 }
 
 /// Where contact locations come from.
+///
+/// The builder keeps the raw messages of [`LocationSource::topic`] and calls
+/// [`LocationSource::location_mm`] only on the message each tick uses (the latest at or before
+/// it), at most once per message, so an expensive source (a backbone fit per motion-capture
+/// frame) costs the sample rate, not the stream rate.
 pub trait LocationSource {
     /// Topic the source reads.
     fn topic(&self) -> Topic;
     /// What the location is for, in error messages.
     fn describe(&self) -> &'static str;
-    /// The location (mm from the base) this message implies: `Some(NaN)` when it says there is
-    /// none, `None` when the message carries no information.
+    /// The contact location (mm from the base) this message gives; NaN when it gives none
+    /// (no contact, or a frame the source refuses). An error only for a payload that does not
+    /// decode.
     fn location_mm(
         &mut self,
-        message: &MessageRef<'_>,
-    ) -> std::result::Result<Option<f64>, crate::CdrError>;
+        log_time_ns: u64,
+        data: &[u8],
+    ) -> std::result::Result<f64, crate::CdrError>;
 }
 
 /// Location from the virtual rig's ground truth (`/sim/truth`).
@@ -124,10 +131,82 @@ impl LocationSource for TruthLocation {
 
     fn location_mm(
         &mut self,
-        m: &MessageRef<'_>,
-    ) -> std::result::Result<Option<f64>, crate::CdrError> {
-        let t = ContactTruth::from_cdr(m.data, m.log_time_ns)?;
-        Ok(Some(if t.contact { t.location_mm } else { f64::NAN }))
+        log_time_ns: u64,
+        data: &[u8],
+    ) -> std::result::Result<f64, crate::CdrError> {
+        let t = ContactTruth::from_cdr(data, log_time_ns)?;
+        Ok(if t.contact { t.location_mm } else { f64::NAN })
+    }
+}
+
+/// Resolves the location stream at each tick: the latest message at or before the tick, once a
+/// later message (or the end of the file) shows that no other can come.
+#[derive(Default)]
+struct LocationTrack {
+    /// Recent messages: the one the last resolved tick used, and everything after it.
+    history: std::collections::VecDeque<(u64, Vec<u8>)>,
+    /// Per tick (same index as the builder's tick list): time of the message used and location.
+    resolved: Vec<Option<(u64, f64)>>,
+    cache: Option<(u64, f64)>,
+    out_of_order: u64,
+}
+
+impl LocationTrack {
+    fn push(&mut self, t: u64, data: &[u8]) {
+        if self.history.back().is_some_and(|(last, _)| t < *last) {
+            self.out_of_order += 1;
+            return;
+        }
+        self.history.push_back((t, data.to_vec()));
+    }
+
+    /// With no tick pending, forget messages that no tick at or after `next_tick` can use.
+    fn prune_before(&mut self, pending: bool, next_tick: u64) {
+        if pending {
+            return;
+        }
+        let keep_from = self
+            .history
+            .partition_point(|(t, _)| *t <= next_tick)
+            .saturating_sub(1);
+        self.history.drain(..keep_from);
+    }
+
+    /// Resolve every pending tick that is before the newest message (all of them at the end).
+    fn resolve(
+        &mut self,
+        ticks: &[(u64, u64)],
+        at_end: bool,
+        source: &mut dyn LocationSource,
+    ) -> std::result::Result<(), (u64, crate::CdrError)> {
+        let newest = self.history.back().map(|(t, _)| *t);
+        while let Some(&(tick, _)) = ticks.get(self.resolved.len()) {
+            if !at_end && newest.is_none_or(|n| n <= tick) {
+                break;
+            }
+            // Latest at or before the tick.
+            let idx = self
+                .history
+                .partition_point(|(t, _)| *t <= tick)
+                .checked_sub(1);
+            let value = match idx.and_then(|i| self.history.get(i)) {
+                None => None,
+                Some((t, data)) => match self.cache {
+                    Some((ct, v)) if ct == *t => Some((ct, v)),
+                    _ => {
+                        let v = source.location_mm(*t, data).map_err(|e| (*t, e))?;
+                        self.cache = Some((*t, v));
+                        Some((*t, v))
+                    }
+                },
+            };
+            self.resolved.push(value);
+            // Later ticks can only use this message or newer ones.
+            if let Some(i) = idx {
+                self.history.drain(..i);
+            }
+        }
+        Ok(())
     }
 }
 
@@ -275,6 +354,8 @@ pub struct RecordingReport {
     pub dropped_stale_force: u64,
     /// Strain frames whose log time went backwards (skipped).
     pub strain_out_of_order: u64,
+    /// Location-topic messages whose log time went backwards (skipped).
+    pub location_out_of_order: u64,
     pub contact_samples: u64,
     /// Contact samples whose location was unknown (NaN).
     pub contact_without_location: u64,
@@ -383,7 +464,7 @@ impl DatasetBuilder {
         let mut next_tick: u64 = 0;
         let mut motor = Series::<f64>::default();
         let mut force = Series::<f64>::default();
-        let mut loc = Series::<f64>::default();
+        let mut loc = LocationTrack::default();
         let mut events = Series::<(EventKind, String, u8)>::default();
         let mut seen = [false; Topic::ALL.len()];
         let frame = &mut self.frame;
@@ -471,12 +552,13 @@ impl DatasetBuilder {
                 }
                 _ => {}
             }
-            if topic == location_topic
-                && let Some(l) = location
-                    .location_mm(&m)
-                    .map_err(|source| decode_err(path, topic, t, source))?
-            {
-                loc.push(t, l);
+            if topic == location_topic {
+                loc.push(t, m.data);
+            }
+            loc.resolve(&ticks, false, location.as_mut())
+                .map_err(|(t, source)| decode_err(path, location_topic, t, source))?;
+            if prev_t.is_some() {
+                loc.prune_before(loc.resolved.len() < ticks.len(), next_tick);
             }
             Ok(())
         });
@@ -513,9 +595,14 @@ impl DatasetBuilder {
             }
         }
 
+        if let Err((t, source)) = loc.resolve(&ticks, true, self.location.as_mut())
+            && result.is_ok()
+        {
+            result = Err(decode_err(path, location_topic, t, source));
+        }
+        report.location_out_of_order = loc.out_of_order;
         motor.sort();
         force.sort();
-        loc.sort();
         events.sort();
         let default_test = reader.info().map(|i| i.test_id).unwrap_or_default();
         let location_present = seen_topic(location_topic);
@@ -542,8 +629,8 @@ impl DatasetBuilder {
             let contact = *f >= opts.contact_threshold_n;
             let location = if contact {
                 report.contact_samples += 1;
-                match loc.at(*tick) {
-                    Some((tl, l)) if tick - tl <= opts.max_age_ns && l.is_finite() => *l,
+                match loc.resolved.get(row).copied().flatten() {
+                    Some((tl, l)) if tick - tl <= opts.max_age_ns && l.is_finite() => l,
                     _ => {
                         report.contact_without_location += 1;
                         f64::NAN

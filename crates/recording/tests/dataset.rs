@@ -334,3 +334,84 @@ fn bad_options_are_rejected() {
         ));
     }
 }
+
+/// Counts the calls, to show the source is asked once per used message, not per message.
+struct Counting(TruthLocation, std::rc::Rc<std::cell::Cell<u64>>);
+
+impl LocationSource for Counting {
+    fn topic(&self) -> Topic {
+        self.0.topic()
+    }
+    fn describe(&self) -> &'static str {
+        self.0.describe()
+    }
+    fn location_mm(&mut self, t: u64, data: &[u8]) -> Result<f64, CdrError> {
+        self.1.set(self.1.get() + 1);
+        self.0.location_mm(t, data)
+    }
+}
+
+#[test]
+fn location_source_is_asked_per_tick_and_tolerates_file_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let msgs: Vec<AnyMessage> = SynthRig::new(cfg(8.0)).collect();
+    let in_order = dir.path().join("in_order.mcap");
+    write(&in_order, &msgs);
+    // The same messages with every truth message written 30 ms of stream later in the file
+    // (as a slow device task would), timestamps unchanged.
+    let mut late: Vec<(u64, AnyMessage)> = msgs
+        .iter()
+        .map(|m| {
+            let delay = if matches!(m, AnyMessage::ContactTruth(_)) {
+                30_000_000
+            } else {
+                0
+            };
+            (stamp(m) + delay, m.clone())
+        })
+        .collect();
+    late.sort_by_key(|(t, _)| *t);
+    let late_path = dir.path().join("late.mcap");
+    write(
+        &late_path,
+        &late.into_iter().map(|(_, m)| m).collect::<Vec<_>>(),
+    );
+
+    let calls = std::rc::Rc::new(std::cell::Cell::new(0));
+    let a = build_dataset(
+        &[&in_order],
+        DatasetOptions::default(),
+        Box::new(Counting(TruthLocation, calls.clone())),
+    )
+    .unwrap()
+    .into_result()
+    .unwrap();
+    let truth_messages = msgs
+        .iter()
+        .filter(|m| matches!(m, AnyMessage::ContactTruth(_)))
+        .count() as u64;
+    assert!(
+        calls.get() <= a.reports[0].ticks,
+        "{} calls for {} ticks",
+        calls.get(),
+        a.reports[0].ticks
+    );
+    assert!(calls.get() * 4 < truth_messages);
+    let b = build_dataset(
+        &[&late_path],
+        DatasetOptions::default(),
+        Box::new(TruthLocation),
+    )
+    .unwrap()
+    .into_result()
+    .unwrap();
+    assert_eq!(a.len(), b.len());
+    assert_eq!(a.contact, b.contact);
+    assert!(
+        a.location_mm
+            .iter()
+            .zip(&b.location_mm)
+            .all(|(x, y)| x.to_bits() == y.to_bits())
+    );
+    assert!(a.contact.iter().any(|c| *c));
+}
