@@ -38,18 +38,20 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("dataset");
     g.throughput(Throughput::Elements(frames));
     g.sample_size(10);
-    g.bench_function("read_every_message_only", |b| {
-        b.iter(|| {
-            let mut r = RecordingReader::open(&path).unwrap();
-            let mut n = 0u64;
-            r.for_each_message(|m| {
-                n += m.data.len() as u64;
-                Ok(())
-            })
-            .unwrap();
-            n
+    let read_only = || {
+        let mut r = RecordingReader::open(&path).unwrap();
+        let mut n = 0u64;
+        r.for_each_message(|m| {
+            n += m.data.len() as u64;
+            Ok(())
         })
+        .unwrap();
+        n
+    };
+    g.bench_function("read_every_message_only_cpu_time", |b| {
+        b.iter_custom(|iters| common::cpu_time(iters, read_only))
     });
+    g.bench_function("read_every_message_only", |b| b.iter(read_only));
     let build = || {
         let ds = build_dataset(&[&path], DatasetOptions::default(), Box::new(TruthLocation))
             .unwrap()

@@ -1,4 +1,14 @@
 //! MCAP recordings: ros2msg message types, CDR, writer, reader and dataset builder.
+//!
+//! - [`msg`]: one Rust type per topic, CDR-encoded to match `ros/clf_msgs/msg/*.msg` (embedded
+//!   as the `ros2msg` schemas), [`Topic`] for names, types and schemas.
+//! - [`writer`]: [`RecordingWriter`], profile `ros2`, zstd chunks closed at least once a second.
+//! - [`reader`]: [`RecordingReader`], streaming, reads truncated files up to the damage.
+//! - [`recover()`]: rewrites a truncated recording into a valid one.
+//! - [`dataset`]: fixed-rate samples, contact labels, Gaussian force targets; [`export`]: CSV and
+//!   Parquet.
+//!
+#![doc = include_str!("../README.md")]
 
 pub mod cdr;
 pub mod error;

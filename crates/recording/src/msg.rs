@@ -835,6 +835,26 @@ mod tests {
     }
 
     #[test]
+    fn random_payloads_never_panic() {
+        // Deterministic pseudo-random bytes behind a valid header, every length up to 300.
+        let mut x: u64 = 0x1234_5678_9ABC_DEF1;
+        for len in 0..300usize {
+            for _ in 0..8 {
+                let mut bytes = vec![0u8, 1, 0, 0];
+                for _ in 0..len {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    bytes.push((x & 0xFF) as u8);
+                }
+                for t in Topic::ALL {
+                    let _ = AnyMessage::decode(t, &bytes, 0);
+                }
+            }
+        }
+    }
+
+    #[test]
     fn quality_quantisation() {
         assert_eq!(quantise_quality(0.0), 0);
         assert_eq!(quantise_quality(1.0), 250);

@@ -302,6 +302,9 @@ impl RecordingReader {
             });
             Ok(())
         });
+        if filter.sort_by_time {
+            out.sort_by_key(|m| m.log_time_ns);
+        }
         Partial {
             value: out,
             damage: result.err(),
@@ -318,6 +321,9 @@ pub struct ReadFilter {
     pub start_ns: Option<u64>,
     /// Log time before this (ns).
     pub end_ns: Option<u64>,
+    /// Return the messages stable-sorted by log time instead of in file order (file order is
+    /// arrival order, which can differ by a few ms between devices).
+    pub sort_by_time: bool,
 }
 
 impl ReadFilter {

@@ -76,6 +76,7 @@ fn filter_by_topic_and_time() {
         topics: Some(vec![Topic::Force]),
         start_ns: Some(start + 500_000_000),
         end_ns: Some(start + 1_000_000_000),
+        sort_by_time: true,
     };
     let got = RecordingReader::open(&path).unwrap().read_messages(&filter);
     // 50 Hz over half a second.
