@@ -13,6 +13,8 @@
 //! - `/odisi/strain`: the latest frame's `strain[first_gauge .. first_gauge + gauge_count]` (µε, NaN
 //!   kept as NaN). A frame with fewer gauges than that is an error
 //!   ([`RecordingError::GaugeCountMismatch`]), as in the model bundle's rule.
+//!   Only one ODiSI channel is sampled: `strain_channel`, or by default the channel of the
+//!   recording's first strain frame; frames of other channels are skipped and counted.
 //! - `/actuator/state`: `position_mm` (tendon travel from home, mm).
 //! - `/gauge/force`: `force_n` (N, sign convention applied by the driver).
 //! - contact label: `force_n >= contact_threshold_n` (0.01 N by default) on that same force value.
@@ -223,6 +225,9 @@ pub struct DatasetOptions {
     pub contact_threshold_n: f64,
     /// Oldest value a sample may use, ns.
     pub max_age_ns: u64,
+    /// ODiSI channel to sample. `None`: the channel of the recording's first strain frame.
+    /// Frames of other channels are skipped and counted.
+    pub strain_channel: Option<u8>,
 }
 
 impl Default for DatasetOptions {
@@ -233,6 +238,7 @@ impl Default for DatasetOptions {
             first_gauge: 0,
             contact_threshold_n: 0.01,
             max_age_ns: 250_000_000,
+            strain_channel: None,
         }
     }
 }
@@ -352,6 +358,8 @@ pub struct RecordingReport {
     pub dropped_stale_strain: u64,
     pub dropped_stale_motor: u64,
     pub dropped_stale_force: u64,
+    /// Strain frames of another ODiSI channel than the one sampled (skipped).
+    pub other_channel_frames: u64,
     /// Strain frames whose log time went backwards (skipped).
     pub strain_out_of_order: u64,
     /// Location-topic messages whose log time went backwards (skipped).
@@ -467,6 +475,7 @@ impl DatasetBuilder {
         let mut loc = LocationTrack::default();
         let mut events = Series::<(EventKind, String, u8)>::default();
         let mut seen = [false; Topic::ALL.len()];
+        let mut strain_channel: Option<Option<u8>> = opts.strain_channel.map(Some);
         let frame = &mut self.frame;
         let location = &mut self.location;
 
@@ -517,6 +526,12 @@ impl DatasetBuilder {
             let t = m.log_time_ns;
             match topic {
                 Topic::Strain => {
+                    let channel = StrainFrame::peek_channel(m.data);
+                    let wanted = *strain_channel.get_or_insert(channel);
+                    if channel != wanted {
+                        report.other_channel_frames += 1;
+                        return Ok(());
+                    }
                     report.strain_frames += 1;
                     match prev_t {
                         None => next_tick = t.div_ceil(period) * period,

@@ -235,6 +235,12 @@ impl StrainFrame {
         Ok(())
     }
 
+    /// The `channel` field of an encoded frame without decoding the rest (it sits at a fixed
+    /// offset: header 4, `host_time_ns` 8, `sequence` 4).
+    pub fn peek_channel(cdr: &[u8]) -> Option<u8> {
+        cdr.get(16).copied()
+    }
+
     /// Location of gauge `k` along the fiber, mm.
     pub fn gauge_location_mm(&self, k: usize) -> f64 {
         f64::from(self.first_gauge_location_mm) + k as f64 * f64::from(self.gauge_pitch_mm)
@@ -852,6 +858,17 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn peek_channel_reads_the_channel_field() {
+        let m = StrainFrame {
+            channel: 7,
+            strain: vec![1.0],
+            ..Default::default()
+        };
+        assert_eq!(StrainFrame::peek_channel(&m.to_cdr()), Some(7));
+        assert_eq!(StrainFrame::peek_channel(&[0, 1, 0, 0]), None);
     }
 
     #[test]

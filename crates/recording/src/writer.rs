@@ -161,6 +161,7 @@ pub struct RecordingWriter<W: Write + Seek = BufWriter<File>> {
     chunk_start_ns: Option<u64>,
     cdr: CdrWriter,
     chunks_closed: u32,
+    last_odisi_metadata: Option<String>,
 }
 
 impl RecordingWriter<BufWriter<File>> {
@@ -220,6 +221,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             chunk_start_ns: None,
             cdr: CdrWriter::with_capacity(2048),
             chunks_closed: 0,
+            last_odisi_metadata: None,
         })
     }
 
@@ -271,6 +273,29 @@ impl<W: Write + Seek> RecordingWriter<W> {
         self.cdr.clear();
         frame.encode(&mut self.cdr);
         self.write_encoded(Topic::Strain, frame.host_time_ns, Some(frame.sequence))
+    }
+
+    /// Write the OMSP metadata JSON on `/odisi/metadata` only when it differs from the last one
+    /// written (the interrogator repeats it every few seconds). Returns whether it was written.
+    pub fn write_odisi_metadata_if_changed(
+        &mut self,
+        host_time_ns: u64,
+        json: &str,
+    ) -> Result<bool> {
+        if self.last_odisi_metadata.as_deref() == Some(json) {
+            return Ok(false);
+        }
+        self.write(&crate::msg::OdisiMetadata {
+            host_time_ns,
+            json: json.to_string(),
+        })?;
+        self.last_odisi_metadata = Some(json.to_string());
+        Ok(true)
+    }
+
+    /// Chunks closed by the flush interval or an explicit flush so far.
+    pub fn chunks_closed(&self) -> u32 {
+        self.chunks_closed
     }
 
     fn write_encoded(&mut self, topic: Topic, log_time: u64, sequence: Option<u32>) -> Result<()> {

@@ -415,3 +415,42 @@ fn location_source_is_asked_per_tick_and_tolerates_file_order() {
     );
     assert!(a.contact.iter().any(|c| *c));
 }
+
+#[test]
+fn one_odisi_channel_is_sampled() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut msgs = Vec::new();
+    for m in SynthRig::new(cfg(3.0)) {
+        if let AnyMessage::Strain(s) = &m {
+            let mut other = s.clone();
+            other.channel = 2;
+            other.host_time_ns += 1_000;
+            other.strain.iter_mut().for_each(|v| *v = -12_345.0);
+            msgs.push(m);
+            msgs.push(AnyMessage::Strain(other));
+        } else {
+            msgs.push(m);
+        }
+    }
+    let path = dir.path().join("two.mcap");
+    write(&path, &msgs);
+    let first = build_dataset(&[&path], DatasetOptions::default(), Box::new(TruthLocation))
+        .unwrap()
+        .into_result()
+        .unwrap();
+    assert!(first.strain.iter().all(|v| *v != -12_345.0));
+    assert_eq!(
+        first.reports[0].other_channel_frames,
+        first.reports[0].strain_frames
+    );
+    let opts = DatasetOptions {
+        strain_channel: Some(2),
+        ..Default::default()
+    };
+    let second = build_dataset(&[&path], opts, Box::new(TruthLocation))
+        .unwrap()
+        .into_result()
+        .unwrap();
+    assert!(second.strain.iter().all(|v| *v == -12_345.0));
+    assert_eq!(second.len(), first.len());
+}

@@ -115,3 +115,42 @@ fn chunks_close_once_a_second_of_log_time() {
     assert!(stats.chunk_count >= 5, "{} chunks", stats.chunk_count);
     assert!(stats.chunk_count <= 7, "{} chunks", stats.chunk_count);
 }
+
+#[test]
+fn odisi_metadata_is_written_when_it_changes_and_idle_chunks_close_on_poll() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.mcap");
+    let mut w = RecordingWriter::create(&path, &RecordingInfo::default(), WriterOptions::default())
+        .unwrap();
+    let t0 = 1_796_000_000_000_000_000u64;
+    assert!(w.write_odisi_metadata_if_changed(t0, "{\"a\":1}").unwrap());
+    assert!(
+        !w.write_odisi_metadata_if_changed(t0 + 1, "{\"a\":1}")
+            .unwrap()
+    );
+    assert!(
+        w.write_odisi_metadata_if_changed(t0 + 2, "{\"a\":2}")
+            .unwrap()
+    );
+    assert_eq!(w.chunks_closed(), 0);
+    // Nothing more arrives: the timer's poll closes the chunk after the interval.
+    w.poll(t0 + 500_000_000).unwrap();
+    assert_eq!(w.chunks_closed(), 0);
+    w.poll(t0 + 1_000_000_000).unwrap();
+    assert_eq!(w.chunks_closed(), 1);
+    // Closed and flushed: a reader sees both messages before finish().
+    let mut n = 0;
+    let _ = RecordingReader::open(&path).unwrap().for_each_message(|_| {
+        n += 1;
+        Ok(())
+    });
+    assert_eq!(n, 2);
+    w.finish().unwrap();
+    let got = read_topic::<OdisiMetadata>(&path, false)
+        .unwrap()
+        .into_result()
+        .unwrap();
+    assert_eq!(got.len(), 2);
+    assert_eq!(got[1].json, "{\"a\":2}");
+    assert_eq!(got[1].host_time_ns, t0 + 2);
+}
