@@ -53,7 +53,7 @@ pub enum RecordingError {
     },
     /// The file ends (or turns unreadable) before its footer: everything before `offset` was read.
     #[error(
-        "{path}: truncated or damaged at byte {offset} of {file_len} ({source}); \
+        "{path}: truncated or damaged at or before byte {offset} of {file_len} ({source}); \
          {messages_read} messages before it were read"
     )]
     Damaged {

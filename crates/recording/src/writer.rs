@@ -5,7 +5,7 @@
 //! default), checked on every write and by [`RecordingWriter::poll`], which the recording loop
 //! calls on a timer so that an idle stream is flushed too. Chunks are assembled in memory and
 //! written whole, so after a `kill -9` the file holds complete chunks followed at most by the
-//! part of one chunk that was being written: [`crate::recover`] turns that into a valid file
+//! part of one chunk that was being written: [`crate::recover()`] turns that into a valid file
 //! losing at most the last interval.
 
 use std::collections::BTreeMap;
@@ -151,8 +151,9 @@ struct ChannelState {
     count: u64,
 }
 
-/// Writes one recording. Call [`RecordingWriter::finish`] at the end; a writer dropped without
-/// it still leaves a file that [`crate::recover`] repairs.
+/// Writes one recording. Call [`RecordingWriter::finish`] at the end to see its errors; a writer
+/// dropped without it is finished by the `mcap` writer's own `Drop` (errors ignored), and a file
+/// left by a crash is repaired by [`crate::recover()`].
 pub struct RecordingWriter<W: Write + Seek = BufWriter<File>> {
     inner: mcap::Writer<W>,
     path: PathBuf,

@@ -227,3 +227,25 @@ fn undecodable_payload_is_named_with_topic_and_sequence() {
     );
     assert!(err.to_string().contains("garbage.mcap"));
 }
+
+#[test]
+fn recovering_a_complete_file_copies_everything() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ok.mcap");
+    let written = write_synth(&path, 2.0);
+    let report = recover(&path, dir.path().join("ok.recovered.mcap")).unwrap();
+    assert!(report.input_was_complete);
+    assert!(report.damage.is_none());
+    assert_eq!(report.messages as usize, written.len());
+    assert_eq!(report.per_topic.get("/odisi/strain").copied(), Some(1000));
+    let read = RecordingReader::open(&report.output)
+        .unwrap()
+        .read_messages(&ReadFilter::default());
+    assert!(read.damage.is_none());
+    assert!(
+        written
+            .iter()
+            .zip(&read.value)
+            .all(|(a, b)| same(a, &b.message))
+    );
+}
