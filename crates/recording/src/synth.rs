@@ -21,6 +21,10 @@ pub struct SynthConfig {
     pub metadata_period_s: f64,
     /// One approach/return cycle (s); a protocol test starts at each cycle.
     pub cycle_s: f64,
+    /// Strain noise, µε (one standard deviation).
+    pub noise_ue: f64,
+    /// Strain rounded to this many decimals as OMSP JSON would send it (`None`: full f32).
+    pub strain_decimals: Option<i32>,
     pub seed: u64,
 }
 
@@ -38,6 +42,8 @@ impl Default for SynthConfig {
             estimate_hz: 20.0,
             metadata_period_s: 10.0,
             cycle_s: 8.0,
+            noise_ue: 3.0,
+            strain_decimals: Some(1),
             seed: 1,
         }
     }
@@ -148,9 +154,14 @@ impl SynthRig {
             } else {
                 0.0
             };
-            let v = bend + bump + 3.0 * self.rng.normal();
-            // OMSP sends decimals with one digit after the point.
-            strain.push(((v * 10.0).round() / 10.0) as f32);
+            let v = bend + bump + self.cfg.noise_ue * self.rng.normal();
+            strain.push(match self.cfg.strain_decimals {
+                Some(d) => {
+                    let scale = 10f64.powi(d);
+                    ((v * scale).round() / scale) as f32
+                }
+                None => v as f32,
+            });
             quality.push(quantise_quality((0.37 + 0.01 * self.rng.normal()) as f32));
         }
         let seq = self.sequence;

@@ -50,7 +50,8 @@ pub struct WriterOptions {
     pub flush_interval_ns: u64,
     /// Close the open chunk once it holds this many uncompressed bytes. Default 4 MiB.
     pub chunk_size: u64,
-    /// zstd level (0 = the library default, 3). Default 0.
+    /// zstd level (0 = the library default, 3). Default 6: on strain data it saves 5-10 % over
+    /// level 3 for about 1 % of a core more at 1 kHz (see the writer bench).
     pub zstd_level: u32,
 }
 
@@ -59,7 +60,7 @@ impl Default for WriterOptions {
         Self {
             flush_interval_ns: 1_000_000_000,
             chunk_size: 4 * 1024 * 1024,
-            zstd_level: 0,
+            zstd_level: 6,
         }
     }
 }
