@@ -110,11 +110,10 @@ pub enum RecordingError {
         source: CdrError,
     },
     #[error(
-        "{path}: message on {topic} at t = {log_time_ns} ns is for a channel never declared ({channel_id})"
+        "{path}: message at t = {log_time_ns} ns is on channel {channel_id}, which was never declared"
     )]
     UnknownChannel {
         path: PathBuf,
-        topic: String,
         channel_id: u16,
         log_time_ns: u64,
     },

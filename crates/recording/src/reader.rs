@@ -224,7 +224,6 @@ impl RecordingReader {
                             let Some(channel) = self.channels.get(&header.channel_id) else {
                                 return Err(RecordingError::UnknownChannel {
                                     path: self.path.clone(),
-                                    topic: String::new(),
                                     channel_id: header.channel_id,
                                     log_time_ns: header.log_time,
                                 });
