@@ -177,7 +177,8 @@ impl RecordingReader {
     /// Call `f` with every message in file order. Stops at the first error: an error from `f`
     /// is returned as is; damage in the file is [`RecordingError::Damaged`], returned after `f`
     /// has seen every message before it. Schema, channel and metadata records are collected
-    /// on the way and are available from the reader afterwards.
+    /// on the way and are available from the reader afterwards. A reader reads its file once:
+    /// open a new one to read again.
     pub fn for_each_message(
         &mut self,
         mut f: impl FnMut(MessageRef<'_>) -> Result<()>,
