@@ -1,1 +1,35 @@
-//! OMSP (ODiSI Measurement Streaming Protocol): sans-IO codec, async client and simulated interrogator.
+//! OMSP (ODiSI Measurement Streaming Protocol): sans-IO codec, async client and simulated
+//! interrogator. See `README.md` in this crate for connecting to a real ODiSI.
+#![doc = include_str!("../README.md")]
+
+pub mod checksum;
+pub mod decoder;
+pub mod error;
+pub mod message;
+
+pub use checksum::{CrcMode, MismatchPolicy, UnknownCrcMode};
+pub use decoder::{
+    DEFAULT_MAX_MESSAGE_LEN, Decoder, DecoderConfig, DecoderStats, Event, Frame, SequenceScope,
+};
+pub use error::{Defect, Error};
+pub use message::{
+    DeviceTime, GaugeInfo, Measurement, Message, MessageKind, Metadata, Segment, Sensor,
+    SystemStatus, Tare, encode_frame,
+};
+pub mod client;
+pub mod sim;
+
+pub use client::{
+    Client, ClientConfig, ClientEvent, ClientStats, Connector, DEFAULT_PORT, Received, TcpConnector,
+};
+pub use sim::{
+    Profile, ProfileSource, SensorLayout, SensorSpec, SimConfig, SimHandle, SimServer, SimStats,
+    StrainSource,
+};
+
+/// Host time now: ns since the Unix epoch (0 if the clock is before 1970).
+pub fn system_now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
