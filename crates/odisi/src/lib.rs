@@ -5,6 +5,7 @@
 pub mod checksum;
 pub mod decoder;
 pub mod error;
+mod fast;
 pub mod message;
 
 pub use checksum::{CrcMode, MismatchPolicy, UnknownCrcMode};
@@ -32,4 +33,11 @@ pub fn system_now_ns() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
+/// Runs only the measurement fast path (for benches and the fuzz target); `true` if it
+/// accepted the input.
+#[doc(hidden)]
+pub fn __fast_measurement_accepts(json: &[u8]) -> bool {
+    fast::measurement(json).is_some()
 }

@@ -408,6 +408,14 @@ pub(crate) struct Parsed {
 /// Parses the JSON text of one message. `checksum` is the frame's checksum field (kept in
 /// metadata to detect configuration changes).
 pub(crate) fn parse_json(json: &[u8], checksum: u16, first: bool) -> Result<Parsed, Defect> {
+    if let Some(p) = crate::fast::measurement(json) {
+        return Ok(p);
+    }
+    parse_json_serde(json, checksum, first)
+}
+
+/// The serde path alone (every message type; the reference for the fast path).
+pub(crate) fn parse_json_serde(json: &[u8], checksum: u16, first: bool) -> Result<Parsed, Defect> {
     let raw: RawMessage<'_> = serde_json::from_slice(json).map_err(|e| Defect::InvalidJson {
         line: e.line(),
         column: e.column(),
