@@ -458,45 +458,46 @@ pub(crate) fn measurement(json: &[u8]) -> Option<Parsed> {
     })
 }
 
+/// Panics unless both paths agree wherever the fast path accepts (floats within 1 ulp of
+/// f32, NaN = NaN); returns whether the fast path accepted.
+#[allow(clippy::panic)]
+pub(crate) fn agree(json: &[u8]) -> bool {
+    let Some(fast) = measurement(json) else {
+        return false;
+    };
+    let slow = crate::message::parse_json_serde(json, 0, false).unwrap_or_else(|e| {
+        panic!(
+            "fast path accepted what serde rejects ({e}): {}",
+            String::from_utf8_lossy(json)
+        )
+    });
+    assert_eq!(fast.declared_gauges, slow.declared_gauges);
+    let (Message::Measurement(a), Message::Measurement(b)) = (&fast.message, &slow.message) else {
+        panic!("kinds differ")
+    };
+    let close = |x: &[f32], y: &[f32]| {
+        x.len() == y.len()
+            && x.iter().zip(y).all(|(p, q)| {
+                (p.is_nan() && q.is_nan())
+                    || p == q
+                    || (p.to_bits().abs_diff(q.to_bits()) <= 1 && p.signum() == q.signum())
+            })
+    };
+    assert!(close(&a.data, &b.data), "{:?} vs {:?}", a.data, b.data);
+    assert!(close(&a.quality, &b.quality));
+    let (mut a2, mut b2) = (a.clone(), b.clone());
+    for m in [&mut a2, &mut b2] {
+        m.data.clear();
+        m.quality.clear();
+    }
+    assert_eq!(a2, b2);
+    true
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::message::parse_json_serde;
-
-    /// Both paths agree wherever the fast path accepts (floats within 1 ulp of f32, NaN = NaN).
-    pub(crate) fn agree(json: &[u8]) -> bool {
-        let Some(fast) = measurement(json) else {
-            return false;
-        };
-        let slow = parse_json_serde(json, 0, false).unwrap_or_else(|e| {
-            panic!(
-                "fast path accepted what serde rejects ({e}): {}",
-                String::from_utf8_lossy(json)
-            )
-        });
-        assert_eq!(fast.declared_gauges, slow.declared_gauges);
-        let (Message::Measurement(a), Message::Measurement(b)) = (&fast.message, &slow.message)
-        else {
-            panic!("kinds differ")
-        };
-        let close = |x: &[f32], y: &[f32]| {
-            x.len() == y.len()
-                && x.iter().zip(y).all(|(p, q)| {
-                    (p.is_nan() && q.is_nan())
-                        || p == q
-                        || (p.to_bits().abs_diff(q.to_bits()) <= 1 && p.signum() == q.signum())
-                })
-        };
-        assert!(close(&a.data, &b.data), "{:?} vs {:?}", a.data, b.data);
-        assert!(close(&a.quality, &b.quality));
-        let (mut a2, mut b2) = (a.clone(), b.clone());
-        for m in [&mut a2, &mut b2] {
-            m.data.clear();
-            m.quality.clear();
-        }
-        assert_eq!(a2, b2);
-        true
-    }
 
     const HEAD: &str = r#"{"message type": "measurement", "message version": 2, "product": "ODiSI 6000", "system serial number": "SIM0001", "sequence number": 7, "year": 2024, "month": 1, "day": 2, "hours": 3, "minutes": 4, "seconds": 5, "milliseconds": 6, "time zone": "UTC-0", "channel": 1, "#;
 

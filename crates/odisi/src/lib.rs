@@ -41,3 +41,11 @@ pub fn system_now_ns() -> u64 {
 pub fn __fast_measurement_accepts(json: &[u8]) -> bool {
     fast::measurement(json).is_some()
 }
+
+/// Checks that the measurement fast path and the serde path agree on `json` (for tests and
+/// the fuzz target). Panics on a disagreement; returns whether the fast path accepted.
+#[doc(hidden)]
+#[allow(clippy::panic)]
+pub fn __check_fast_path(json: &[u8]) -> bool {
+    fast::agree(json)
+}
