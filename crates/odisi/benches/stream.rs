@@ -33,7 +33,10 @@ impl StrainSource for Stamped {
 }
 
 fn secs(var: &str, default: u64) -> u64 {
-    std::env::var(var).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+    std::env::var(var)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
 }
 
 async fn start(sent: Arc<Mutex<Vec<Instant>>>) -> SimServer {
@@ -67,7 +70,9 @@ async fn latency(duration: Duration) {
     while Instant::now() < end {
         rx.changed().await.unwrap();
         let now = Instant::now();
-        let Some(r) = rx.borrow_and_update().clone() else { continue };
+        let Some(r) = rx.borrow_and_update().clone() else {
+            continue;
+        };
         let counter = r.measurement.data[0] as usize;
         let t = sent.lock().unwrap()[counter];
         lat_us.push(now.duration_since(t).as_secs_f64() * 1e6);
