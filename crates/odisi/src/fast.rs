@@ -232,13 +232,28 @@ impl<'a> P<'a> {
         let mut k = usize::from(neg);
         let int_start = k;
         let mut mant = 0u64;
-        digits(s, &mut k, &mut mant);
+        // Integer parts are short: a plain loop beats SWAR here.
+        while let Some(&c) = s.get(k) {
+            let d = c.wrapping_sub(b'0');
+            if d > 9 {
+                break;
+            }
+            mant = mant.wrapping_mul(10).wrapping_add(u64::from(d));
+            k += 1;
+        }
         let int_digits = k - int_start;
         let mut frac = 0usize;
         if s.get(k) == Some(&b'.') {
             k += 1;
             let start = k;
-            digits(s, &mut k, &mut mant);
+            while let Some(&c) = s.get(k) {
+                let d = c.wrapping_sub(b'0');
+                if d > 9 {
+                    break;
+                }
+                mant = mant.wrapping_mul(10).wrapping_add(u64::from(d));
+                k += 1;
+            }
             frac = k - start;
             if frac == 0 {
                 return None;
