@@ -83,7 +83,12 @@ pub enum ClientEvent {
     Measurement(Arc<Received>),
     /// Metadata whose checksum differs from the previous one (a configuration or status
     /// change). Repeats of unchanged metadata are counted, not queued.
-    Metadata(Arc<Metadata>),
+    Metadata {
+        /// Host time, ns.
+        host_time_ns: u64,
+        /// The metadata (also in [`Client::metadata`]).
+        metadata: Arc<Metadata>,
+    },
     /// A tare message.
     Tare {
         /// Host time, ns.
@@ -436,7 +441,10 @@ impl Worker {
                         if changed {
                             let md = Arc::new(md);
                             self.metadata.send_replace(Some(md.clone()));
-                            self.emit(ClientEvent::Metadata(md));
+                            self.emit(ClientEvent::Metadata {
+                                host_time_ns: frame.host_time_ns,
+                                metadata: md,
+                            });
                         } else {
                             self.local.metadata_repeats += 1;
                         }

@@ -64,7 +64,7 @@ async fn replay_with(name: &str, decoder: DecoderConfig) -> Replay {
             .unwrap();
         match ev {
             ClientEvent::Measurement(m) => r.measurements.push((*m).clone()),
-            ClientEvent::Metadata(md) => r.metadata.push((*md).clone()),
+            ClientEvent::Metadata { metadata, .. } => r.metadata.push((*metadata).clone()),
             ClientEvent::Tare { tare, .. } => r.tares.push(tare),
             ClientEvent::Acknowledged { .. } => r.acks += 1,
             ClientEvent::Defect { defect, .. } => r.defects.push(defect),

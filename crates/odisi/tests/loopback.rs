@@ -92,8 +92,11 @@ async fn client_receives_ack_metadata_and_measurements_with_positions() {
         matches!(e, ClientEvent::Acknowledged { .. })
     })
     .await;
-    let ClientEvent::Metadata(md) = next_matching(&mut rx, &mut seen, |e| {
-        matches!(e, ClientEvent::Metadata(_))
+    let ClientEvent::Metadata {
+        metadata: md,
+        host_time_ns,
+    } = next_matching(&mut rx, &mut seen, |e| {
+        matches!(e, ClientEvent::Metadata { .. })
     })
     .await
     else {
@@ -101,6 +104,7 @@ async fn client_receives_ack_metadata_and_measurements_with_positions() {
     };
     assert_eq!(md.status, Some(SystemStatus::Measuring));
     assert_eq!(md.sensor(1).unwrap().gauge_count(), Some(263));
+    assert!(host_time_ns > 1_600_000_000_000_000_000);
     let mut last = None;
     for _ in 0..20 {
         let ev = next_matching(&mut rx, &mut seen, is_measurement).await;
@@ -278,7 +282,7 @@ async fn simulator_faults_show_up_as_typed_defects() {
     next_matching(
         &mut rx,
         &mut seen,
-        |e| matches!(e, ClientEvent::Metadata(md) if md.status == Some(SystemStatus::Stopped)),
+        |e| matches!(e, ClientEvent::Metadata { metadata, .. } if metadata.status == Some(SystemStatus::Stopped)),
     )
     .await;
     let sent = h.stats().measurements;

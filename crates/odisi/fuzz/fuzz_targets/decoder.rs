@@ -12,9 +12,17 @@ fuzz_target!(|data: &[u8]| {
     let max = 256 + usize::from(seed) * 64;
     let mut dec = Decoder::new(DecoderConfig {
         crc_mode: CrcMode::ALL[usize::from(seed) % 5],
-        on_mismatch: if seed & 8 == 0 { MismatchPolicy::Deliver } else { MismatchPolicy::Drop },
+        on_mismatch: if seed & 8 == 0 {
+            MismatchPolicy::Deliver
+        } else {
+            MismatchPolicy::Drop
+        },
         max_message_len: max,
-        sequence_scope: if seed & 16 == 0 { SequenceScope::PerChannel } else { SequenceScope::Global },
+        sequence_scope: if seed & 16 == 0 {
+            SequenceScope::PerChannel
+        } else {
+            SequenceScope::Global
+        },
     });
     let chunk = 1 + usize::from(seed >> 5) * 37;
     for (i, piece) in bytes.chunks(chunk).enumerate() {
