@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::protocol::ProtocolParams;
 
@@ -35,7 +35,7 @@ fn invalid(key: &'static str, problem: impl Into<String>) -> ConfigError {
 }
 
 /// Whether the devices are real or the in-process virtual rig.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum RigKind {
     /// Start the virtual rig inside `clf-rig record` unless endpoints are given.
@@ -45,7 +45,7 @@ pub enum RigKind {
     Hardware,
 }
 
-#[derive(Debug, Clone, Deserialize, Default)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct RigSection {
     #[serde(default)]
@@ -55,7 +55,7 @@ pub struct RigSection {
     pub name: String,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OdisiSection {
     /// `host:port` of the interrogator's OMSP stream.
@@ -86,7 +86,7 @@ impl Default for OdisiSection {
 }
 
 /// Which way positive tendon travel turns the motor.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Direction {
     #[default]
@@ -94,7 +94,7 @@ pub enum Direction {
     Reversed,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MotorSection {
     /// Serial port of the U2D2 (e.g. `/dev/ttyUSB0`); omitted for the in-process virtual rig.
@@ -105,6 +105,10 @@ pub struct MotorSection {
     /// Ball-screw lead, mm of tendon travel per motor revolution.
     pub lead_mm_per_rev: f64,
     pub direction: Direction,
+    /// Profile Acceleration(108), 214.577 rev/min² units (1-32767). It sets how far the motor
+    /// runs on after a stop: at 100 (11.9 mm/s² on a 2 mm lead) a 0.5 mm/s approach stops within
+    /// 0.011 mm.
+    pub profile_acceleration: u32,
 }
 
 impl Default for MotorSection {
@@ -115,12 +119,13 @@ impl Default for MotorSection {
             id: 1,
             lead_mm_per_rev: 2.0,
             direction: Direction::Normal,
+            profile_acceleration: 100,
         }
     }
 }
 
 /// How the gauge's sign maps onto the recorded force.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Polarity {
     /// The gauge's default: compression positive. The manipulator pushes the probe.
@@ -130,7 +135,7 @@ pub enum Polarity {
     TensionPositive,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GaugeSection {
     pub port: Option<String>,
@@ -157,7 +162,7 @@ impl Default for GaugeSection {
     }
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ProtocolSection {
     pub approach_speed_mm_s: f64,
@@ -188,7 +193,7 @@ impl Default for ProtocolSection {
     }
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SafetySection {
     pub hard_force_limit_n: f64,
@@ -213,7 +218,7 @@ impl Default for SafetySection {
     }
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OutputSection {
     /// Folder for one MCAP per test id.
@@ -228,7 +233,7 @@ impl Default for OutputSection {
     }
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VirtualRigSection {
     /// Seed of every random process in the virtual rig.
@@ -247,7 +252,7 @@ impl Default for VirtualRigSection {
 }
 
 /// A complete, validated configuration.
-#[derive(Debug, Clone, Deserialize, Default)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
     #[serde(default)]
@@ -348,6 +353,12 @@ impl Config {
             return Err(invalid("motor.id", format!("must be 0-252, got {}", m.id)));
         }
         positive("motor.lead_mm_per_rev", m.lead_mm_per_rev)?;
+        if !(1..=32_767).contains(&m.profile_acceleration) {
+            return Err(invalid(
+                "motor.profile_acceleration",
+                format!("must be 1-32767, got {}", m.profile_acceleration),
+            ));
+        }
 
         let g = &self.gauge;
         if g.baud == 0 {
@@ -544,6 +555,10 @@ mod tests {
             ("[motor]\nbaud = 12345", "motor.baud"),
             ("[motor]\nid = 253", "motor.id"),
             ("[motor]\nlead_mm_per_rev = 0.0", "motor.lead_mm_per_rev"),
+            (
+                "[motor]\nprofile_acceleration = 0",
+                "motor.profile_acceleration",
+            ),
             ("[gauge]\npoll_hz = -1.0", "gauge.poll_hz"),
             ("[protocol]\nstop_force_n = 0.005", "protocol.stop_force_n"),
             ("[protocol]\nrepetitions = 0", "protocol.repetitions"),

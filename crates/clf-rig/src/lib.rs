@@ -10,6 +10,8 @@ pub mod config;
 pub mod exit;
 pub mod logging;
 pub mod protocol;
+pub mod sim_control;
+pub mod virtual_rig;
 
 use std::process::ExitCode;
 

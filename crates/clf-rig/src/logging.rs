@@ -1,6 +1,8 @@
 //! Logging to stderr: `-v` raises the level, `-q` lowers it, `RUST_LOG` overrides both.
 //! Data (JSON lines, tables) goes to stdout and never mixes with logs.
 
+use std::io::IsTerminal;
+
 use tracing_subscriber::EnvFilter;
 
 /// Install the global subscriber. `verbosity` counts `-v` minus `-q`.
@@ -21,5 +23,6 @@ pub fn init(verbosity: i8) {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_target(false)
+        .with_ansi(std::io::stderr().is_terminal())
         .try_init();
 }

@@ -1,12 +1,1159 @@
-//! `clf-rig record`.
+//! `clf-rig record`: connect and check all devices, home and zero, then run the protocol
+//! ([`crate::protocol::Runner`]) per test id, carrying out its actions on the devices and logging
+//! every stream at its native rate to one MCAP per test id.
+//!
+//! # Where the devices come from
+//! - `rig.kind = "hardware"`: the configured endpoints, or `--odisi`, `--motor`, `--gauge`.
+//! - `rig.kind = "virtual"` and none of those flags: the virtual rig is started **in-process**
+//!   ([`crate::virtual_rig`]); the obstacle is moved by the recorder itself and `/sim/truth` and
+//!   `/mocap/markers` are logged from it.
+//! - `rig.kind = "virtual"` with the endpoints of a `clf-rig sim` started by hand: pass its
+//!   `--odisi`, `--motor`, `--gauge` and `--sim-control` (all four are in the line it prints); the
+//!   obstacle is moved and truth and markers are read over the control channel. Without
+//!   `--sim-control` the run is treated like hardware (the operator is prompted).
+//!
+//! # The stop path
+//! Every gauge reading goes to the runner before it is logged; a `Stop` action is carried out at
+//! once as a single Goal Position write of the newest polled position (no extra read), so the
+//! latency from the gauge reply to the stop on the servo's wire is the wait for at most one
+//! servo transaction in flight plus the write itself. The recorder measures it for every stop:
+//! reply → command issued on the host and, on the in-process virtual rig, reply → packet complete
+//! on the servo's side of the wire (`stop_latency` in the summary line and the `stop` events).
+//!
+//! # Interlocks
+//! The runner's interlocks (force limit, gauge silent, strain lost, servo fault, travel limit,
+//! device errors, operator stop) all stop first. The recorder adds two device checks: the gauge
+//! driver's health `Stuck` or `Stopped`, and a motor command or poll that fails, become device
+//! errors. Ctrl-C or SIGTERM is an operator stop: stop, return to the start position, finish the
+//! file; a second one during the return turns the torque off.
+//!
+//! After the run the file gets a `clf_rig_outcome` metadata record (`outcome`, `reason`,
+//! `repetitions`, peak forces, stop latencies) and the last `/protocol/event` says why it ended.
 
+use std::collections::{BTreeMap, VecDeque};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use recording::{RecordingInfo, RecordingWriter, WriterOptions};
+use rig_sim::TestId;
+use tokio::sync::mpsc;
 
 use crate::cli::RecordArgs;
-use crate::config::Config;
+use crate::config::{Config, Direction, Polarity, RigKind};
 use crate::exit;
+use crate::protocol::{Action, Device, Input, Outcome, Phase, ProtocolEvent, Runner};
+use crate::sim_control;
+use crate::virtual_rig::{GoalWrite, VirtualRig, VirtualRigOptions, now_ns};
+
+/// What to record, with everything the command line can set.
+pub struct RecordOptions {
+    pub config: Config,
+    pub config_path: Option<PathBuf>,
+    pub tests: Vec<TestId>,
+    pub out_dir: PathBuf,
+    pub odisi: Option<String>,
+    pub motor: Option<String>,
+    pub gauge: Option<String>,
+    pub sim_control: Option<String>,
+    pub quiet: bool,
+    pub overwrite: bool,
+    /// Called on every protocol event with the in-process virtual rig (if any); returning
+    /// `true` is an operator stop. Tests inject simulator faults here.
+    pub on_event: Option<EventHook>,
+    /// Options for the in-process virtual rig (seed and rate come from the configuration).
+    pub virtual_rig: Option<VirtualRigOptions>,
+}
+
+/// See [`RecordOptions::on_event`].
+pub type EventHook = Box<dyn FnMut(&ProtocolEvent, Option<&VirtualRig>) -> bool + Send>;
+
+/// How one test id went.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TestReport {
+    pub test_id: String,
+    pub path: PathBuf,
+    pub completed: bool,
+    /// `completed`, or the interlock kind (`gauge-silent`, `operator-stop`, ...).
+    pub outcome: String,
+    pub detail: String,
+    pub repetitions: usize,
+    pub peak_force_n: Vec<f64>,
+    pub returned_position_mm: Vec<f64>,
+    pub final_position_mm: Option<f64>,
+    pub stop_latency: Vec<StopLatency>,
+    pub strain_frames: u64,
+    pub strain_sequence_gaps: u64,
+    pub gauge_readings: u64,
+    pub actuator_states: u64,
+    pub truth_samples: u64,
+    pub dropped: u64,
+}
+
+/// One measured stop.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct StopLatency {
+    /// Gauge reply (host receive time) → stop command handed to the servo's port task, ms.
+    pub reply_to_command_ms: f64,
+    /// Gauge reply → stop packet complete on the servo's side of the wire (in-process virtual
+    /// rig only), ms.
+    pub reply_to_wire_ms: Option<f64>,
+    /// Gauge reply → the servo acknowledged the write, ms.
+    pub reply_to_ack_ms: f64,
+}
 
 pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
-    let _config = Config::load(&args.config).map_err(exit::usage)?;
-    anyhow::bail!("`clf-rig record` needs the device and recording crates, which this build lacks")
+    let config = Config::load(&args.config).map_err(exit::usage)?;
+    let tests = if args.all {
+        TestId::all()
+    } else {
+        args.tests
+            .iter()
+            .map(|t| {
+                t.parse::<TestId>()
+                    .map_err(|e| exit::usage(anyhow::anyhow!("--test {t}: {e}")))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?
+    };
+    let out_dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| config.output.dir.clone());
+    let opts = RecordOptions {
+        config,
+        config_path: Some(args.config.clone()),
+        tests,
+        out_dir,
+        odisi: args.odisi,
+        motor: args.motor,
+        gauge: args.gauge,
+        sim_control: args.sim_control,
+        quiet: args.quiet,
+        overwrite: args.force,
+        on_event: None,
+        virtual_rig: None,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let reports = rt.block_on(record(opts))?;
+    let code = if reports.iter().all(|r| r.completed) {
+        exit::OK
+    } else if reports.iter().any(|r| r.outcome == "operator-stop") {
+        exit::OPERATOR
+    } else {
+        exit::INTERLOCK
+    };
+    Ok(exit::code(code))
+}
+
+/// The devices, connected.
+struct Devices {
+    odisi: odisi::Client,
+    strain: mpsc::Receiver<odisi::ClientEvent>,
+    motor: Arc<actuator::driver::Xm430>,
+    motor_rx: mpsc::Receiver<MotorPoll>,
+    motor_task: tokio::task::JoinHandle<()>,
+    gauge: gauge::GaugeHandle,
+    sim: SimLink,
+}
+
+enum SimLink {
+    None,
+    InProcess(Box<VirtualRig>),
+    Remote(Box<sim_control::Client>),
+}
+
+impl SimLink {
+    fn local(&self) -> Option<&VirtualRig> {
+        match self {
+            SimLink::InProcess(v) => Some(v),
+            _ => None,
+        }
+    }
+    fn is_virtual(&self) -> bool {
+        !matches!(self, SimLink::None)
+    }
+    async fn set_test(&mut self, test: TestId, repetition: u32) -> anyhow::Result<()> {
+        match self {
+            SimLink::None => Ok(()),
+            SimLink::InProcess(v) => Ok(v.rig.set_test(Some(test), repetition)?),
+            SimLink::Remote(c) => {
+                c.request(&sim_control::Request::SetTest {
+                    test: test.to_string(),
+                    repetition,
+                })
+                .await
+            }
+        }
+    }
+}
+
+enum MotorPoll {
+    State(actuator::driver::ActuatorState),
+    Alert { bits: u8 },
+    Error(String),
+}
+
+/// Record every test id of `opts` in turn. Stops the sequence after an interlock.
+pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> {
+    std::fs::create_dir_all(&opts.out_dir)
+        .with_context(|| format!("creating {}", opts.out_dir.display()))?;
+    for t in &opts.tests {
+        let p = opts.out_dir.join(format!("{t}.mcap"));
+        if p.exists() && !opts.overwrite {
+            return Err(exit::usage(anyhow::anyhow!(
+                "{} exists (pass --force to overwrite)",
+                p.display()
+            )));
+        }
+    }
+    let (op_tx, mut op_rx) = mpsc::channel::<()>(8);
+    let signals = tokio::spawn(operator_signals(op_tx));
+    let mut dev = connect(&opts).await?;
+    let mut reports = Vec::new();
+    let tests = opts.tests.clone();
+    for (i, test) in tests.iter().enumerate() {
+        if !dev.sim.is_virtual() {
+            prompt_operator(*test, i, tests.len()).await?;
+        }
+        let report = run_test(&mut opts, &mut dev, *test, &mut op_rx).await?;
+        let stop = !report.completed;
+        print_summary(&report, opts.quiet)?;
+        reports.push(report);
+        if stop {
+            break;
+        }
+    }
+    signals.abort();
+    dev.motor_task.abort();
+    let _ = dev.gauge.stop().await;
+    dev.odisi.shutdown();
+    if let Ok(m) = Arc::try_unwrap(dev.motor)
+        && let Err(e) = m.shutdown().await
+    {
+        tracing::warn!("motor torque-off at the end failed: {e}");
+    }
+    Ok(reports)
+}
+
+fn print_summary(r: &TestReport, quiet: bool) -> anyhow::Result<()> {
+    use std::io::Write;
+    if !quiet {
+        tracing::info!(
+            "{}: {} ({} repetitions, peaks {:?} N) -> {}",
+            r.test_id,
+            r.outcome,
+            r.repetitions,
+            r.peak_force_n,
+            r.path.display()
+        );
+    }
+    writeln!(std::io::stdout(), "{}", serde_json::to_string(r)?)?;
+    Ok(())
+}
+
+async fn operator_signals(tx: mpsc::Sender<()>) {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        let Ok(mut term) = signal(SignalKind::terminate()) else {
+            return;
+        };
+        loop {
+            tokio::select! {
+                r = tokio::signal::ctrl_c() => if r.is_err() { return },
+                _ = term.recv() => {}
+            }
+            if tx.send(()).await.is_err() {
+                return;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    loop {
+        if tokio::signal::ctrl_c().await.is_err() || tx.send(()).await.is_err() {
+            return;
+        }
+    }
+}
+
+async fn prompt_operator(test: TestId, i: usize, n: usize) -> anyhow::Result<()> {
+    let side = match test.side() {
+        rig_sim::Side::Convex => "cv (toward the fiber)",
+        rig_sim::Side::Concave => "cc (away from the fiber)",
+    };
+    eprintln!(
+        "[{}/{}] {test}: place the gauge probe at jig location {} on side {side}, probe free, then press Enter",
+        i + 1,
+        n,
+        test.location()
+    );
+    let line = tokio::task::spawn_blocking(|| {
+        let mut s = String::new();
+        std::io::stdin().read_line(&mut s).map(|n| (n, s))
+    })
+    .await??;
+    if line.0 == 0 {
+        anyhow::bail!("stdin closed while waiting for the operator to place the gauge for {test}");
+    }
+    Ok(())
+}
+
+async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
+    let cfg = &opts.config;
+    let any_endpoint = opts.odisi.is_some() || opts.motor.is_some() || opts.gauge.is_some();
+    let (sim, odisi_addr, motor_path, gauge_path) =
+        if cfg.rig.kind == RigKind::Virtual && !any_endpoint {
+            let vo = opts
+                .virtual_rig
+                .clone()
+                .unwrap_or_else(|| VirtualRigOptions {
+                    seed: cfg.virtual_rig.seed,
+                    strain_rate_hz: cfg.virtual_rig.strain_rate_hz,
+                    motor_baud: cfg.motor.baud,
+                    lead_mm_per_rev: cfg.motor.lead_mm_per_rev,
+                    ..VirtualRigOptions::default()
+                });
+            let vr = VirtualRig::start(&vo)
+                .await
+                .context("starting the virtual rig")?;
+            tracing::info!(
+                "virtual rig in-process: odisi {}, motor {}, gauge {} (seed {})",
+                vr.odisi_addr,
+                vr.motor_path,
+                vr.gauge_path,
+                vr.seed
+            );
+            let (a, m, g) = (
+                vr.odisi_addr.clone(),
+                vr.motor_path.clone(),
+                vr.gauge_path.clone(),
+            );
+            (SimLink::InProcess(Box::new(vr)), a, m, g)
+        } else {
+            let a = opts
+                .odisi
+                .clone()
+                .unwrap_or_else(|| cfg.odisi.address.clone());
+            let m = opts
+                .motor
+                .clone()
+                .or_else(|| cfg.motor.port.clone())
+                .ok_or_else(|| {
+                    exit::usage(anyhow::anyhow!(
+                        "no motor port: set motor.port or pass --motor"
+                    ))
+                })?;
+            let g = opts
+                .gauge
+                .clone()
+                .or_else(|| cfg.gauge.port.clone())
+                .ok_or_else(|| {
+                    exit::usage(anyhow::anyhow!(
+                        "no gauge port: set gauge.port or pass --gauge"
+                    ))
+                })?;
+            let sim = match &opts.sim_control {
+                Some(c) => SimLink::Remote(Box::new(
+                    sim_control::Client::connect(c).await.with_context(|| {
+                        format!("connecting to the virtual rig's control port {c}")
+                    })?,
+                )),
+                None => SimLink::None,
+            };
+            (sim, a, m, g)
+        };
+
+    // Interrogator: lossless queue for the recording; it must be streaming before we go on.
+    let crc: odisi::CrcMode = cfg
+        .odisi
+        .crc
+        .parse()
+        .map_err(|e| exit::usage(anyhow::anyhow!("odisi.crc: {e}")))?;
+    let mut client = odisi::Client::connect(
+        &odisi_addr,
+        odisi::ClientConfig {
+            decoder: odisi::DecoderConfig {
+                crc_mode: crc,
+                ..odisi::DecoderConfig::default()
+            },
+            lossless_capacity: Some(65_536),
+            ..odisi::ClientConfig::default()
+        },
+    );
+    let strain = client
+        .take_lossless()
+        .ok_or_else(|| anyhow::anyhow!("the interrogator client has no lossless queue"))?;
+    let mut newest = client
+        .newest(cfg.odisi.channel)
+        .ok_or_else(|| anyhow::anyhow!("odisi.channel {} has no stream", cfg.odisi.channel))?;
+    let timeout = Duration::from_secs_f64(cfg.odisi.connect_timeout_s);
+    match tokio::time::timeout(timeout, newest.wait_for(|m| m.is_some())).await {
+        Ok(Ok(m)) => {
+            let n = m.as_ref().map_or(0, |m| m.measurement.data.len());
+            if n < cfg.odisi.first_gauge + cfg.odisi.gauge_count {
+                anyhow::bail!(
+                    "interrogator channel {} streams {n} gauges; the configuration needs {} from gauge {}",
+                    cfg.odisi.channel,
+                    cfg.odisi.gauge_count,
+                    cfg.odisi.first_gauge
+                );
+            }
+        }
+        _ => anyhow::bail!(
+            "no strain frame on channel {} from {odisi_addr} within {:.1} s",
+            cfg.odisi.channel,
+            timeout.as_secs_f64()
+        ),
+    }
+    tracing::info!("interrogator {odisi_addr}: streaming");
+
+    // Motor: bring up (ping, model, mode, profile, torque on) and home here.
+    let dcfg = actuator::driver::DriverConfig {
+        id: cfg.motor.id,
+        baud: cfg.motor.baud,
+        profile_acceleration: cfg.motor.profile_acceleration,
+        screw: actuator::units::BallScrew {
+            lead_mm_per_rev: cfg.motor.lead_mm_per_rev,
+            direction: match cfg.motor.direction {
+                Direction::Normal => actuator::units::Direction::Normal,
+                Direction::Reversed => actuator::units::Direction::Reversed,
+            },
+        },
+        travel: actuator::driver::TravelLimits {
+            min_mm: cfg.safety.travel_min_mm,
+            max_mm: cfg.safety.travel_max_mm,
+        },
+        ..actuator::driver::DriverConfig::default()
+    };
+    let mut motor = actuator::driver::Xm430::open(&motor_path, dcfg)
+        .with_context(|| format!("opening the motor port {motor_path}"))?;
+    let ping = motor
+        .bring_up()
+        .await
+        .with_context(|| format!("bringing up XM430 id {} on {motor_path}", cfg.motor.id))?;
+    let home = motor.set_home_here().await.context("homing the motor")?;
+    tracing::info!(
+        "motor {motor_path}: model {} firmware {}, home at {home} ticks",
+        ping.model_number,
+        ping.firmware
+    );
+    let motor = Arc::new(motor);
+    let (mtx, motor_rx) = mpsc::channel(1024);
+    let motor_task = tokio::spawn(poll_motor(motor.clone(), mtx));
+
+    // Gauge: identity, unit, zero, settings check, first reading; then poll.
+    let port = gauge::open_serial(&gauge_path, cfg.gauge.baud)
+        .with_context(|| format!("opening the gauge port {gauge_path}"))?;
+    let gcfg = gauge::DriverConfig {
+        poll: if cfg.gauge.poll_hz > 0.0 {
+            gauge::PollRate::Hz(cfg.gauge.poll_hz)
+        } else {
+            gauge::PollRate::AsFastAsPossible
+        },
+        reply_timeout: Duration::from_millis(cfg.gauge.reply_timeout_ms),
+        polarity: gauge::Polarity {
+            gauge: match cfg.gauge.polarity {
+                Polarity::CompressionPositive => gauge::GaugeSign::CompressionPositive,
+                Polarity::TensionPositive => gauge::GaugeSign::TensionPositive,
+            },
+            push: gauge::PushLoads::Compression,
+        },
+        zero_on_connect: cfg.gauge.zero_on_start,
+        ..gauge::DriverConfig::default()
+    };
+    let g = gauge::Gauge::connect(port, gcfg, Arc::new(gauge::SystemClock))
+        .await
+        .with_context(|| format!("connecting to the gauge on {gauge_path}"))?;
+    tracing::info!("gauge {gauge_path}: {}", g.info().model);
+    let gauge = g.spawn();
+
+    Ok(Devices {
+        odisi: client,
+        strain,
+        motor,
+        motor_rx,
+        motor_task,
+        gauge,
+        sim,
+    })
+}
+
+async fn poll_motor(motor: Arc<actuator::driver::Xm430>, tx: mpsc::Sender<MotorPoll>) {
+    // 100 Hz: at least the 50 Hz the recording needs, with room for commands on the bus.
+    let mut iv = tokio::time::interval(Duration::from_millis(10));
+    iv.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        iv.tick().await;
+        let msg = match motor.state().await {
+            Ok(s) => MotorPoll::State(s),
+            Err(actuator::driver::Error::HardwareAlert { bits, .. }) => MotorPoll::Alert { bits },
+            Err(e) => MotorPoll::Error(e.to_string()),
+        };
+        let fatal = matches!(msg, MotorPoll::Alert { .. } | MotorPoll::Error(_));
+        if tx.send(msg).await.is_err() {
+            return;
+        }
+        if fatal {
+            // Keep reporting at a slower pace: the runner already stopped.
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+}
+
+/// What goes to the writer thread.
+enum WriteMsg {
+    Strain(recording::StrainFrame),
+    OdisiMetadata(u64, String),
+    State(recording::ActuatorState),
+    Command(recording::ActuatorCommand),
+    Force(recording::Force),
+    Markers(recording::Markers),
+    Event(recording::ProtocolEvent),
+    Truth(recording::ContactTruth),
+    Poll(u64),
+    Finish(BTreeMap<String, String>),
+}
+
+fn spawn_writer(
+    mut w: RecordingWriter,
+) -> (
+    std::sync::mpsc::SyncSender<WriteMsg>,
+    std::thread::JoinHandle<anyhow::Result<recording::WriteSummary>>,
+) {
+    let (tx, rx) = std::sync::mpsc::sync_channel::<WriteMsg>(200_000);
+    let h = std::thread::spawn(move || -> anyhow::Result<recording::WriteSummary> {
+        let mut outcome = BTreeMap::new();
+        while let Ok(m) = rx.recv() {
+            match m {
+                WriteMsg::Strain(f) => w.write_strain(&f)?,
+                WriteMsg::OdisiMetadata(t, j) => {
+                    w.write_odisi_metadata_if_changed(t, &j)?;
+                }
+                WriteMsg::State(s) => w.write(&s)?,
+                WriteMsg::Command(c) => w.write(&c)?,
+                WriteMsg::Force(f) => w.write(&f)?,
+                WriteMsg::Markers(m) => w.write(&m)?,
+                WriteMsg::Event(e) => w.write(&e)?,
+                WriteMsg::Truth(t) => w.write(&t)?,
+                WriteMsg::Poll(now) => w.poll(now)?,
+                WriteMsg::Finish(map) => {
+                    outcome = map;
+                    break;
+                }
+            }
+        }
+        w.write_metadata("clf_rig_outcome", outcome)?;
+        Ok(w.finish()?)
+    });
+    (tx, h)
+}
+
+/// The recorder's state for one test id.
+struct Run<'a> {
+    test: TestId,
+    runner: Runner,
+    dev: &'a mut Devices,
+    out: std::sync::mpsc::SyncSender<WriteMsg>,
+    dropped: u64,
+    last_ticks: Option<i32>,
+    last_position_mm: Option<f64>,
+    pending: VecDeque<Input>,
+    stop_latency: Vec<StopLatency>,
+    outcome: Option<Outcome>,
+    on_event: Option<&'a mut EventHook>,
+    operator_stop_requested: bool,
+    strain_channel: u8,
+    last_strain_seq: Option<u32>,
+    strain_frames: u64,
+    strain_gaps: u64,
+    gauge_readings: u64,
+    actuator_states: u64,
+    truth_samples: u64,
+    strain_times: VecDeque<u64>,
+    stale_goal_writes: usize,
+}
+
+impl Run<'_> {
+    fn send(&mut self, m: WriteMsg) {
+        if self.out.try_send(m).is_err() {
+            self.dropped += 1;
+        }
+    }
+
+    async fn execute(&mut self, actions: Vec<Action>, trigger_ns: Option<u64>) {
+        for a in actions {
+            match a {
+                Action::Stop { reason } => {
+                    let t_cmd = now_ns();
+                    let r = match self.last_ticks {
+                        Some(t) => self
+                            .dev
+                            .motor
+                            .write_item(&actuator::control_table::GOAL_POSITION, i64::from(t))
+                            .await
+                            .map(|()| t),
+                        None => self.dev.motor.stop().await,
+                    };
+                    let t_ack = now_ns();
+                    let ticks = r.as_ref().ok().copied().unwrap_or_default();
+                    if let Some(trig) = trigger_ns
+                        && reason.contains("stop force")
+                    {
+                        let wire = self.wire_time_of(ticks, t_cmd);
+                        self.stop_latency.push(StopLatency {
+                            reply_to_command_ms: ms(t_cmd, trig),
+                            reply_to_wire_ms: wire.map(|w| ms(w, trig)),
+                            reply_to_ack_ms: ms(t_ack, trig),
+                        });
+                    }
+                    self.send(WriteMsg::Command(recording::ActuatorCommand {
+                        host_time_ns: t_cmd,
+                        kind: recording::CommandKind::Stop,
+                        goal_position_mm: self.last_position_mm.unwrap_or(f64::NAN),
+                        goal_ticks: ticks,
+                        profile_velocity_mm_s: 0.0,
+                        reason: reason.clone(),
+                    }));
+                    if let Err(e) = r {
+                        tracing::error!("stop command failed: {e}");
+                        self.pending.push_back(Input::DeviceError {
+                            now_ns: now_ns(),
+                            device: Device::Motor,
+                            message: format!("stop failed: {e}"),
+                        });
+                    }
+                }
+                Action::MoveTo {
+                    position_mm,
+                    speed_mm_s,
+                    why,
+                } => {
+                    let t = now_ns();
+                    let r = self.move_to(position_mm, speed_mm_s).await;
+                    self.send(WriteMsg::Command(recording::ActuatorCommand {
+                        host_time_ns: t,
+                        kind: recording::CommandKind::GoalPosition,
+                        goal_position_mm: position_mm,
+                        goal_ticks: *r.as_ref().unwrap_or(&0),
+                        profile_velocity_mm_s: speed_mm_s,
+                        reason: why.to_string(),
+                    }));
+                    if let Err(e) = r {
+                        tracing::error!("move to {position_mm:.3} mm failed: {e}");
+                        self.pending.push_back(Input::DeviceError {
+                            now_ns: now_ns(),
+                            device: Device::Motor,
+                            message: format!("move to {position_mm:.3} mm ({why}) failed: {e}"),
+                        });
+                    }
+                }
+                Action::TorqueOff { reason } => {
+                    let t = now_ns();
+                    let r = self.dev.motor.torque_off().await;
+                    self.send(WriteMsg::Command(recording::ActuatorCommand {
+                        host_time_ns: t,
+                        kind: recording::CommandKind::TorqueOff,
+                        goal_position_mm: f64::NAN,
+                        goal_ticks: 0,
+                        profile_velocity_mm_s: 0.0,
+                        reason: reason.clone(),
+                    }));
+                    if let Err(e) = r {
+                        // A faulted servo has turned its torque off already.
+                        tracing::warn!("torque off: {e}");
+                    }
+                }
+                Action::Event(e) => self.event(e).await,
+                Action::Finished(o) => self.outcome = Some(o),
+            }
+        }
+    }
+
+    fn wire_time_of(&mut self, ticks: i32, after_ns: u64) -> Option<u64> {
+        let v = self.dev.sim.local()?;
+        // The stop write reaches the servo within a few ms; the tap records it.
+        let writes: Vec<GoalWrite> = v.take_goal_writes();
+        self.stale_goal_writes += writes.len();
+        writes
+            .iter()
+            .find(|w| w.ticks == ticks && w.wire_time_ns + 1_000_000 >= after_ns)
+            .map(|w| w.wire_time_ns)
+    }
+
+    async fn move_to(&self, position_mm: f64, speed_mm_s: f64) -> anyhow::Result<i32> {
+        let screw = self.dev.motor.config().screw;
+        let units = (screw.mm_s_to_rpm(speed_mm_s) / 0.229)
+            .round()
+            .clamp(1.0, 32_767.0);
+        #[allow(clippy::cast_possible_truncation)] // clamped to the item's range above
+        let units = units as i64;
+        self.dev
+            .motor
+            .write_item(&actuator::control_table::PROFILE_VELOCITY, units)
+            .await?;
+        Ok(self.dev.motor.move_to_mm(position_mm).await?)
+    }
+
+    async fn event(&mut self, e: ProtocolEvent) {
+        use recording::EventKind as K;
+        let kind = match (e.kind.as_str(), e.phase) {
+            ("phase", Phase::Settling) => K::TestStart,
+            ("phase", _) => K::Phase,
+            ("stop-force", _) => K::Stop,
+            ("peak", _) => K::TestEnd,
+            ("finished", _) if e.detail.starts_with("completed") => K::TestEnd,
+            _ => K::Abort,
+        };
+        if kind == K::TestStart {
+            // A new repetition: the virtual rig starts a fresh run (as the operator would
+            // re-seat the gauge). The motor is at the start position.
+            if let Err(err) = self.dev.sim.set_test(self.test, e.repetition).await {
+                tracing::error!("virtual rig: {err:#}");
+            }
+        }
+        let latency = if e.kind == "stop-force" {
+            self.stop_latency
+                .last()
+                .map(|l| {
+                    format!(
+                        "; stop command {:.2} ms after the reply",
+                        l.reply_to_command_ms
+                    )
+                })
+                .unwrap_or_default()
+        } else {
+            String::new()
+        };
+        let phase = e.phase.to_string();
+        self.send(WriteMsg::Event(recording::ProtocolEvent {
+            host_time_ns: e.host_time_ns,
+            kind,
+            test_id: e.test_id.clone(),
+            repetition: u8::try_from(e.repetition).unwrap_or(u8::MAX),
+            phase: phase.clone(),
+            reason: format!("{}: {}{latency}", e.kind, e.detail),
+        }));
+        tracing::debug!(
+            "{} rep {} {}: {} {}",
+            e.test_id,
+            e.repetition,
+            phase,
+            e.kind,
+            e.detail
+        );
+        if let Some(h) = self.on_event.as_mut()
+            && h(&e, self.dev.sim.local())
+        {
+            self.operator_stop_requested = true;
+        }
+    }
+
+    async fn feed(&mut self, input: Input) {
+        let trigger = match &input {
+            Input::Force { now_ns, .. } => Some(*now_ns),
+            _ => None,
+        };
+        let actions = self.runner.handle(input);
+        self.execute(actions, trigger).await;
+        while let Some(i) = self.pending.pop_front() {
+            let actions = self.runner.handle(i);
+            self.execute(actions, None).await;
+        }
+    }
+
+    fn on_strain(&mut self, r: &odisi::Received, metadata: Option<&odisi::Metadata>) -> bool {
+        let m = &r.measurement;
+        let (pitch, first) = metadata
+            .and_then(|md| md.gauge_positions_mm(m.channel))
+            .and_then(|p| Some((p.get(1)? - p.first()?, *p.first()?)))
+            .unwrap_or((0.65, 0.0));
+        #[allow(clippy::cast_possible_truncation)] // mm positions fit f32 (the message type)
+        let frame = recording::StrainFrame {
+            host_time_ns: r.host_time_ns,
+            sequence: m.sequence,
+            channel: m.channel,
+            device_time: recording::DeviceTime {
+                year: u16::try_from(m.device_time.year).unwrap_or(0),
+                month: m.device_time.month,
+                day: m.device_time.day,
+                hour: m.device_time.hours,
+                minute: m.device_time.minutes,
+                second: m.device_time.seconds,
+                millisecond: m.device_time.milliseconds,
+                time_zone: m.device_time.time_zone.clone(),
+            },
+            gauge_pitch_mm: pitch as f32,
+            first_gauge_location_mm: first as f32,
+            strain: m.data.clone(),
+            quality: m
+                .quality
+                .iter()
+                .map(|q| recording::quantise_quality(*q))
+                .collect(),
+        };
+        self.send(WriteMsg::Strain(frame));
+        if m.channel != self.strain_channel {
+            return false;
+        }
+        if let Some(prev) = self.last_strain_seq
+            && m.sequence != prev.wrapping_add(1)
+        {
+            self.strain_gaps += 1;
+        }
+        self.last_strain_seq = Some(m.sequence);
+        self.strain_frames += 1;
+        self.strain_times.push_back(r.host_time_ns);
+        while self
+            .strain_times
+            .front()
+            .is_some_and(|t| *t + 1_000_000_000 < r.host_time_ns)
+        {
+            self.strain_times.pop_front();
+        }
+        true
+    }
+}
+
+fn ms(t: u64, since: u64) -> f64 {
+    #[allow(clippy::cast_precision_loss)] // differences of a few ms
+    let d = t.saturating_sub(since) as f64;
+    d * 1e-6
+}
+
+fn recording_info(opts: &RecordOptions, test: TestId, dev: &Devices) -> RecordingInfo {
+    let mut extra = BTreeMap::new();
+    if let Some(p) = &opts.config_path {
+        extra.insert("config_path".into(), p.display().to_string());
+    }
+    extra.insert("rig_name".into(), opts.config.rig.name.clone());
+    let (sim_params_json, sim_seed) = match &dev.sim {
+        SimLink::InProcess(v) => (
+            serde_json::to_string(&v.params).unwrap_or_default(),
+            Some(v.seed),
+        ),
+        SimLink::Remote(_) => {
+            extra.insert(
+                "sim_control".into(),
+                opts.sim_control.clone().unwrap_or_default(),
+            );
+            (String::new(), None)
+        }
+        SimLink::None => (String::new(), None),
+    };
+    RecordingInfo {
+        virtual_rig: dev.sim.is_virtual(),
+        test_id: test.to_string(),
+        software_version: env!("CARGO_PKG_VERSION").to_string(),
+        rig_config_json: serde_json::to_string(&opts.config).unwrap_or_default(),
+        sim_params_json,
+        sim_seed,
+        extra,
+    }
+}
+
+async fn run_test(
+    opts: &mut RecordOptions,
+    dev: &mut Devices,
+    test: TestId,
+    op_rx: &mut mpsc::Receiver<()>,
+) -> anyhow::Result<TestReport> {
+    let path = opts.out_dir.join(format!("{test}.mcap"));
+    let info = recording_info(opts, test, dev);
+    let writer = RecordingWriter::create(&path, &info, WriterOptions::default())
+        .with_context(|| format!("creating {}", path.display()))?;
+    let (out, writer_thread) = spawn_writer(writer);
+    dev.sim.set_test(test, 1).await?;
+    if opts.config.gauge.zero_on_start {
+        dev.gauge.zero().await.context("zeroing the gauge")?;
+    }
+    // Frames queued between test ids belong to no file.
+    while dev.strain.try_recv().is_ok() {}
+    while dev.gauge.readings.try_recv().is_ok() {}
+    if let SimLink::Remote(c) = &mut dev.sim {
+        while c.truth.try_recv().is_ok() {}
+        while c.markers.try_recv().is_ok() {}
+    }
+    if let Some(v) = dev.sim.local() {
+        let _ = v.rig.drain_truth();
+        let _ = v.take_goal_writes();
+    }
+
+    let params = opts.config.protocol_params();
+    let reps = params.repetitions;
+    let progress = progress_bar(opts.quiet);
+    let mut metadata: Option<Arc<odisi::Metadata>> = None;
+    let mut metadata_rx = dev.odisi.metadata();
+    let channel = opts.config.odisi.channel;
+    let mut run = Run {
+        test,
+        runner: Runner::new(params, test.to_string()),
+        dev,
+        out,
+        dropped: 0,
+        last_ticks: None,
+        last_position_mm: None,
+        pending: VecDeque::new(),
+        stop_latency: Vec::new(),
+        outcome: None,
+        on_event: opts.on_event.as_mut(),
+        operator_stop_requested: false,
+        strain_channel: channel,
+        last_strain_seq: None,
+        strain_frames: 0,
+        strain_gaps: 0,
+        gauge_readings: 0,
+        actuator_states: 0,
+        truth_samples: 0,
+        strain_times: VecDeque::new(),
+        stale_goal_writes: 0,
+    };
+    let start = run.runner.start(now_ns());
+    run.execute(start, None).await;
+    let mut tick = tokio::time::interval(Duration::from_millis(10));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut marker_frame = 0u64;
+    let mut last_draw = 0u64;
+    while run.outcome.is_none() {
+        tokio::select! {
+            biased;
+            r = run.dev.gauge.readings.recv() => {
+                let Some(r) = r else {
+                    run.feed(Input::DeviceError { now_ns: now_ns(), device: Device::Gauge, message: "the gauge driver stopped".into() }).await;
+                    continue;
+                };
+                run.feed(Input::Force { now_ns: r.host_time_ns, force_n: r.force_n }).await;
+                run.gauge_readings += 1;
+                run.send(WriteMsg::Force(recording::Force {
+                    host_time_ns: r.host_time_ns,
+                    force_n: r.force_n,
+                    unit: r.unit.token().to_string(),
+                    raw: r.raw,
+                }));
+            }
+            Some(()) = op_rx.recv() => {
+                tracing::warn!("operator stop");
+                run.feed(Input::OperatorStop { now_ns: now_ns() }).await;
+            }
+            m = run.dev.motor_rx.recv() => {
+                let input = match m {
+                    Some(MotorPoll::State(s)) => {
+                        run.last_ticks = Some(s.ticks);
+                        run.last_position_mm = s.position_mm;
+                        run.actuator_states += 1;
+                        run.send(WriteMsg::State(recording::ActuatorState {
+                            host_time_ns: s.host_time_ns,
+                            realtime_tick: s.realtime_tick,
+                            ticks: s.ticks,
+                            position_mm: s.position_mm.unwrap_or(f64::NAN),
+                            velocity_rpm: s.velocity_rpm,
+                            velocity_mm_s: s.velocity_mm_s,
+                            current_ma: s.current_ma,
+                            moving: s.moving,
+                            moving_status: s.moving_status,
+                            hardware_error: s.hardware_error,
+                        }));
+                        Input::Actuator {
+                            now_ns: s.host_time_ns,
+                            position_mm: s.position_mm.unwrap_or(f64::NAN),
+                            moving: s.moving,
+                            hardware_error: s.hardware_error,
+                            alert: s.hardware_error != 0,
+                        }
+                    }
+                    Some(MotorPoll::Alert { bits }) => Input::Actuator {
+                        now_ns: now_ns(),
+                        position_mm: run.last_position_mm.unwrap_or(f64::NAN),
+                        moving: false,
+                        hardware_error: bits,
+                        alert: true,
+                    },
+                    Some(MotorPoll::Error(message)) => Input::DeviceError { now_ns: now_ns(), device: Device::Motor, message },
+                    None => Input::DeviceError { now_ns: now_ns(), device: Device::Motor, message: "motor poll ended".into() },
+                };
+                run.feed(input).await;
+            }
+            ev = run.dev.strain.recv() => {
+                match ev {
+                    Some(odisi::ClientEvent::Measurement(r)) => {
+                        if metadata_rx.has_changed().unwrap_or(false) {
+                            metadata = metadata_rx.borrow_and_update().clone();
+                        }
+                        if run.on_strain(&r, metadata.as_deref()) {
+                            run.feed(Input::Strain { now_ns: r.host_time_ns, sequence: r.measurement.sequence }).await;
+                        }
+                    }
+                    Some(odisi::ClientEvent::Metadata { host_time_ns, metadata: md }) => {
+                        run.send(WriteMsg::OdisiMetadata(host_time_ns, md.raw_json.clone()));
+                        metadata = Some(md);
+                    }
+                    Some(odisi::ClientEvent::Overflow { dropped }) => {
+                        tracing::error!("interrogator queue overflowed: {dropped} events lost");
+                        run.dropped += dropped;
+                    }
+                    Some(odisi::ClientEvent::Disconnected { reason, .. }) => tracing::warn!("interrogator disconnected: {reason}"),
+                    Some(other) => tracing::debug!("interrogator: {other:?}"),
+                    None => run.feed(Input::DeviceError { now_ns: now_ns(), device: Device::Interrogator, message: "the interrogator client stopped".into() }).await,
+                }
+            }
+            _ = tick.tick() => {
+                let now = now_ns();
+                if run.operator_stop_requested {
+                    run.operator_stop_requested = false;
+                    run.feed(Input::OperatorStop { now_ns: now }).await;
+                }
+                let health = run.dev.gauge.health.borrow().clone();
+                if matches!(health.state, gauge::HealthState::Stuck | gauge::HealthState::Stopped) {
+                    run.feed(Input::DeviceError {
+                        now_ns: now,
+                        device: Device::Gauge,
+                        message: format!("gauge health {:?}{}", health.state, health.stop_reason.map(|r| format!(": {r}")).unwrap_or_default()),
+                    }).await;
+                }
+                run.feed(Input::Tick { now_ns: now }).await;
+                log_sim_streams(&mut run, now, &mut marker_frame);
+                run.send(WriteMsg::Poll(now));
+                if now.saturating_sub(last_draw) >= 100_000_000 {
+                    last_draw = now;
+                    progress.set_message(format!(
+                        "{test} rep {}/{reps} {:<15} force {:>7.4} N  motor {:>7.3} mm  strain {:>4} Hz  gaps {}  drops {}",
+                        run.runner.repetition(),
+                        run.runner.phase().to_string(),
+                        run.runner.last_force_n().unwrap_or(f64::NAN),
+                        run.last_position_mm.unwrap_or(f64::NAN),
+                        run.strain_times.len(),
+                        run.strain_gaps,
+                        run.dropped + health.dropped,
+                    ));
+                }
+            }
+        }
+    }
+    progress.finish_and_clear();
+    // Log what arrived up to the end (the last states show the motor where it stopped).
+    let now = now_ns();
+    log_sim_streams(&mut run, now, &mut marker_frame);
+    let outcome = run
+        .outcome
+        .clone()
+        .unwrap_or(Outcome::Completed { repetitions: 0 });
+    let summaries = run.runner.summaries().to_vec();
+    let (completed, kind, detail) = match &outcome {
+        Outcome::Completed { .. } => (true, "completed".to_string(), outcome.to_string()),
+        Outcome::Aborted { reason, .. } => (false, reason.kind().to_string(), outcome.to_string()),
+    };
+    let mut report = TestReport {
+        test_id: test.to_string(),
+        path: path.clone(),
+        completed,
+        outcome: kind,
+        detail,
+        repetitions: summaries.len(),
+        peak_force_n: summaries.iter().map(|s| s.peak_force_n).collect(),
+        returned_position_mm: summaries.iter().map(|s| s.returned_position_mm).collect(),
+        final_position_mm: run.last_position_mm,
+        stop_latency: run.stop_latency.clone(),
+        strain_frames: run.strain_frames,
+        strain_sequence_gaps: run.strain_gaps,
+        gauge_readings: run.gauge_readings,
+        actuator_states: run.actuator_states,
+        truth_samples: run.truth_samples,
+        dropped: run.dropped,
+    };
+    let mut map = BTreeMap::new();
+    map.insert("outcome".into(), report.outcome.clone());
+    map.insert("detail".into(), report.detail.clone());
+    map.insert("repetitions".into(), report.repetitions.to_string());
+    map.insert(
+        "peak_force_n".into(),
+        serde_json::to_string(&report.peak_force_n).unwrap_or_default(),
+    );
+    map.insert(
+        "stop_latency".into(),
+        serde_json::to_string(&report.stop_latency).unwrap_or_default(),
+    );
+    map.insert("dropped".into(), report.dropped.to_string());
+    let out = run.out.clone();
+    drop(run);
+    out.send(WriteMsg::Finish(map))
+        .map_err(|_| anyhow::anyhow!("the recording writer stopped early"))?;
+    drop(out);
+    let summary = writer_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the recording writer panicked"))?
+        .with_context(|| format!("writing {}", path.display()))?;
+    tracing::debug!("{}: {} messages", path.display(), summary.messages);
+    report.path = path;
+    Ok(report)
+}
+
+fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u64) {
+    let mut truth = Vec::new();
+    let mut markers = Vec::new();
+    match &mut run.dev.sim {
+        SimLink::None => {}
+        SimLink::InProcess(v) => {
+            truth = v.rig.drain_truth();
+            *marker_frame += 1;
+            markers.push(sim_control::MarkerLine {
+                host_time_ns: now,
+                frame: *marker_frame,
+                markers: v.rig.markers(now),
+            });
+        }
+        SimLink::Remote(c) => {
+            while let Ok(t) = c.truth.try_recv() {
+                truth.push(t);
+            }
+            while let Ok(m) = c.markers.try_recv() {
+                markers.push(m);
+            }
+        }
+    }
+    for t in truth {
+        run.truth_samples += 1;
+        run.send(WriteMsg::Truth(recording::ContactTruth {
+            host_time_ns: t.host_time_ns,
+            contact: t.truth.in_contact,
+            location_mm: t.truth.s_c_mm,
+            force_n: t.truth.axial_force_n,
+        }));
+    }
+    for m in markers {
+        run.send(WriteMsg::Markers(recording::Markers {
+            host_time_ns: m.host_time_ns,
+            frame: m.frame,
+            markers: m
+                .markers
+                .into_iter()
+                .map(|k| recording::Marker {
+                    name: k.name,
+                    position_mm: k.position_mm,
+                    occluded: k.occluded,
+                })
+                .collect(),
+        }));
+    }
+}
+
+fn progress_bar(quiet: bool) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new_spinner();
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} {elapsed_precise} {msg}")
+    {
+        pb.set_style(style);
+    }
+    pb.enable_steady_tick(Duration::from_millis(200));
+    pb
+}
+
+/// Where the recording of `test` goes in `dir`.
+pub fn recording_path(dir: &Path, test: TestId) -> PathBuf {
+    dir.join(format!("{test}.mcap"))
 }

@@ -1,0 +1,235 @@
+//! The control channel of `clf-rig sim`: JSON lines over a loopback TCP connection.
+//!
+//! Requests (one JSON object per line):
+//! - `{"cmd":"set_test","test":"cv3","repetition":1}`: move the obstacle to the jig position of
+//!   the test id and start repetition `repetition` (fresh run-to-run spread, re-tare, relaxed
+//!   rod), as the operator does between tests;
+//! - `{"cmd":"remove_obstacle"}`;
+//! - `{"cmd":"ping"}`.
+//!
+//! Each request gets one reply line, `{"ok":"<cmd>"}` or `{"error":"<why>"}`. Independently the
+//! server streams, to every connected client, `{"truth":{...}}` for every ground-truth sample of
+//! the mechanics (about 1 kHz while the gauge is polled) and `{"markers":{...}}` at 100 Hz.
+
+use std::time::Duration;
+
+use rig_sim::TestId;
+use rig_sim::virtual_rig::{SharedRig, TruthSample};
+use serde::{Deserialize, Serialize};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{broadcast, mpsc};
+
+/// A request line.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "cmd", rename_all = "snake_case")]
+pub enum Request {
+    SetTest { test: String, repetition: u32 },
+    RemoveObstacle,
+    Ping,
+}
+
+/// Markers at one host time.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct MarkerLine {
+    pub host_time_ns: u64,
+    pub frame: u64,
+    pub markers: Vec<rig_sim::MarkerSample>,
+}
+
+/// A line from the server.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(rename_all = "snake_case")]
+pub enum ServerLine {
+    Ok(String),
+    Error(String),
+    Truth(TruthSample),
+    Markers(MarkerLine),
+}
+
+fn apply(rig: &SharedRig, req: &Request) -> ServerLine {
+    match req {
+        Request::SetTest { test, repetition } => match test.parse::<TestId>() {
+            Ok(t) => match rig.set_test(Some(t), *repetition) {
+                Ok(()) => ServerLine::Ok("set_test".into()),
+                Err(e) => ServerLine::Error(e.to_string()),
+            },
+            Err(e) => ServerLine::Error(format!("{test:?}: {e}")),
+        },
+        Request::RemoveObstacle => match rig.set_test(None, 1) {
+            Ok(()) => ServerLine::Ok("remove_obstacle".into()),
+            Err(e) => ServerLine::Error(e.to_string()),
+        },
+        Request::Ping => ServerLine::Ok("ping".into()),
+    }
+}
+
+/// Serve the control channel on `listener` until the task is dropped.
+pub async fn serve(listener: TcpListener, rig: SharedRig) {
+    let (tx, _) = broadcast::channel::<std::sync::Arc<str>>(65_536);
+    // One drain of the truth ring, fanned out to every client.
+    let stream_tx = tx.clone();
+    let stream_rig = rig.clone();
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(Duration::from_millis(10));
+        let mut frame = 0u64;
+        loop {
+            tick.tick().await;
+            let now = crate::virtual_rig::now_ns();
+            if stream_tx.receiver_count() == 0 {
+                let _ = stream_rig.drain_truth();
+                continue;
+            }
+            for t in stream_rig.drain_truth() {
+                if let Ok(s) = serde_json::to_string(&ServerLine::Truth(t)) {
+                    let _ = stream_tx.send(s.into());
+                }
+            }
+            frame += 1;
+            let m = ServerLine::Markers(MarkerLine {
+                host_time_ns: now,
+                frame,
+                markers: stream_rig.markers(now),
+            });
+            if let Ok(s) = serde_json::to_string(&m) {
+                let _ = stream_tx.send(s.into());
+            }
+        }
+    });
+    loop {
+        let Ok((sock, peer)) = listener.accept().await else {
+            continue;
+        };
+        tracing::info!("control client {peer} connected");
+        let _ = sock.set_nodelay(true);
+        let rig = rig.clone();
+        let mut stream = tx.subscribe();
+        tokio::spawn(async move {
+            let (r, mut w) = sock.into_split();
+            let mut lines = BufReader::new(r).lines();
+            loop {
+                let out: std::sync::Arc<str> = tokio::select! {
+                    line = lines.next_line() => match line {
+                        Ok(Some(line)) => {
+                            let reply = match serde_json::from_str::<Request>(&line) {
+                                Ok(req) => apply(&rig, &req),
+                                Err(e) => ServerLine::Error(format!("bad request {line:?}: {e}")),
+                            };
+                            match serde_json::to_string(&reply) {
+                                Ok(s) => s.into(),
+                                Err(_) => continue,
+                            }
+                        }
+                        _ => break,
+                    },
+                    s = stream.recv() => match s {
+                        Ok(s) => s,
+                        Err(broadcast::error::RecvError::Lagged(n)) => {
+                            tracing::warn!("control client {peer} lagged: {n} lines dropped");
+                            continue;
+                        }
+                        Err(broadcast::error::RecvError::Closed) => break,
+                    },
+                };
+                if w.write_all(out.as_bytes()).await.is_err() || w.write_all(b"\n").await.is_err() {
+                    break;
+                }
+            }
+            tracing::info!("control client {peer} left");
+        });
+    }
+}
+
+/// The client `clf-rig record` uses against a `clf-rig sim` started by hand.
+pub struct Client {
+    write: tokio::net::tcp::OwnedWriteHalf,
+    replies: mpsc::Receiver<ServerLine>,
+    pub truth: mpsc::Receiver<TruthSample>,
+    pub markers: mpsc::Receiver<MarkerLine>,
+    task: tokio::task::JoinHandle<u64>,
+}
+
+impl Drop for Client {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+impl Client {
+    pub async fn connect(addr: &str) -> anyhow::Result<Self> {
+        let sock = TcpStream::connect(addr).await?;
+        sock.set_nodelay(true)?;
+        let (r, write) = sock.into_split();
+        let (rtx, replies) = mpsc::channel(16);
+        let (ttx, truth) = mpsc::channel(65_536);
+        let (mtx, markers) = mpsc::channel(4_096);
+        let task = tokio::spawn(async move {
+            let mut dropped = 0u64;
+            let mut lines = BufReader::new(r).lines();
+            while let Ok(Some(line)) = lines.next_line().await {
+                match serde_json::from_str::<ServerLine>(&line) {
+                    Ok(ServerLine::Truth(t)) => {
+                        if ttx.try_send(t).is_err() {
+                            dropped += 1;
+                        }
+                    }
+                    Ok(ServerLine::Markers(m)) => {
+                        if mtx.try_send(m).is_err() {
+                            dropped += 1;
+                        }
+                    }
+                    Ok(reply) => {
+                        if rtx.send(reply).await.is_err() {
+                            break;
+                        }
+                    }
+                    Err(e) => tracing::warn!("control line not understood: {e}"),
+                }
+            }
+            dropped
+        });
+        let mut c = Self {
+            write,
+            replies,
+            truth,
+            markers,
+            task,
+        };
+        c.request(&Request::Ping).await?;
+        Ok(c)
+    }
+
+    /// Send a request and wait for its reply.
+    pub async fn request(&mut self, req: &Request) -> anyhow::Result<()> {
+        let mut line = serde_json::to_string(req)?;
+        line.push('\n');
+        self.write.write_all(line.as_bytes()).await?;
+        match tokio::time::timeout(Duration::from_secs(5), self.replies.recv()).await {
+            Ok(Some(ServerLine::Ok(_))) => Ok(()),
+            Ok(Some(ServerLine::Error(e))) => anyhow::bail!("virtual rig refused {req:?}: {e}"),
+            Ok(Some(other)) => anyhow::bail!("unexpected reply {other:?}"),
+            Ok(None) => anyhow::bail!("the virtual rig closed the control channel"),
+            Err(_) => anyhow::bail!("no reply from the virtual rig within 5 s to {req:?}"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn request_lines_are_stable() {
+        let r = Request::SetTest {
+            test: "cv3".into(),
+            repetition: 2,
+        };
+        assert_eq!(
+            serde_json::to_string(&r).unwrap(),
+            r#"{"cmd":"set_test","test":"cv3","repetition":2}"#
+        );
+        let back: Request = serde_json::from_str(r#"{"cmd":"ping"}"#).unwrap();
+        assert_eq!(back, Request::Ping);
+        assert!(serde_json::from_str::<Request>(r#"{"cmd":"explode"}"#).is_err());
+    }
+}
