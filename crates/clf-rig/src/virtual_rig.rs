@@ -11,6 +11,7 @@
 //! measured where it matters.
 
 use std::pin::Pin;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 
@@ -75,6 +76,7 @@ pub struct VirtualRig {
     pub params: RigParams,
     pub seed: u64,
     goal_writes: Arc<Mutex<Vec<GoalWrite>>>,
+    force_offset: Arc<AtomicU64>,
     odisi_server: odisi::SimServer,
     motor_task: tokio::task::JoinHandle<std::io::Result<()>>,
     _motor_guard: gauge::sim::PtyGuard,
@@ -121,6 +123,19 @@ impl MotorSource for ServoMotor {
     }
     fn report_tension(&mut self, tension_n: f64) {
         self.sim.set_load_current_ma(tension_n * self.ma_per_n);
+    }
+}
+
+/// The gauge's force source: the rig's true axial force plus an injectable offset (a fault
+/// standing for someone pressing on the probe, or a load spike).
+struct GaugeForce {
+    rig: RigForce,
+    offset: Arc<AtomicU64>,
+}
+
+impl gauge::ForceSource for GaugeForce {
+    fn force_n(&mut self, t_ns: u64) -> f64 {
+        self.rig.force_n(t_ns) + f64::from_bits(self.offset.load(Ordering::Relaxed))
     }
 }
 
@@ -258,9 +273,13 @@ impl VirtualRig {
             seed: o.seed,
             ..gauge::SimConfig::default()
         };
+        let force_offset = Arc::new(AtomicU64::new(0f64.to_bits()));
         let sim = gauge::Simulator::new(
             gauge_cfg,
-            RigForce(shared.clone()),
+            GaugeForce {
+                rig: RigForce(shared.clone()),
+                offset: force_offset.clone(),
+            },
             Arc::new(gauge::SystemClock),
         );
         let gauge_handle = sim.handle();
@@ -300,12 +319,19 @@ impl VirtualRig {
             params,
             seed: o.seed,
             goal_writes,
+            force_offset,
             odisi_server,
             motor_task,
             _motor_guard: motor_guard,
             gauge_thread: Some(gauge_thread),
             _gauge_guard: gauge_guard,
         })
+    }
+
+    /// Add `offset_n` to the force the gauge measures (fault injection; 0 heals).
+    pub fn set_force_offset_n(&self, offset_n: f64) {
+        self.force_offset
+            .store(offset_n.to_bits(), Ordering::Relaxed);
     }
 
     /// Goal Position writes seen on the servo's wire since the last call.
