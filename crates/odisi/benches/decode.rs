@@ -1,7 +1,9 @@
 //! Decode speed: framing + CRC + JSON of one measurement message (263 and 10,000 gauges),
 //! against Python's `json.loads` on the same bytes measured in the same run.
 //!
-//! `cargo bench -p odisi --bench decode`. The Python interpreter is `$ODISI_BENCH_PYTHON`,
+//! `cargo bench -p odisi --bench decode`. Each case is measured twice: wall time, and the
+//! thread's CPU time (what the decode costs when the machine is shared); the Python script
+//! reports both too. The Python interpreter is `$ODISI_BENCH_PYTHON`,
 //! else `/work/.venv-dev/bin/python` if present, else `python3`; set
 //! `ODISI_BENCH_PYTHON=none` to skip the baseline.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -11,7 +13,8 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
-use criterion::{Criterion, Throughput, criterion_group};
+use criterion::measurement::{Measurement as CriterionMeasurement, ValueFormatter, WallTime};
+use criterion::{Criterion, Throughput};
 use odisi::{
     CrcMode, Decoder, DeviceTime, Event, Measurement, Message, StrainSource, encode_frame,
     sim::{Profile, ProfileSource, SensorLayout},
@@ -76,24 +79,58 @@ fn decode_once(dec: &mut Decoder, bytes: &[u8]) -> usize {
     n
 }
 
-fn bench_decode(c: &mut Criterion) {
-    let mut g = c.benchmark_group("decode_measurement");
+/// CPU time of the calling thread (`CLOCK_THREAD_CPUTIME_ID`): on a machine shared by
+/// several builds, wall time includes the time the thread waited for a core; CPU time does not.
+struct ThreadCpuTime {
+    wall: WallTime,
+}
+
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is supported on
+    // Linux, and the return value is checked.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+impl CriterionMeasurement for ThreadCpuTime {
+    type Intermediate = u64;
+    type Value = Duration;
+    fn start(&self) -> u64 {
+        thread_cpu_ns()
+    }
+    fn end(&self, start: u64) -> Duration {
+        Duration::from_nanos(thread_cpu_ns().saturating_sub(start))
+    }
+    fn add(&self, a: &Duration, b: &Duration) -> Duration {
+        *a + *b
+    }
+    fn zero(&self) -> Duration {
+        Duration::ZERO
+    }
+    fn to_f64(&self, v: &Duration) -> f64 {
+        v.as_nanos() as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        self.wall.formatter()
+    }
+}
+
+fn bench_decode<M: CriterionMeasurement>(c: &mut Criterion<M>, clock: &str) {
+    let mut g = c.benchmark_group(format!("decode_measurement_{clock}"));
     for gauges in [263usize, 10_000] {
         let bytes = frame(gauges);
         let mut dec = Decoder::default();
         assert_eq!(decode_once(&mut dec, &bytes), gauges);
-        // Every push decodes one frame; the decoder's sequence tracking sees repeats, so
-        // track globally off: use a fresh decoder per iteration batch instead.
+        // A fresh decoder per iteration (built outside the timing), so that repeating the
+        // same frame is not reported as a sequence defect.
         g.throughput(Throughput::Elements(1));
-        g.bench_function(format!("{gauges}_gauges_frames"), |b| {
-            b.iter_batched_ref(
-                Decoder::default,
-                |dec| decode_once(dec, black_box(&bytes)),
-                criterion::BatchSize::SmallInput,
-            )
-        });
-        g.throughput(Throughput::Bytes(bytes.len() as u64));
-        g.bench_function(format!("{gauges}_gauges_bytes"), |b| {
+        g.bench_function(format!("{gauges}_gauges"), |b| {
             b.iter_batched_ref(
                 Decoder::default,
                 |dec| decode_once(dec, black_box(&bytes)),
@@ -143,14 +180,18 @@ fn python_baseline() {
     }
 }
 
-criterion_group! {
-    name = benches;
-    config = Criterion::default().measurement_time(Duration::from_secs(4)).warm_up_time(Duration::from_secs(1));
-    targets = bench_decode
-}
-
 fn main() {
-    benches();
+    let mut wall = Criterion::default()
+        .measurement_time(Duration::from_secs(4))
+        .warm_up_time(Duration::from_secs(1))
+        .configure_from_args();
+    bench_decode(&mut wall, "wall");
+    let mut cpu = Criterion::default()
+        .with_measurement(ThreadCpuTime { wall: WallTime })
+        .measurement_time(Duration::from_secs(4))
+        .warm_up_time(Duration::from_secs(1))
+        .configure_from_args();
+    bench_decode(&mut cpu, "thread_cpu");
     python_baseline();
-    Criterion::default().configure_from_args().final_summary();
+    wall.final_summary();
 }
