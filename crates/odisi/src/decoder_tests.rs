@@ -746,3 +746,58 @@ fn non_utf8_and_escaped_strings() {
     assert_eq!(m.serial, "SIMé\"1");
     assert!(matches!(defects(&evs)[..], [Defect::InvalidJson { .. }]));
 }
+
+#[test]
+fn defect_messages_carry_the_numbers() {
+    let cases = [
+        (
+            Defect::ChecksumMismatch {
+                expected: 0xAF37,
+                computed: 0x1234,
+                mode: CrcMode::ArcWithCrlf,
+                delivered: true,
+            },
+            "checksum mismatch (arc_with_crlf): frame says AF37, computed 1234, frame delivered",
+        ),
+        (
+            Defect::FrameTooLong {
+                len: 5000,
+                max: 4096,
+            },
+            "frame of at least 5000 bytes exceeds the maximum of 4096 bytes; skipped to the next NUL",
+        ),
+        (
+            Defect::SequenceGap {
+                channel: 2,
+                expected: 10,
+                got: 13,
+                missing: 3,
+            },
+            "sequence gap on channel 2: expected 10, got 13 (3 missing)",
+        ),
+        (
+            Defect::GaugeCountMismatch {
+                kind: MessageKind::Measurement,
+                channel: 1,
+                sequence: 5,
+                declared: 263,
+                found: 262,
+            },
+            "measurement on channel 1: \"number of gages\" says 263, data has 262",
+        ),
+        (
+            Defect::MissingField {
+                kind: MessageKind::Tare,
+                field: "data",
+            },
+            "tare message lacks the field \"data\"",
+        ),
+        (
+            Defect::BadTrailer { len: 12 },
+            "frame of 12 bytes does not end in \"}\\r\\n\" + 4 hex digits + NUL",
+        ),
+    ];
+    for (d, text) in cases {
+        assert_eq!(d.to_string(), text);
+    }
+}

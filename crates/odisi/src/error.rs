@@ -181,7 +181,8 @@ pub enum Defect {
     },
 }
 
-/// Errors of the async client and simulator shells.
+/// Errors of the simulator shell (the client reports connection problems as
+/// [`crate::ClientEvent`]s and keeps reconnecting).
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A socket operation failed.
@@ -194,13 +195,4 @@ pub enum Error {
         /// The I/O error.
         source: std::io::Error,
     },
-    /// No data arrived for longer than the stall timeout.
-    #[error("no data for {ms} ms (stall timeout)")]
-    Stalled {
-        /// The timeout, ms.
-        ms: u64,
-    },
-    /// The client has been shut down.
-    #[error("client shut down")]
-    Closed,
 }
