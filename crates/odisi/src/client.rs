@@ -235,7 +235,8 @@ impl Drop for Client {
 
 impl Client {
     /// Connects to `addr` (`host:port`, or `host` for port 50000) over TCP. Returns at once;
-    /// the connection is made (and remade) in a background task.
+    /// the connection is made (and remade) in a background task, so this must be called
+    /// inside a tokio runtime (it panics otherwise, like `tokio::spawn`).
     pub fn connect(addr: &str, config: ClientConfig) -> Self {
         Self::with_connector(TcpConnector::new(addr), config)
     }
