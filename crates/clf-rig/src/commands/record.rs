@@ -912,6 +912,11 @@ async fn run_test(
         strain_times: VecDeque::new(),
         stale_goal_writes: 0,
     };
+    // The interrogator's metadata (sensor layout, status) heads every file; changes follow.
+    if let Some(md) = metadata_rx.borrow_and_update().clone() {
+        run.send(WriteMsg::OdisiMetadata(now_ns(), md.raw_json.clone()));
+        metadata = Some(md);
+    }
     let start = run.runner.start(now_ns());
     run.execute(start, None).await;
     let mut tick = tokio::time::interval(Duration::from_millis(10));
