@@ -118,7 +118,10 @@ def test_every_message_decodes_to_the_values_written(fixture) -> None:
     ):
         assert channel.topic == exp["topic"], i
         assert schema.name == exp["type"] == EXPECTED_TYPES[channel.topic]
-        assert message.log_time == exp["log_time_ns"]
+        assert message.log_time == exp["log_time_ns"] == message.publish_time
+        if channel.topic == "/odisi/strain":
+            # The MCAP sequence is the OMSP sequence number.
+            assert message.sequence == exp["fields"]["sequence"]
         _same(exp["fields"], ros_msg, f"message {i} on {channel.topic}")
         topics_seen.add(channel.topic)
     assert topics_seen == set(EXPECTED_TYPES), topics_seen

@@ -135,6 +135,12 @@ pub trait RosMessage: Sized {
     /// The time stored as MCAP `log_time` (host time, ns since the Unix epoch).
     fn log_time_ns(&self) -> u64;
 
+    /// The MCAP `sequence` to store: the device's own counter where it has one (the OMSP
+    /// sequence number of a strain frame), else `None` for the writer's per-channel count.
+    fn mcap_sequence(&self) -> Option<u32> {
+        None
+    }
+
     /// Append the payload (after the encapsulation header) to `w`.
     fn encode(&self, w: &mut CdrWriter);
 
@@ -252,6 +258,10 @@ impl RosMessage for StrainFrame {
 
     fn log_time_ns(&self) -> u64 {
         self.host_time_ns
+    }
+
+    fn mcap_sequence(&self) -> Option<u32> {
+        Some(self.sequence)
     }
 
     fn encode(&self, w: &mut CdrWriter) {

@@ -262,19 +262,17 @@ impl<W: Write + Seek> RecordingWriter<W> {
         Ok(idx)
     }
 
-    /// Write one message on its topic; its log time is its host time.
+    /// Write one message on its topic; its log time (and publish time) is its host time, its
+    /// MCAP sequence the device counter where there is one (OMSP sequence number for strain).
     pub fn write<M: RosMessage>(&mut self, msg: &M) -> Result<()> {
         self.cdr.clear();
         msg.encode(&mut self.cdr);
-        let log_time = msg.log_time_ns();
-        self.write_encoded(M::TOPIC, log_time, None)
+        self.write_encoded(M::TOPIC, msg.log_time_ns(), msg.mcap_sequence())
     }
 
-    /// Write a strain frame whose MCAP sequence is the OMSP sequence number.
+    /// Same as [`RecordingWriter::write`] for a strain frame.
     pub fn write_strain(&mut self, frame: &crate::msg::StrainFrame) -> Result<()> {
-        self.cdr.clear();
-        frame.encode(&mut self.cdr);
-        self.write_encoded(Topic::Strain, frame.host_time_ns, Some(frame.sequence))
+        self.write(frame)
     }
 
     /// Write the OMSP metadata JSON on `/odisi/metadata` only when it differs from the last one
