@@ -18,9 +18,10 @@
 //! - `/actuator/state`: `position_mm` (tendon travel from home, mm).
 //! - `/gauge/force`: `force_n` (N, sign convention applied by the driver).
 //! - contact label: `force_n >= contact_threshold_n` (0.01 N by default) on that same force value.
-//! - contact location: the location source's latest value (`/sim/truth` `location_mm`, or the
-//!   mocap reconstruction from `/mocap/markers`), reported only when the label is contact (NaN
-//!   otherwise, and NaN when the source has no valid value then).
+//! - contact location: the location source's latest value (`/sim/truth` `location_mm` with
+//!   [`TruthLocation`], or the mocap crate's label of `/mocap/markers` with
+//!   [`crate::MocapLocation`]), reported only when the label is contact (NaN otherwise, and NaN
+//!   when the source has no valid value then).
 //! - test id and repetition: those of the latest `/protocol/event` `TEST_START` at or before the
 //!   tick, unless a `TEST_END` or `ABORT` came after it (then `""` and 0: between tests). A
 //!   recording with no protocol events takes the test id of its file metadata and repetition 0.

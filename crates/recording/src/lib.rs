@@ -34,3 +34,5 @@ pub use dataset::{
 };
 pub mod export;
 pub use export::{TargetColumns, write_csv, write_parquet};
+pub mod mocap_location;
+pub use mocap_location::MocapLocation;
