@@ -106,7 +106,9 @@ def test_every_message_decodes_to_the_values_written(fixture) -> None:
     expected = doc["messages"]
     decoded = []
     with mcap_path.open("rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        reader = make_reader(
+            f, validate_crcs=True, decoder_factories=[DecoderFactory()]
+        )
         for schema, channel, message, ros_msg in reader.iter_decoded_messages(
             log_time_order=False
         ):
@@ -151,6 +153,16 @@ def test_summary_profile_statistics_and_channels(fixture) -> None:
     )
     assert metadata["clf_rig"] == doc["metadata"]["clf_rig"]
     assert metadata["clf_rig"]["rig"] == "virtual"
+
+
+def test_linear_read_validates_chunk_and_data_crcs(fixture) -> None:
+    from mcap.reader import NonSeekingReader
+
+    mcap_path, doc = fixture
+    with mcap_path.open("rb") as f:
+        reader = NonSeekingReader(f, validate_crcs=True)
+        count = sum(1 for _ in reader.iter_messages())
+    assert count == len(doc["messages"])
 
 
 def _split_ros2msg(name: str, text: str) -> list[tuple[str, str]]:
