@@ -56,7 +56,8 @@ fn fields(m: &AnyMessage) -> Value {
             })).collect::<Vec<_>>(),
         }),
         AnyMessage::ProtocolEvent(e) => json!({
-            "host_time_ns": e.host_time_ns, "kind": e.kind.to_u8(), "test_id": e.test_id,
+            "host_time_ns": e.host_time_ns, "kind": e.kind.to_u8(), "event": e.event,
+            "test_id": e.test_id,
             "repetition": e.repetition, "phase": e.phase, "reason": e.reason,
         }),
         AnyMessage::ContactEstimate(e) => json!({

@@ -22,9 +22,10 @@
 //!   [`TruthLocation`], or the mocap crate's label of `/mocap/markers` with
 //!   [`crate::MocapLocation`]), reported only when the label is contact (NaN otherwise, and NaN
 //!   when the source has no valid value then).
-//! - test id and repetition: those of the latest `/protocol/event` `TEST_START` at or before the
-//!   tick, unless a `TEST_END` or `ABORT` came after it (then `""` and 0: between tests). A
-//!   recording with no protocol events takes the test id of its file metadata and repetition 0.
+//! - test id and repetition: those of the latest `/protocol/event` at or before the tick, unless
+//!   that event is a `TEST_END` or `ABORT` (then `""` and 0: between tests; also before the
+//!   first event). A recording with no protocol events takes the test id of its file metadata
+//!   and repetition 0.
 //!
 //! A sample is dropped (and counted in [`RecordingReport`]) when strain, motor or force has no
 //! value yet at the tick, or when its latest value is older than `max_age_ns` (250 ms by
@@ -658,20 +659,12 @@ impl DatasetBuilder {
             let (test_id, repetition) = if events.t.is_empty() {
                 (default_test.clone(), 0)
             } else {
-                let boundary = events
-                    .t
-                    .partition_point(|&t| t <= *tick)
-                    .checked_sub(1)
-                    .and_then(|last| {
-                        (0..=last).rev().find_map(|i| match events.v.get(i) {
-                            Some((EventKind::TestStart, id, rep)) => Some((id.clone(), *rep)),
-                            Some((EventKind::TestEnd | EventKind::Abort, _, _)) => {
-                                Some((String::new(), 0))
-                            }
-                            _ => None,
-                        })
-                    });
-                boundary.unwrap_or_default()
+                match events.at(*tick) {
+                    Some((_, (EventKind::TestEnd | EventKind::Abort, _, _))) | None => {
+                        (String::new(), 0)
+                    }
+                    Some((_, (_, id, rep))) => (id.clone(), *rep),
+                }
             };
             let Some(strain) =
                 strain_rows.get(row * opts.gauge_count..(row + 1) * opts.gauge_count)

@@ -569,6 +569,8 @@ impl EventKind {
 pub struct ProtocolEvent {
     pub host_time_ns: u64,
     pub kind: EventKind,
+    /// The protocol's own name for the event (`phase`, `stop-force`, `peak`, `finished`, ...).
+    pub event: String,
     pub test_id: String,
     pub repetition: u8,
     pub phase: String,
@@ -585,6 +587,7 @@ impl RosMessage for ProtocolEvent {
     fn encode(&self, w: &mut CdrWriter) {
         w.u64(self.host_time_ns);
         w.u8(self.kind.to_u8());
+        w.string(&self.event);
         w.string(&self.test_id);
         w.u8(self.repetition);
         w.string(&self.phase);
@@ -595,6 +598,7 @@ impl RosMessage for ProtocolEvent {
         Ok(Self {
             host_time_ns: r.u64("host_time_ns")?,
             kind: EventKind::from_u8(r.u8("kind")?),
+            event: r.string("event")?,
             test_id: r.string("test_id")?,
             repetition: r.u8("repetition")?,
             phase: r.string("phase")?,
@@ -827,6 +831,7 @@ mod tests {
         roundtrip(&ProtocolEvent {
             host_time_ns: 13,
             kind: EventKind::TestStart,
+            event: "phase".into(),
             test_id: "cv3".into(),
             repetition: 2,
             phase: "approach".into(),

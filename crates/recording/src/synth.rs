@@ -274,6 +274,7 @@ impl SynthRig {
                 AnyMessage::ProtocolEvent(ProtocolEvent {
                     host_time_ns: host,
                     kind: EventKind::TestStart,
+                    event: "phase".into(),
                     test_id: format!("cv{loc_index}"),
                     repetition: (cycle / 8 % 3 + 1) as u8,
                     phase: "approach".into(),

@@ -454,3 +454,49 @@ fn one_odisi_channel_is_sampled() {
     assert!(second.strain.iter().all(|v| *v == -12_345.0));
     assert_eq!(second.len(), first.len());
 }
+
+#[test]
+fn test_id_follows_the_latest_protocol_event() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = cfg(6.0);
+    let t0 = c.start_ns;
+    let mut msgs: Vec<AnyMessage> = SynthRig::new(c).collect();
+    let event = |dt_ms: u64, kind: EventKind, id: &str, rep: u8| {
+        AnyMessage::ProtocolEvent(ProtocolEvent {
+            host_time_ns: t0 + dt_ms * 1_000_000,
+            kind,
+            event: "phase".into(),
+            test_id: id.into(),
+            repetition: rep,
+            phase: "returning".into(),
+            reason: String::new(),
+        })
+    };
+    msgs.push(event(1000, EventKind::Phase, "cv1", 1));
+    msgs.push(event(2000, EventKind::TestEnd, "cv1", 1));
+    msgs.sort_by_key(stamp);
+    let path = dir.path().join("events.mcap");
+    write(&path, &msgs);
+    let ds = build_dataset(&[&path], DatasetOptions::default(), Box::new(TruthLocation))
+        .unwrap()
+        .into_result()
+        .unwrap();
+    let mut seen = [0usize; 3];
+    for i in 0..ds.len() {
+        let dt = ds.time_ns[i] - t0;
+        let expected = if dt < 2_000_000_000 {
+            ("cv1", 1)
+        } else if dt < 4_000_000_000 {
+            ("", 0)
+        } else {
+            ("cv2", 1)
+        };
+        assert_eq!(
+            (ds.test_id[i].as_str(), ds.repetition[i]),
+            expected,
+            "t = {dt} ns"
+        );
+        seen[usize::from(dt >= 2_000_000_000) + usize::from(dt >= 4_000_000_000)] += 1;
+    }
+    assert!(seen.iter().all(|n| *n > 10), "{seen:?}");
+}
