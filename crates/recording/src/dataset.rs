@@ -29,7 +29,10 @@
 //!
 //! A sample is dropped (and counted in [`RecordingReport`]) when strain, motor or force has no
 //! value yet at the tick, or when its latest value is older than `max_age_ns` (250 ms by
-//! default): a stream that stopped does not get silently repeated.
+//! default): a stream that stopped does not get silently repeated. Samples outside a test
+//! (empty test id) are dropped too unless `keep_outside_tests` is set. Every sampled frame must
+//! have the gauge pitch of the first one (within 1e-6 mm, as the model bundle requires), else
+//! [`RecordingError::GaugePitchMismatch`].
 //!
 //! # Force targets
 //! [`gaussian_targets`] gives the CNN–FiLM regression target of `docs/bundle-format.md`:
@@ -230,6 +233,10 @@ pub struct DatasetOptions {
     /// ODiSI channel to sample. `None`: the channel of the recording's first strain frame.
     /// Frames of other channels are skipped and counted.
     pub strain_channel: Option<u8>,
+    /// Keep samples taken outside a test (empty test id: before the first protocol event,
+    /// between a `TEST_END`/`ABORT` and the next event, or all of a recording without events
+    /// or metadata test id). Default false: the paper's datasets hold test samples only.
+    pub keep_outside_tests: bool,
 }
 
 impl Default for DatasetOptions {
@@ -241,6 +248,7 @@ impl Default for DatasetOptions {
             contact_threshold_n: 0.01,
             max_age_ns: 250_000_000,
             strain_channel: None,
+            keep_outside_tests: false,
         }
     }
 }
@@ -270,6 +278,10 @@ impl DatasetOptions {
 pub struct Dataset {
     pub gauge_count: usize,
     pub rate_hz: f64,
+    /// Gauge pitch of the sampled frames, mm (every recording must agree within 1e-6 mm).
+    pub gauge_pitch_mm: Option<f32>,
+    /// Location along the fiber of the window's first gauge, mm (from the first sampled frame).
+    pub window_start_mm: Option<f64>,
     /// `[len, gauge_count]` row-major, µε.
     pub strain: Vec<f32>,
     pub motor_mm: Vec<f64>,
@@ -367,6 +379,8 @@ pub struct RecordingReport {
     /// Location-topic messages whose log time went backwards (skipped).
     pub location_out_of_order: u64,
     pub contact_samples: u64,
+    /// Samples outside a test (empty test id), dropped unless `keep_outside_tests`.
+    pub dropped_outside_test: u64,
     /// Contact samples whose location was unknown (NaN).
     pub contact_without_location: u64,
     /// Damage that ended the read early (samples before it are kept).
@@ -479,6 +493,8 @@ impl DatasetBuilder {
         let mut seen = [false; Topic::ALL.len()];
         let mut strain_channel: Option<Option<u8>> = opts.strain_channel.map(Some);
         let frame = &mut self.frame;
+        let mut pitch = self.data.gauge_pitch_mm;
+        let mut window_start = self.data.window_start_mm;
         let location = &mut self.location;
 
         let mut emit = |tick: u64,
@@ -509,6 +525,21 @@ impl DatasetBuilder {
                     found: frame.strain.len(),
                 });
             };
+            match pitch {
+                None => {
+                    pitch = Some(frame.gauge_pitch_mm);
+                    window_start = Some(frame.gauge_location_mm(opts.first_gauge));
+                }
+                Some(p) if (f64::from(p) - f64::from(frame.gauge_pitch_mm)).abs() > 1e-6 => {
+                    return Err(RecordingError::GaugePitchMismatch {
+                        path: path.to_path_buf(),
+                        sequence: frame.sequence,
+                        expected_mm: p,
+                        found_mm: frame.gauge_pitch_mm,
+                    });
+                }
+                Some(_) => {}
+            }
             rows.extend_from_slice(window);
             ticks.push((tick, frame_t));
             Ok(())
@@ -626,6 +657,8 @@ impl DatasetBuilder {
 
         let first_tick = ticks.first().map(|(t, _)| *t).unwrap_or_default();
         let d = &mut self.data;
+        d.gauge_pitch_mm = pitch;
+        d.window_start_mm = window_start;
         for (row, (tick, _)) in ticks.iter().enumerate() {
             let Some((tm, m)) = motor.at(*tick) else {
                 report.dropped_no_motor += 1;
@@ -643,6 +676,20 @@ impl DatasetBuilder {
                 report.dropped_stale_force += 1;
                 continue;
             }
+            let (test_id, repetition) = if events.t.is_empty() {
+                (default_test.clone(), 0)
+            } else {
+                match events.at(*tick) {
+                    Some((_, (EventKind::TestEnd | EventKind::Abort, _, _))) | None => {
+                        (String::new(), 0)
+                    }
+                    Some((_, (_, id, rep))) => (id.clone(), *rep),
+                }
+            };
+            if test_id.is_empty() && !opts.keep_outside_tests {
+                report.dropped_outside_test += 1;
+                continue;
+            }
             let contact = *f >= opts.contact_threshold_n;
             let location = if contact {
                 report.contact_samples += 1;
@@ -655,16 +702,6 @@ impl DatasetBuilder {
                 }
             } else {
                 f64::NAN
-            };
-            let (test_id, repetition) = if events.t.is_empty() {
-                (default_test.clone(), 0)
-            } else {
-                match events.at(*tick) {
-                    Some((_, (EventKind::TestEnd | EventKind::Abort, _, _))) | None => {
-                        (String::new(), 0)
-                    }
-                    Some((_, (_, id, rep))) => (id.clone(), *rep),
-                }
             };
             let Some(strain) =
                 strain_rows.get(row * opts.gauge_count..(row + 1) * opts.gauge_count)

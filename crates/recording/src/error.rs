@@ -100,6 +100,15 @@ pub enum RecordingError {
         first_gauge: usize,
         found: usize,
     },
+    #[error(
+        "{path}: strain frame {sequence} has gauge pitch {found_mm} mm, the dataset has {expected_mm} mm"
+    )]
+    GaugePitchMismatch {
+        path: PathBuf,
+        sequence: u32,
+        expected_mm: f32,
+        found_mm: f32,
+    },
     #[error("{path}: message {sequence} on {topic} at t = {log_time_ns} ns: {source}")]
     Decode {
         path: PathBuf,

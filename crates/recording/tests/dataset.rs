@@ -477,10 +477,23 @@ fn test_id_follows_the_latest_protocol_event() {
     msgs.sort_by_key(stamp);
     let path = dir.path().join("events.mcap");
     write(&path, &msgs);
-    let ds = build_dataset(&[&path], DatasetOptions::default(), Box::new(TruthLocation))
+    // By default the samples between the TEST_END and the next test are left out.
+    let tests_only = build_dataset(&[&path], DatasetOptions::default(), Box::new(TruthLocation))
         .unwrap()
         .into_result()
         .unwrap();
+    assert!(tests_only.test_id.iter().all(|t| !t.is_empty()));
+    let outside = tests_only.reports[0].dropped_outside_test as usize;
+    assert!((38..=41).contains(&outside), "{outside}");
+    let opts = DatasetOptions {
+        keep_outside_tests: true,
+        ..Default::default()
+    };
+    let ds = build_dataset(&[&path], opts, Box::new(TruthLocation))
+        .unwrap()
+        .into_result()
+        .unwrap();
+    assert_eq!(ds.len(), tests_only.len() + outside);
     let mut seen = [0usize; 3];
     for i in 0..ds.len() {
         let dt = ds.time_ns[i] - t0;
@@ -499,4 +512,35 @@ fn test_id_follows_the_latest_protocol_event() {
         seen[usize::from(dt >= 2_000_000_000) + usize::from(dt >= 4_000_000_000)] += 1;
     }
     assert!(seen.iter().all(|n| *n > 10), "{seen:?}");
+}
+
+#[test]
+fn gauge_pitch_must_agree_across_recordings() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a.mcap");
+    let b = dir.path().join("b.mcap");
+    write(&a, &SynthRig::new(cfg(2.0)).collect::<Vec<_>>());
+    let mut msgs: Vec<AnyMessage> = SynthRig::new(cfg(2.0)).collect();
+    for m in &mut msgs {
+        if let AnyMessage::Strain(s) = m {
+            s.gauge_pitch_mm = 1.3;
+        }
+    }
+    write(&b, &msgs);
+    let got = build_dataset(
+        &[&a, &b],
+        DatasetOptions::default(),
+        Box::new(TruthLocation),
+    )
+    .unwrap();
+    let err = got.damage.expect("pitch mismatch");
+    assert!(
+        matches!(&err, RecordingError::GaugePitchMismatch { path, expected_mm, found_mm, .. }
+            if path == &b && *expected_mm == 0.65 && *found_mm == 1.3),
+        "{err}"
+    );
+    let ds = got.value;
+    assert_eq!(ds.gauge_pitch_mm, Some(0.65));
+    assert_eq!(ds.window_start_mm, Some(0.0));
+    assert_eq!(ds.len() as u64, ds.reports[0].samples);
 }
