@@ -505,7 +505,7 @@ impl DatasetBuilder {
                         rows: &mut Vec<f32>|
          -> Result<()> {
             report.ticks += 1;
-            if tick - frame_t > opts.max_age_ns {
+            if tick.saturating_sub(frame_t) > opts.max_age_ns {
                 report.dropped_stale_strain += 1;
                 return Ok(());
             }
@@ -668,11 +668,11 @@ impl DatasetBuilder {
                 report.dropped_no_force += 1;
                 continue;
             };
-            if tick - tm > opts.max_age_ns {
+            if tick.saturating_sub(tm) > opts.max_age_ns {
                 report.dropped_stale_motor += 1;
                 continue;
             }
-            if tick - tf > opts.max_age_ns {
+            if tick.saturating_sub(tf) > opts.max_age_ns {
                 report.dropped_stale_force += 1;
                 continue;
             }
@@ -694,7 +694,11 @@ impl DatasetBuilder {
             let location = if contact {
                 report.contact_samples += 1;
                 match loc.resolved.get(row).copied().flatten() {
-                    Some((tl, l)) if tick - tl <= opts.max_age_ns && l.is_finite() => l,
+                    Some((tl, l))
+                        if tick.saturating_sub(tl) <= opts.max_age_ns && l.is_finite() =>
+                    {
+                        l
+                    }
                     _ => {
                         report.contact_without_location += 1;
                         f64::NAN
@@ -716,7 +720,7 @@ impl DatasetBuilder {
             d.test_id.push(test_id);
             d.repetition.push(repetition);
             d.time_ns.push(*tick);
-            d.time_s.push((tick - first_tick) as f64 * 1e-9);
+            d.time_s.push(tick.saturating_sub(first_tick) as f64 * 1e-9);
             d.recording.push(index);
             report.samples += 1;
         }
