@@ -1,0 +1,440 @@
+//! The CNN–FiLM force-distribution regressor, run through tract.
+//!
+//! The ONNX model is decoded, its interface checked against the bundle (input and output names,
+//! element types, fixed shapes), then typed with fixed input facts, optimised and made runnable
+//! once. A [`CnnFilm`] keeps one tract state and reuses it for every frame.
+
+use thiserror::Error;
+use tract_onnx::pb;
+use tract_onnx::prelude::*;
+
+/// Why the ONNX model was refused or a run failed.
+#[derive(Debug, Error)]
+pub enum RegressorError {
+    /// The file is not a decodable ONNX protobuf.
+    #[error("{file}: not a valid ONNX model: {message}")]
+    Decode { file: String, message: String },
+    /// Weights stored outside the `.onnx` file are not part of the bundle format.
+    #[error("{file}: initializer `{tensor}` uses external data; export with external_data=False")]
+    ExternalData { file: String, tensor: String },
+    /// An input or output named in `bundle.json` is not in the graph.
+    #[error("{file}: the graph has no {role} named `{name}` (it has {available:?})")]
+    MissingTensor {
+        file: String,
+        role: &'static str,
+        name: String,
+        available: Vec<String>,
+    },
+    /// An input or output has the wrong element type or shape.
+    #[error("{file}: {role} `{name}` is {found}, expected {expected}")]
+    TensorMismatch {
+        file: String,
+        role: &'static str,
+        name: String,
+        expected: String,
+        found: String,
+    },
+    /// tract could not type, optimise or plan the model.
+    #[error("{file}: tract could not prepare the model: {message}")]
+    Prepare { file: String, message: String },
+    /// A run failed inside tract.
+    #[error("regressor run failed: {0}")]
+    Run(String),
+    /// A run produced a non-finite force distribution.
+    #[error("regressor output tau[{index}] is {value}")]
+    NonFinite { index: usize, value: f32 },
+    /// An input slice has the wrong length.
+    #[error("regressor input `{what}` has {got} values, expected {expected}")]
+    InputLength {
+        what: &'static str,
+        got: usize,
+        expected: usize,
+    },
+}
+
+/// Names and sizes the model must have.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RegressorSpec {
+    pub strain_input: String,
+    pub motor_input: String,
+    pub output: String,
+    pub gauge_count: usize,
+    pub regions: usize,
+}
+
+/// ONNX element type of `float`.
+const ONNX_FLOAT: i32 = 1;
+
+fn describe(v: &pb::ValueInfoProto) -> (Option<i32>, Option<Vec<String>>) {
+    use pb::tensor_shape_proto::dimension::Value as Dim;
+    use pb::type_proto::Value;
+    match v.r#type.as_ref().and_then(|t| t.value.as_ref()) {
+        Some(Value::TensorType(t)) => {
+            let dims = t.shape.as_ref().map(|s| {
+                s.dim
+                    .iter()
+                    .map(|d| match &d.value {
+                        Some(Dim::DimValue(n)) => n.to_string(),
+                        Some(Dim::DimParam(p)) => p.clone(),
+                        None => "?".to_string(),
+                    })
+                    .collect()
+            });
+            (Some(t.elem_type), dims)
+        }
+        None => (None, None),
+    }
+}
+
+fn check_value(
+    file: &str,
+    role: &'static str,
+    values: &[&pb::ValueInfoProto],
+    name: &str,
+    shape: &[usize],
+) -> Result<usize, RegressorError> {
+    let Some(pos) = values.iter().position(|v| v.name == name) else {
+        return Err(RegressorError::MissingTensor {
+            file: file.to_string(),
+            role,
+            name: name.to_string(),
+            available: values.iter().map(|v| v.name.clone()).collect(),
+        });
+    };
+    let (elem, dims) = values.get(pos).map(|v| describe(v)).unwrap_or((None, None));
+    let want: Vec<String> = shape.iter().map(ToString::to_string).collect();
+    let expected = format!("float32 {want:?}");
+    let found = format!(
+        "{} {}",
+        match elem {
+            Some(ONNX_FLOAT) => "float32".to_string(),
+            Some(t) => format!("ONNX element type {t}"),
+            None => "untyped".to_string(),
+        },
+        dims.as_ref()
+            .map_or("with no shape".to_string(), |d| format!("{d:?}"))
+    );
+    if elem != Some(ONNX_FLOAT) || dims.as_deref() != Some(&want[..]) {
+        return Err(RegressorError::TensorMismatch {
+            file: file.to_string(),
+            role,
+            name: name.to_string(),
+            expected,
+            found,
+        });
+    }
+    Ok(pos)
+}
+
+/// A loaded, optimised CNN–FiLM.
+#[derive(Debug)]
+pub struct CnnFilm {
+    state: TypedSimpleState,
+    strain_pos: usize,
+    motor_pos: usize,
+    output_pos: usize,
+    gauge_count: usize,
+    regions: usize,
+}
+
+impl CnnFilm {
+    /// Decode, check and prepare the model from the bytes of `cnn_film.onnx`.
+    /// `file` names it in errors.
+    pub fn from_bytes(
+        file: &str,
+        bytes: &[u8],
+        spec: &RegressorSpec,
+    ) -> Result<Self, RegressorError> {
+        let onnx = tract_onnx::onnx().with_ignore_value_info(true);
+        let proto =
+            onnx.proto_model_for_read(&mut &bytes[..])
+                .map_err(|e| RegressorError::Decode {
+                    file: file.to_string(),
+                    message: format!("{e:#}"),
+                })?;
+        let graph = proto.graph.as_ref().ok_or_else(|| RegressorError::Decode {
+            file: file.to_string(),
+            message: "no graph".to_string(),
+        })?;
+        for init in &graph.initializer {
+            if init.data_location == Some(pb::tensor_proto::DataLocation::External as i32) {
+                return Err(RegressorError::ExternalData {
+                    file: file.to_string(),
+                    tensor: init.name.clone(),
+                });
+            }
+        }
+        // Older exporters list initializers among the inputs: they are not model inputs.
+        let inputs: Vec<&pb::ValueInfoProto> = graph
+            .input
+            .iter()
+            .filter(|v| !graph.initializer.iter().any(|i| i.name == v.name))
+            .collect();
+        let outputs: Vec<&pb::ValueInfoProto> = graph.output.iter().collect();
+        let strain_pos = check_value(
+            file,
+            "input",
+            &inputs,
+            &spec.strain_input,
+            &[1, 1, spec.gauge_count],
+        )?;
+        let motor_pos = check_value(file, "input", &inputs, &spec.motor_input, &[1, 1])?;
+        let output_pos = check_value(file, "output", &outputs, &spec.output, &[1, spec.regions])?;
+        if inputs.len() != 2 {
+            return Err(RegressorError::TensorMismatch {
+                file: file.to_string(),
+                role: "input",
+                name: "<all>".to_string(),
+                expected: "exactly 2 inputs".to_string(),
+                found: format!("{:?}", inputs.iter().map(|v| &v.name).collect::<Vec<_>>()),
+            });
+        }
+        let prepare = |e: TractError| RegressorError::Prepare {
+            file: file.to_string(),
+            message: format!("{e:#}"),
+        };
+        let parsed = onnx.parse(&proto, None).map_err(prepare)?;
+        if !parsed.unresolved_inputs.is_empty() {
+            return Err(RegressorError::Prepare {
+                file: file.to_string(),
+                message: format!("unresolved inputs {:?}", parsed.unresolved_inputs),
+            });
+        }
+        let mut model = parsed.model;
+        model = model
+            .with_input_fact(
+                strain_pos,
+                InferenceFact::dt_shape(f32::datum_type(), tvec!(1, 1, spec.gauge_count)),
+            )
+            .map_err(prepare)?
+            .with_input_fact(
+                motor_pos,
+                InferenceFact::dt_shape(f32::datum_type(), tvec!(1, 1)),
+            )
+            .map_err(prepare)?;
+        let plan = model
+            .into_optimized()
+            .map_err(prepare)?
+            .into_runnable()
+            .map_err(prepare)?;
+        let out_shape: Vec<TDim> = plan
+            .model()
+            .output_fact(output_pos)
+            .map_err(prepare)?
+            .shape
+            .iter()
+            .cloned()
+            .collect();
+        if out_shape != [TDim::from(1), TDim::from(spec.regions)] {
+            return Err(RegressorError::TensorMismatch {
+                file: file.to_string(),
+                role: "output",
+                name: spec.output.clone(),
+                expected: format!("[1, {}] after typing", spec.regions),
+                found: format!("{out_shape:?}"),
+            });
+        }
+        let state = plan.spawn().map_err(prepare)?;
+        Ok(Self {
+            state,
+            strain_pos,
+            motor_pos,
+            output_pos,
+            gauge_count: spec.gauge_count,
+            regions: spec.regions,
+        })
+    }
+
+    /// Number of strain values the model takes.
+    pub fn gauge_count(&self) -> usize {
+        self.gauge_count
+    }
+
+    /// Number of regions of the force distribution.
+    pub fn regions(&self) -> usize {
+        self.regions
+    }
+
+    /// Run on a normalised strain window and normalised motor position; write `tau` into `out`.
+    pub fn run_into(
+        &mut self,
+        strain: &[f32],
+        motor: f32,
+        out: &mut [f32],
+    ) -> Result<(), RegressorError> {
+        if strain.len() != self.gauge_count {
+            return Err(RegressorError::InputLength {
+                what: "strain",
+                got: strain.len(),
+                expected: self.gauge_count,
+            });
+        }
+        if out.len() != self.regions {
+            return Err(RegressorError::InputLength {
+                what: "tau output",
+                got: out.len(),
+                expected: self.regions,
+            });
+        }
+        let run = |e: TractError| RegressorError::Run(format!("{e:#}"));
+        let s = Tensor::from_shape(&[1, 1, self.gauge_count], strain).map_err(run)?;
+        let m = Tensor::from_shape(&[1, 1], &[motor]).map_err(run)?;
+        let mut inputs: TVec<TValue> = tvec!();
+        if self.strain_pos < self.motor_pos {
+            inputs.push(s.into());
+            inputs.push(m.into());
+        } else {
+            inputs.push(m.into());
+            inputs.push(s.into());
+        }
+        let outputs = self.state.run(inputs).map_err(run)?;
+        let tau = outputs
+            .get(self.output_pos)
+            .ok_or_else(|| RegressorError::Run(format!("no output {}", self.output_pos)))?;
+        let view = tau.to_plain_array_view::<f32>().map_err(run)?;
+        if view.len() != self.regions {
+            return Err(RegressorError::Run(format!(
+                "output has {} values, expected {}",
+                view.len(),
+                self.regions
+            )));
+        }
+        for (i, (o, &v)) in out.iter_mut().zip(view.iter()).enumerate() {
+            if !v.is_finite() {
+                return Err(RegressorError::NonFinite { index: i, value: v });
+            }
+            *o = v;
+        }
+        Ok(())
+    }
+
+    /// Allocating form of [`CnnFilm::run_into`].
+    pub fn run(&mut self, strain: &[f32], motor: f32) -> Result<Vec<f32>, RegressorError> {
+        let mut out = vec![0.0; self.regions];
+        self.run_into(strain, motor, &mut out)?;
+        Ok(out)
+    }
+}
+
+/// The region grid of a bundle: `count` regions over `length_mm`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Regions {
+    pub count: usize,
+    pub length_mm: f64,
+}
+
+/// Force and location read from a force distribution.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Readout {
+    /// `max_j tau_j`, N.
+    pub force_n: f64,
+    /// Index of the maximum (first on ties).
+    pub region: usize,
+    /// Centre of the argmax region, mm from the base.
+    pub location_mm: f64,
+    /// Parabola-vertex refinement of the location, mm from the base.
+    pub refined_location_mm: f64,
+}
+
+impl Regions {
+    /// Region width, mm.
+    pub fn width_mm(&self) -> f64 {
+        #[allow(clippy::cast_precision_loss)]
+        let n = self.count as f64;
+        self.length_mm / n
+    }
+
+    /// Centre of region `j`, mm.
+    pub fn centre_mm(&self, j: usize) -> f64 {
+        #[allow(clippy::cast_precision_loss)]
+        let j = j as f64;
+        (j + 0.5) * self.width_mm()
+    }
+
+    /// Force = max, location = centre of the argmax (first on ties), refined location = vertex of
+    /// the parabola through the argmax and its neighbours, offset clamped to half a region; at the
+    /// ends or with a non-negative curvature denominator the refined location is the centre.
+    /// `None` for an empty distribution.
+    pub fn readout(&self, tau: &[f32]) -> Option<Readout> {
+        let (mut j, mut best) = (0usize, *tau.first()?);
+        for (i, &v) in tau.iter().enumerate().skip(1) {
+            if v > best {
+                best = v;
+                j = i;
+            }
+        }
+        let w = self.width_mm();
+        let location = self.centre_mm(j);
+        let mut refined = location;
+        if j > 0 && j + 1 < tau.len() {
+            let a = f64::from(tau[j - 1]);
+            let b = f64::from(best);
+            let c = f64::from(tau[j + 1]);
+            let den = a - 2.0 * b + c;
+            if den < 0.0 {
+                let off = w * 0.5 * (a - c) / den;
+                refined = location + off.clamp(-w / 2.0, w / 2.0);
+            }
+        }
+        Some(Readout {
+            force_n: f64::from(best),
+            region: j,
+            location_mm: location,
+            refined_location_mm: refined,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const R: Regions = Regions {
+        count: 64,
+        length_mm: 170.0,
+    };
+
+    #[test]
+    fn readout_of_a_sampled_parabola_finds_its_vertex() {
+        // tau_j = 1 - (j - 10.3)^2 / 100 has its vertex at region 10.3.
+        let tau: Vec<f32> = (0..64)
+            .map(|j| (1.0 - (f64::from(j) - 10.3).powi(2) / 100.0) as f32)
+            .collect();
+        let r = R.readout(&tau).unwrap();
+        assert_eq!(r.region, 10);
+        assert!((r.location_mm - 10.5 * 170.0 / 64.0).abs() < 1e-12);
+        let want = 10.8 * 170.0 / 64.0;
+        assert!((r.refined_location_mm - want).abs() < 1e-5, "{r:?}");
+    }
+
+    #[test]
+    fn readout_edges_ties_and_flat() {
+        let mut tau = vec![0.0f32; 64];
+        tau[0] = 2.0;
+        tau[1] = 1.0;
+        let r = R.readout(&tau).unwrap();
+        assert_eq!((r.region, r.refined_location_mm), (0, r.location_mm));
+        let mut tau = vec![0.5f32; 64];
+        tau[20] = 1.0;
+        tau[40] = 1.0;
+        assert_eq!(R.readout(&tau).unwrap().region, 20);
+        // flat neighbourhood: denominator zero, no refinement
+        let tau = vec![1.0f32; 64];
+        let r = R.readout(&tau).unwrap();
+        assert_eq!(r.refined_location_mm, r.location_mm);
+        assert!(R.readout(&[]).is_none());
+    }
+
+    #[test]
+    fn garbage_is_a_decode_error() {
+        let spec = RegressorSpec {
+            strain_input: "strain".into(),
+            motor_input: "motor".into(),
+            output: "tau".into(),
+            gauge_count: 263,
+            regions: 64,
+        };
+        let err = CnnFilm::from_bytes("x.onnx", b"\x08\x07\xff\xff\xff", &spec).unwrap_err();
+        assert!(matches!(err, RegressorError::Decode { .. }), "{err}");
+    }
+}

@@ -1,0 +1,191 @@
+//! The fixture bundle reproduces its golden cases through the whole cascade.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::PathBuf;
+
+use clf_infer::preprocess::{fill_nan_linear, segment_mean};
+use clf_infer::{Bundle, Cascade, CascadeConfig, Golden, MotorInput, MotorStatus, RegressorPolicy};
+
+fn bundle_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bundle")
+}
+
+fn load() -> (Cascade, Golden) {
+    let bundle = Bundle::load(bundle_dir()).unwrap();
+    let golden = Golden::from_json(&bundle.golden_json).unwrap();
+    (Cascade::new(bundle, CascadeConfig::default()), golden)
+}
+
+#[test]
+fn every_golden_case_reproduces() {
+    let (mut cascade, golden) = load();
+    assert!(golden.cases.len() >= 8);
+    assert!(golden.cases.iter().any(|c| c.expected.contact));
+    assert!(golden.cases.iter().any(|c| !c.expected.contact));
+    assert!(
+        golden
+            .cases
+            .iter()
+            .any(|c| c.strain.iter().any(Option::is_none))
+    );
+    let report = golden.verify(&mut cascade).unwrap();
+    eprintln!("{report:?}");
+    assert!(report.passed(), "{:#?}", report.failures);
+    assert_eq!(report.cases, golden.cases.len());
+}
+
+#[test]
+fn features_are_bit_identical_to_the_reference() {
+    let (cascade, golden) = load();
+    let p = &cascade.manifest().preprocessing;
+    for case in &golden.cases {
+        let (filled, _) = fill_nan_linear(&case.frame(), p.max_nan_fraction).unwrap();
+        let f = segment_mean(&filled, p.gb_downsample_dim).unwrap();
+        assert_eq!(f, case.expected.gb_features, "case {}", case.name);
+    }
+}
+
+#[test]
+fn regressor_runs_only_on_contact_by_default() {
+    let (mut cascade, golden) = load();
+    for case in &golden.cases {
+        let est = cascade
+            .estimate(&case.frame(), MotorInput::Measured(case.motor_mm))
+            .unwrap();
+        assert_eq!(est.contact, case.expected.contact, "case {}", case.name);
+        assert_eq!(est.force_n.is_some(), est.contact, "case {}", case.name);
+        if est.contact {
+            let f = est.force_n.unwrap();
+            assert!((f - case.expected.force_n).abs() < 1e-5);
+            assert_eq!(est.tau.as_ref().unwrap().len(), 64);
+        }
+        assert_eq!(est.flags.motor, MotorStatus::Measured);
+        let nan = case.strain.iter().filter(|v| v.is_none()).count();
+        assert_eq!(est.flags.nan_gauges, nan);
+    }
+}
+
+#[test]
+fn motor_fallbacks_are_flagged_and_never_invent_a_position() {
+    let (mut cascade, golden) = load();
+    let case = golden.cases.iter().find(|c| c.expected.contact).unwrap();
+    let frame = case.frame();
+
+    let missing = cascade.estimate(&frame, MotorInput::Missing).unwrap();
+    assert!(missing.contact && missing.flags.regressor_skipped);
+    assert_eq!(missing.flags.motor, MotorStatus::Missing);
+    assert!(missing.force_n.is_none() && missing.location_mm.is_none());
+    assert!((missing.contact_probability - case.expected.contact_probability).abs() < 1e-9);
+
+    let nan = cascade
+        .estimate(&frame, MotorInput::Measured(f64::NAN))
+        .unwrap();
+    assert_eq!(nan.flags.motor, MotorStatus::Missing);
+    assert!(nan.force_n.is_none());
+
+    let fresh = cascade
+        .estimate(
+            &frame,
+            MotorInput::LastKnown {
+                position_mm: case.motor_mm,
+                age_ns: 50_000_000,
+            },
+        )
+        .unwrap();
+    assert_eq!(fresh.flags.motor, MotorStatus::LastKnown);
+    assert!((fresh.force_n.unwrap() - case.expected.force_n).abs() < 1e-5);
+
+    let stale = cascade
+        .estimate(
+            &frame,
+            MotorInput::LastKnown {
+                position_mm: case.motor_mm,
+                age_ns: 500_000_000,
+            },
+        )
+        .unwrap();
+    assert_eq!(stale.flags.motor, MotorStatus::Stale);
+    assert!(stale.flags.regressor_skipped && stale.force_n.is_none());
+
+    let assumed = cascade
+        .estimate(&frame, MotorInput::Assumed(case.motor_mm))
+        .unwrap();
+    assert_eq!(assumed.flags.motor, MotorStatus::Assumed);
+    assert!(assumed.force_n.is_some());
+}
+
+#[test]
+fn bad_frames_are_typed_errors() {
+    use clf_infer::{EstimateError, PreprocessError};
+    let (mut cascade, _) = load();
+    let short = vec![0.0f32; 200];
+    match cascade.estimate(&short, MotorInput::Measured(1.0)) {
+        Err(EstimateError::Preprocess(PreprocessError::FrameTooShort {
+            got: 200,
+            needed: 263,
+            ..
+        })) => {}
+        other => panic!("{other:?}"),
+    }
+    let all_nan = vec![f32::NAN; 263];
+    assert!(matches!(
+        cascade.estimate(&all_nan, MotorInput::Measured(1.0)),
+        Err(EstimateError::Preprocess(PreprocessError::AllNan {
+            total: 263
+        }))
+    ));
+    let mut holes = vec![10.0f32; 263];
+    for v in holes.iter_mut().step_by(3) {
+        *v = f32::NAN;
+    }
+    assert!(matches!(
+        cascade.estimate(&holes, MotorInput::Measured(1.0)),
+        Err(EstimateError::Preprocess(PreprocessError::TooManyNan {
+            nan: 88,
+            total: 263,
+            allowed: 52,
+            ..
+        }))
+    ));
+    // a longer frame (fiber beyond the tip) is windowed, not refused
+    let mut long = vec![5.0f32; 300];
+    long[263..].fill(f32::NAN);
+    assert!(cascade.estimate(&long, MotorInput::Measured(1.0)).is_ok());
+}
+
+#[test]
+fn stream_checks() {
+    use clf_infer::StreamMismatch;
+    let (cascade, _) = load();
+    assert!(cascade.check_stream(263, Some(0.65)).is_ok());
+    assert!(cascade.check_stream(400, None).is_ok());
+    assert_eq!(
+        cascade.check_stream(262, Some(0.65)),
+        Err(StreamMismatch::TooFewGauges {
+            stream_gauges: 262,
+            needed: 263,
+            first_gauge: 0,
+            gauge_count: 263
+        })
+    );
+    assert!(matches!(
+        cascade.check_stream(263, Some(0.5)),
+        Err(StreamMismatch::Pitch { .. })
+    ));
+}
+
+#[test]
+fn always_policy_regresses_every_frame() {
+    let (mut cascade, golden) = load();
+    cascade.set_config(CascadeConfig {
+        regressor: RegressorPolicy::Always,
+        ..CascadeConfig::default()
+    });
+    for case in &golden.cases {
+        let est = cascade
+            .estimate(&case.frame(), MotorInput::Measured(case.motor_mm))
+            .unwrap();
+        assert!(est.force_n.is_some());
+        assert!((est.location_mm.unwrap() - case.expected.location_mm).abs() < 1e-9);
+    }
+}
