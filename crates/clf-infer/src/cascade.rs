@@ -198,11 +198,25 @@ impl Cascade {
     /// Run the cascade on one frame: `data` is the channel's whole measurement (µε, NaN for
     /// null); the bundle's window is taken from it.
     pub fn estimate(&mut self, data: &[f32], motor: MotorInput) -> Result<Estimate, EstimateError> {
+        self.estimate_with(data, motor, false)
+    }
+
+    /// As [`Cascade::estimate`], and run the regressor also when `regress_anyway` is set even if
+    /// the classifier says no contact (`contact` stays the classifier's decision). Replay passes
+    /// the ground-truth label here: every true-contact frame gets a regressor output for the
+    /// paper's force and localisation MAE, at the cost of regressing only those frames.
+    pub fn estimate_with(
+        &mut self,
+        data: &[f32],
+        motor: MotorInput,
+        regress_anyway: bool,
+    ) -> Result<Estimate, EstimateError> {
         let (motor_status, motor_mm) = self.motor(motor);
         self.pre.run_into(data, false, &mut self.scratch)?;
         let p = self.classifier.predict_proba(&self.scratch.features)?;
         let contact = p >= self.threshold;
-        let want_regression = contact || self.config.regressor == RegressorPolicy::Always;
+        let want_regression =
+            contact || regress_anyway || self.config.regressor == RegressorPolicy::Always;
         let mut est = Estimate {
             contact_probability: p,
             contact,

@@ -9,7 +9,9 @@
 //! * **Force MAE** `mean |F - max_j tau_j|` and **localisation MAE** `mean |s_c - s_{j*}|` over
 //!   the ground-truth contact frames (the paper evaluates the regressor on the contact frames of
 //!   the held-out test id, independently of the classifier). This needs the regressor output on
-//!   every ground-truth contact frame: replay with [`crate::RegressorPolicy::Always`]. Frames
+//!   every ground-truth contact frame: replay with
+//!   [`crate::Cascade::estimate_with`]`(frame, motor, truth.contact)` (or
+//!   [`crate::RegressorPolicy::Always`]). Frames
 //!   with contact but no regressor output are counted in `contact_frames_without_regression`.
 //!   Localisation needs a finite true location.
 //! * **Cascade MAEs** (`cascade_force_mae_n`, `cascade_loc_mae_mm`): the same errors over the

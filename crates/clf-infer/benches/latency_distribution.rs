@@ -1,0 +1,221 @@
+//! Latency distribution of the whole cascade on one contact frame (p50/p90/p99/p99.9 over
+//! 10 000 runs, which criterion does not report), replay rate on one core, and the Python
+//! baseline (scikit-learn `predict_proba` + PyTorch eager, batch 1) measured in the same run.
+//!
+//! `cargo bench -p clf-infer --bench latency_distribution`
+//!
+//! The Python baseline runs when an interpreter with scikit-learn and torch is found:
+//! `$CLF_PYTHON`, else `/work/.venv-dev/bin/python`, else `python3`. Set `CLF_SKIP_PYTHON=1` to
+//! skip it. Criterion's own CLI flags (e.g. `--bench`) are accepted and ignored.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+
+mod common;
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Instant;
+
+use clf_infer::metrics::LatencySummary;
+use clf_infer::{CascadeConfig, MotorInput, RegressorPolicy, ReplayAccumulator};
+
+const ITERATIONS: usize = 10_000;
+const WARMUP: usize = 1_000;
+
+/// The thread's context-switch count from `/proc/thread-self/schedstat` (Linux), read outside
+/// the timed section: a sample during which it changed was descheduled, and its wall time
+/// includes other processes' work on a shared machine.
+struct Schedstat(Option<std::fs::File>);
+
+impl Schedstat {
+    fn open() -> Self {
+        Self(std::fs::File::open("/proc/thread-self/schedstat").ok())
+    }
+
+    fn switches(&self) -> Option<u64> {
+        use std::os::unix::fs::FileExt;
+        let mut buf = [0u8; 96];
+        let n = self.0.as_ref()?.read_at(&mut buf, 0).ok()?;
+        std::str::from_utf8(&buf[..n])
+            .ok()?
+            .split_whitespace()
+            .nth(2)?
+            .parse()
+            .ok()
+    }
+}
+
+struct Measured {
+    all: LatencySummary,
+    /// Samples with no context switch inside them; `None` without schedstat.
+    undisturbed: Option<LatencySummary>,
+}
+
+fn measure(mut f: impl FnMut()) -> Measured {
+    for _ in 0..WARMUP {
+        f();
+    }
+    let sched = Schedstat::open();
+    let mut ns = Vec::with_capacity(ITERATIONS);
+    let mut clean = Vec::with_capacity(ITERATIONS);
+    for _ in 0..ITERATIONS {
+        let c0 = sched.switches();
+        let t = Instant::now();
+        f();
+        let d = u64::try_from(t.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        let c1 = sched.switches();
+        ns.push(d);
+        if c0.is_some() && c0 == c1 {
+            clean.push(d);
+        }
+    }
+    Measured {
+        all: LatencySummary::from_ns(&ns).unwrap(),
+        undisturbed: LatencySummary::from_ns(&clean),
+    }
+}
+
+fn show_summary(name: &str, s: &LatencySummary) {
+    println!(
+        "{name:<40} n={:<5} mean {:>7.1} µs  p50 {:>7.1}  p90 {:>7.1}  p99 {:>7.1}  p99.9 {:>8.1}  max {:>8.1}",
+        s.count, s.mean_us, s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us
+    );
+}
+
+fn show(name: &str, m: &Measured) {
+    show_summary(&format!("{name} (all samples)"), &m.all);
+    if let Some(u) = &m.undisturbed {
+        show_summary(&format!("{name} (not descheduled)"), u);
+    }
+}
+
+fn python() -> Option<PathBuf> {
+    if std::env::var_os("CLF_SKIP_PYTHON").is_some() {
+        return None;
+    }
+    if let Some(p) = std::env::var_os("CLF_PYTHON") {
+        return Some(p.into());
+    }
+    let dev = PathBuf::from("/work/.venv-dev/bin/python");
+    if dev.exists() {
+        return Some(dev);
+    }
+    Some("python3".into())
+}
+
+fn main() {
+    let (mut cascade, golden) = common::load(CascadeConfig::default());
+    let (frame, motor) = common::contact_frame(&golden);
+    assert!(
+        cascade
+            .estimate(&frame, MotorInput::Measured(motor))
+            .unwrap()
+            .contact
+    );
+
+    println!(
+        "clf-infer cascade latency, {ITERATIONS} runs after {WARMUP} warm-up runs, one thread"
+    );
+    let contact = measure(|| {
+        black_box(
+            cascade
+                .estimate(black_box(&frame), MotorInput::Measured(motor))
+                .unwrap(),
+        );
+    });
+    show("cascade, contact frame", &contact);
+    let free = golden.cases.iter().find(|c| !c.expected.contact).unwrap();
+    let free_frame = free.frame();
+    let s = measure(|| {
+        black_box(
+            cascade
+                .estimate(black_box(&free_frame), MotorInput::Measured(free.motor_mm))
+                .unwrap(),
+        );
+    });
+    show("cascade, free frame", &s);
+
+    // Replay rate over many frames on one core: as `clf-rig replay` runs it (regressor on
+    // classifier contact or true contact, metrics accumulated), and with the regressor forced
+    // on every frame (the worst case).
+    let frames = common::replay_frames(&golden, 5000);
+    for (name, policy) in [
+        ("replay (contact or label)", RegressorPolicy::OnContact),
+        ("replay (regress every frame)", RegressorPolicy::Always),
+    ] {
+        cascade.set_config(CascadeConfig {
+            regressor: policy,
+            ..CascadeConfig::default()
+        });
+        let mut acc = ReplayAccumulator::new();
+        let t = Instant::now();
+        let mut contacts = 0usize;
+        for (f, m, truth) in &frames {
+            let t0 = Instant::now();
+            let e = cascade
+                .estimate_with(black_box(f), MotorInput::Measured(*m), truth.contact)
+                .unwrap();
+            acc.push_latency_ns(u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX));
+            acc.push(truth, &e);
+            contacts += usize::from(e.contact);
+        }
+        let secs = t.elapsed().as_secs_f64();
+        #[allow(clippy::cast_precision_loss)]
+        let rate = frames.len() as f64 / secs;
+        println!(
+            "{name:<28} {} frames ({contacts} contact) in {secs:.3} s: {rate:.0} frames/s",
+            frames.len()
+        );
+        let m = acc.finish();
+        assert_eq!(m.force_samples, m.contact_frames);
+    }
+
+    let Some(py) = python() else {
+        println!("python baseline: skipped (CLF_SKIP_PYTHON)");
+        return;
+    };
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("benches/python_baseline.py");
+    let out = Command::new(&py)
+        .arg(&script)
+        .arg("--iterations")
+        .arg("2000")
+        .output();
+    match out {
+        Ok(o) if o.status.success() => {
+            let text = String::from_utf8_lossy(&o.stdout);
+            print!("{text}");
+            let line = text.lines().find(|l| l.starts_with('{')).unwrap_or("{}");
+            let v: serde_json::Value = serde_json::from_str(line).unwrap_or_default();
+            if let (Some(p50), Some(p99)) = (v["p50_us"].as_f64(), v["p99_us"].as_f64()) {
+                println!(
+                    "speed-up of the Rust cascade over the Python path (all samples): {:.1}x at p50, {:.1}x at p99",
+                    p50 / contact.all.p50_us,
+                    p99 / contact.all.p99_us
+                );
+            }
+            if let (Some(p50), Some(p99), Some(u)) = (
+                v["clean_p50_us"].as_f64(),
+                v["clean_p99_us"].as_f64(),
+                contact.undisturbed.as_ref(),
+            ) {
+                println!(
+                    "speed-up of the Rust cascade over the Python path (not descheduled): {:.1}x at p50, {:.1}x at p99",
+                    p50 / u.p50_us,
+                    p99 / u.p99_us
+                );
+            }
+        }
+        Ok(o) => println!(
+            "python baseline failed ({}): {}",
+            o.status,
+            String::from_utf8_lossy(&o.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        ),
+        Err(e) => println!(
+            "python baseline not run: {} could not start: {e}",
+            py.display()
+        ),
+    }
+}
