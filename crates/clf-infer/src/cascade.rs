@@ -253,3 +253,43 @@ impl Cascade {
         Ok(est)
     }
 }
+
+/// One line of `clf-rig infer` output: an estimate with its frame's time, sequence and the
+/// cascade latency. `serde_json::to_string` gives the JSON object (no `tau`: it goes to MCAP).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EstimateLine {
+    /// Host receive time of the strain frame, ns since the Unix epoch.
+    pub time_ns: u64,
+    /// OMSP sequence number of the frame.
+    pub sequence: u32,
+    pub contact_probability: f64,
+    pub contact: bool,
+    pub location_mm: Option<f64>,
+    pub refined_location_mm: Option<f64>,
+    pub force_n: Option<f64>,
+    /// Cascade time for this frame, µs.
+    pub latency_us: f64,
+    pub nan_gauges: usize,
+    pub motor: MotorStatus,
+    pub regressor_skipped: bool,
+}
+
+impl EstimateLine {
+    pub fn new(time_ns: u64, sequence: u32, latency_ns: u64, est: &Estimate) -> Self {
+        #[allow(clippy::cast_precision_loss)]
+        let latency_us = latency_ns as f64 / 1000.0;
+        Self {
+            time_ns,
+            sequence,
+            contact_probability: est.contact_probability,
+            contact: est.contact,
+            location_mm: est.location_mm,
+            refined_location_mm: est.refined_location_mm,
+            force_n: est.force_n,
+            latency_us,
+            nan_gauges: est.flags.nan_gauges,
+            motor: est.flags.motor,
+            regressor_skipped: est.flags.regressor_skipped,
+        }
+    }
+}

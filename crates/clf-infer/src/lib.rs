@@ -67,7 +67,7 @@ pub mod trees;
 
 pub use bundle::{Bundle, BundleError, Manifest, StreamMismatch};
 pub use cascade::{
-    Cascade, CascadeConfig, Estimate, EstimateError, Flags, MotorInput, MotorStatus,
+    Cascade, CascadeConfig, Estimate, EstimateError, EstimateLine, Flags, MotorInput, MotorStatus,
     RegressorPolicy,
 };
 pub use golden::{Golden, GoldenError, GoldenReport};

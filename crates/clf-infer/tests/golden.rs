@@ -189,3 +189,34 @@ fn always_policy_regresses_every_frame() {
         assert!((est.location_mm.unwrap() - case.expected.location_mm).abs() < 1e-9);
     }
 }
+
+#[test]
+fn estimate_line_has_the_documented_fields() {
+    let (mut cascade, golden) = load();
+    let case = golden.cases.iter().find(|c| c.expected.contact).unwrap();
+    let est = cascade
+        .estimate(&case.frame(), MotorInput::Measured(case.motor_mm))
+        .unwrap();
+    let line = clf_infer::EstimateLine::new(1_700_000_000_000_000_000, 42, 61_500, &est);
+    let v: serde_json::Value =
+        serde_json::from_str(&serde_json::to_string(&line).unwrap()).unwrap();
+    assert_eq!(v["sequence"], 42);
+    assert_eq!(v["latency_us"], 61.5);
+    assert_eq!(v["motor"], "measured");
+    assert_eq!(v["contact"], true);
+    for key in [
+        "time_ns",
+        "contact_probability",
+        "location_mm",
+        "refined_location_mm",
+        "force_n",
+    ] {
+        assert!(v[key].is_number(), "{key}: {}", v[key]);
+    }
+    let free = golden.cases.iter().find(|c| !c.expected.contact).unwrap();
+    let est = cascade
+        .estimate(&free.frame(), MotorInput::Measured(free.motor_mm))
+        .unwrap();
+    let v = serde_json::to_value(clf_infer::EstimateLine::new(0, 1, 1000, &est)).unwrap();
+    assert!(v["force_n"].is_null() && v["location_mm"].is_null());
+}
