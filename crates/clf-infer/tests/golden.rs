@@ -220,3 +220,18 @@ fn estimate_line_has_the_documented_fields() {
     let v = serde_json::to_value(clf_infer::EstimateLine::new(0, 1, 1000, &est)).unwrap();
     assert!(v["force_n"].is_null() && v["location_mm"].is_null());
 }
+
+#[test]
+fn cascade_can_move_to_another_thread() {
+    fn is_send<T: Send>(_: &T) {}
+    let (cascade, golden) = load();
+    is_send(&cascade);
+    let case = golden.cases[0].clone();
+    let h = std::thread::spawn(move || {
+        let mut c = cascade;
+        c.estimate(&case.frame(), MotorInput::Measured(case.motor_mm))
+            .map(|e| e.contact_probability)
+            .ok()
+    });
+    assert!(h.join().unwrap().is_some());
+}
