@@ -5,7 +5,8 @@
 //!   under the ROC curve that scikit-learn's `roc_auc_score` computes. Undefined (`None`) when
 //!   the labels hold one class only.
 //! * **Precision** `TP / (TP + FP)` and **recall** `TP / (TP + FN)` of the thresholded
-//!   decision; `0.0` when the denominator is zero (scikit-learn's `zero_division` default).
+//!   decision (`probability >= threshold`); undefined (`None`, JSON `null`) when the
+//!   denominator is zero, as the Python package reports NaN (never a silent 0 or 1).
 //! * **Force MAE** `mean |F - max_j tau_j|` and **localisation MAE** `mean |s_c - s_{j*}|` over
 //!   the ground-truth contact frames (the paper evaluates the regressor on the contact frames of
 //!   the held-out test id, independently of the classifier). This needs the regressor output on
@@ -84,25 +85,20 @@ impl Confusion {
         c
     }
 
-    /// `TP / (TP + FP)`, `0.0` when nothing was predicted positive.
-    pub fn precision(&self) -> f64 {
+    /// `TP / (TP + FP)`; `None` when nothing was predicted positive.
+    pub fn precision(&self) -> Option<f64> {
         ratio(self.tp, self.tp + self.fp)
     }
 
-    /// `TP / (TP + FN)`, `0.0` when there is no positive.
-    pub fn recall(&self) -> f64 {
+    /// `TP / (TP + FN)`; `None` when there is no positive.
+    pub fn recall(&self) -> Option<f64> {
         ratio(self.tp, self.tp + self.fn_)
     }
 }
 
-fn ratio(a: u64, b: u64) -> f64 {
-    if b == 0 {
-        0.0
-    } else {
-        #[allow(clippy::cast_precision_loss)]
-        let r = a as f64 / b as f64;
-        r
-    }
+fn ratio(a: u64, b: u64) -> Option<f64> {
+    #[allow(clippy::cast_precision_loss)]
+    (b > 0).then(|| a as f64 / b as f64)
 }
 
 /// Running mean of absolute errors.
@@ -210,8 +206,8 @@ pub struct ReplayMetrics {
     pub refused: u64,
     pub contact_frames: u64,
     pub roc_auc: Option<f64>,
-    pub precision: f64,
-    pub recall: f64,
+    pub precision: Option<f64>,
+    pub recall: Option<f64>,
     pub force_mae_n: Option<f64>,
     pub loc_mae_mm: Option<f64>,
     pub refined_loc_mae_mm: Option<f64>,
@@ -330,10 +326,12 @@ mod tests {
             &[true, false, true, false, true],
         );
         assert_eq!((c.tp, c.fp, c.tn, c.fn_), (2, 1, 1, 1));
-        assert!((c.precision() - 2.0 / 3.0).abs() < 1e-15);
-        assert!((c.recall() - 2.0 / 3.0).abs() < 1e-15);
+        assert!((c.precision().unwrap() - 2.0 / 3.0).abs() < 1e-15);
+        assert!((c.recall().unwrap() - 2.0 / 3.0).abs() < 1e-15);
         let none = Confusion::from_pairs(&[true], &[false]);
-        assert_eq!(none.precision(), 0.0);
+        assert_eq!(none.precision(), None);
+        assert_eq!(none.recall(), Some(0.0));
+        assert_eq!(Confusion::from_pairs(&[false], &[false]).recall(), None);
     }
 
     #[test]

@@ -71,8 +71,8 @@ fn replay_metrics_match_sklearn() {
     let distinct: std::collections::BTreeSet<u64> = p.iter().map(|v| v.to_bits()).collect();
     assert!(distinct.len() < p.len());
     close(m.roc_auc.unwrap(), "roc_auc");
-    close(m.precision, "precision");
-    close(m.recall, "recall");
+    close(m.precision.unwrap(), "precision");
+    close(m.recall.unwrap(), "recall");
     close(m.force_mae_n.unwrap(), "force_mae_n");
     close(m.loc_mae_mm.unwrap(), "loc_mae_mm");
     close(m.cascade_force_mae_n.unwrap(), "cascade_force_mae_n");
