@@ -241,3 +241,35 @@ fn corrupt_trees_are_refused() {
     rehash(d.path(), "classifier");
     assert!(matches!(err(d.path()), BundleError::Trees { .. }));
 }
+
+#[test]
+fn a_bundle_with_a_hist_gradient_boosting_classifier_loads_and_runs() {
+    let d = copy();
+    let hgb = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/trees/hgb.json");
+    std::fs::copy(hgb, d.path().join("gb.json")).unwrap();
+    rehash(d.path(), "classifier");
+    let b = Bundle::load(d.path()).unwrap();
+    assert_eq!(
+        b.classifier.source(),
+        "sklearn.ensemble.HistGradientBoostingClassifier"
+    );
+    let golden = clf_infer::Golden::from_json(&b.golden_json).unwrap();
+    let mut cascade = clf_infer::Cascade::new(b, clf_infer::CascadeConfig::default());
+    for case in &golden.cases {
+        let e = cascade
+            .estimate(
+                &case.frame(),
+                clf_infer::MotorInput::Measured(case.motor_mm),
+            )
+            .unwrap();
+        assert!((0.0..=1.0).contains(&e.contact_probability));
+    }
+    // the golden probabilities are the GradientBoostingClassifier's: verification must say so
+    let report = golden.verify(&mut cascade).unwrap();
+    assert!(!report.passed());
+    assert!(
+        report.failures.iter().any(|f| f.contains("probability")),
+        "{:?}",
+        report.failures
+    );
+}
