@@ -18,6 +18,9 @@ use crate::trees::{TreeEnsemble, TreeError};
 pub const FORMAT: &str = "clf-rig-bundle";
 /// The `format_version` this reader knows.
 pub const FORMAT_VERSION: u32 = 1;
+/// Upper bound on `first_gauge + gauge_count` (an ODiSI channel of 50 m at 0.65 mm has ~77 k
+/// gauges); guards against absurd allocations from a corrupt manifest.
+pub const MAX_GAUGES: usize = 1_000_000;
 /// Tolerance on the stream's gauge pitch, mm.
 pub const PITCH_TOLERANCE_MM: f64 = 1e-6;
 
@@ -184,6 +187,14 @@ impl Manifest {
         if n == 0 {
             return Err(field("preprocessing.gauge_count", "at least 1", 0));
         }
+        let end = p.first_gauge.saturating_add(n);
+        if end > MAX_GAUGES {
+            return Err(field(
+                "preprocessing.first_gauge + gauge_count",
+                format!("at most {MAX_GAUGES}"),
+                end,
+            ));
+        }
         if !(p.gauge_pitch_mm.is_finite() && p.gauge_pitch_mm > 0.0) {
             return Err(field(
                 "preprocessing.gauge_pitch_mm",
@@ -295,7 +306,7 @@ impl Manifest {
         pitch_mm: Option<f64>,
     ) -> Result<(), StreamMismatch> {
         let p = &self.preprocessing;
-        let needed = p.first_gauge + p.gauge_count;
+        let needed = p.first_gauge.saturating_add(p.gauge_count);
         if stream_gauges < needed {
             return Err(StreamMismatch::TooFewGauges {
                 stream_gauges,

@@ -73,8 +73,8 @@ pub struct Flags {
     /// Gauges of the window that were NaN and filled.
     pub nan_gauges: usize,
     pub motor: MotorStatus,
-    /// The classifier said contact (or the policy is `Always`) but the regressor could not run
-    /// for want of a usable motor position.
+    /// The regressor was wanted (contact, policy `Always`, or `estimate_with(.., true)`) but
+    /// could not run for want of a usable motor position.
     pub regressor_skipped: bool,
 }
 

@@ -194,6 +194,18 @@ fn downsample_dimension_must_match_the_trees() {
 }
 
 #[test]
+fn absurd_window_is_refused() {
+    let d = copy();
+    edit_manifest(d.path(), |v| {
+        v["preprocessing"]["first_gauge"] = Value::from(u64::MAX)
+    });
+    assert!(matches!(
+        err(d.path()),
+        BundleError::Field { field, .. } if field == "preprocessing.first_gauge + gauge_count"
+    ));
+}
+
+#[test]
 fn bad_statistics_are_refused() {
     let d = copy();
     edit_manifest(d.path(), |v| {
