@@ -31,19 +31,33 @@ fn the_dataset_builder_reads_the_recorded_fixture() {
         reps.contains(&1) && reps.contains(&2) && reps.contains(&3),
         "{reps:?}"
     );
-    // Contact samples (force >= 0.01 N) carry a location on the manipulator; the rest NaN.
+    // Contact samples (force >= 0.01 N) carry the truth's location on the manipulator, except
+    // where the gauge (noise, filter lag) and the truth disagree near onset and release; the
+    // rest are NaN.
     let mut contacts = 0;
+    let mut located = 0;
     for i in 0..ds.len() {
         if ds.contact[i] {
             contacts += 1;
-            let s = ds.location_mm[i];
-            assert!((0.0..=170.0).contains(&s), "location {s} mm");
             assert!(ds.force_n[i] >= 0.01);
+            let s = ds.location_mm[i];
+            if s.is_finite() {
+                located += 1;
+                assert!((0.0..=170.0).contains(&s), "location {s} mm");
+            }
         } else {
             assert!(ds.location_mm[i].is_nan());
         }
     }
     assert!(contacts > 10, "{contacts} contact samples");
+    assert!(
+        located * 10 >= contacts * 8,
+        "{located} of {contacts} contact samples located"
+    );
+    assert_eq!(
+        ds.reports[0].contact_without_location,
+        (contacts - located) as u64
+    );
     let peak = ds.force_n.iter().copied().fold(f64::MIN, f64::max);
     assert!((0.10..=0.12).contains(&peak), "peak {peak} N");
     // Bending toward the fiber: strain grows tensile with the pull.

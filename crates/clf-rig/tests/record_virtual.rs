@@ -15,6 +15,7 @@ static SERIAL: Mutex<()> = Mutex::new(());
 
 /// The paper's protocol, sped up for tests: short settle, faster approach and return, a stiffer
 /// acceleration so that the faster approach still stops within the force window.
+/// The interlock tests inject their fault at the first approach.
 fn config(repetitions: u32) -> Config {
     Config::parse(&format!(
         r#"
@@ -31,6 +32,9 @@ settle_s = 0.2
 max_approach_mm = 12.0
 [safety]
 travel_max_mm = 12.5
+# Generous silence limits: a loaded test machine must not trip them by itself.
+gauge_silence_ms = 1000
+strain_silence_ms = 1500
 [virtual_rig]
 seed = 7
 strain_rate_hz = 100.0
@@ -230,7 +234,7 @@ fn interlock(kind: &str, mut inject: impl FnMut(&VirtualRig) + Send + 'static, t
     let ev = events(path);
     let abort = ev
         .iter()
-        .find(|e| e.kind == EventKind::Abort && e.reason.starts_with(kind))
+        .find(|e| e.kind == EventKind::Abort && e.event == kind)
         .unwrap_or_else(|| panic!("no abort event naming {kind} in {ev:#?}"));
     let last = ev.last().unwrap();
     assert_eq!(last.kind, EventKind::Abort);
@@ -339,6 +343,6 @@ fn operator_stop_stops_returns_and_finishes_the_file() {
     let ev = events(&report.path);
     assert!(
         ev.iter()
-            .any(|e| e.kind == EventKind::Abort && e.reason.starts_with("operator-stop"))
+            .any(|e| e.kind == EventKind::Abort && e.event == "operator-stop")
     );
 }

@@ -2,67 +2,19 @@
 //! a thin wrapper over [`recording::build_dataset`] and its CSV / Parquet export.
 //!
 //! Contact locations come from the virtual rig's `/sim/truth` (`--labels truth`) or from the
-//! motion-capture markers (`--labels mocap`): each `/mocap/markers` frame a sample uses is
-//! labelled by [`mocap::label_frame`] with the default rig geometry and probe calibration (the
-//! virtual rig's); a frame the labeller refuses or flags invalid gives no location.
+//! motion-capture markers (`--labels mocap`, [`recording::MocapLocation`] with the default rig
+//! geometry and probe calibration, which are the virtual rig's); a frame the labeller refuses or
+//! flags invalid gives no location.
 
 use std::io::Write;
 use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use recording::{
-    CdrError, DatasetOptions, LocationSource, Markers, RosMessage, Topic, TruthLocation,
-};
+use recording::{DatasetOptions, LocationSource, MocapLocation, TruthLocation};
 
 use crate::cli::{DatasetArgs, LabelSource};
 use crate::exit;
-
-/// Contact location from motion-capture markers.
-#[derive(Debug, Default)]
-pub struct MocapLocation {
-    config: mocap::LabelConfig,
-    calibration: mocap::ProbeCalibration,
-    /// Frames the labeller refused (missing markers, non-rigid triangles, ...).
-    pub refused: u64,
-}
-
-impl LocationSource for MocapLocation {
-    fn topic(&self) -> Topic {
-        Topic::Markers
-    }
-
-    fn describe(&self) -> &'static str {
-        "contact location from /mocap/markers"
-    }
-
-    fn location_mm(&mut self, log_time_ns: u64, data: &[u8]) -> Result<f64, CdrError> {
-        let m = Markers::from_cdr(data, log_time_ns)?;
-        let frame = mocap::MarkerFrame {
-            frame: m.frame,
-            host_time_ns: m.host_time_ns,
-            markers: m
-                .markers
-                .into_iter()
-                .map(|k| mocap::Marker {
-                    name: k.name,
-                    position_mm: k.position_mm,
-                    occluded: k.occluded,
-                })
-                .collect(),
-        };
-        match mocap::label_frame(&frame, &self.config, &self.calibration) {
-            Ok(label) => Ok(label.location_mm().unwrap_or(f64::NAN)),
-            Err(e) => {
-                self.refused += 1;
-                if self.refused == 1 {
-                    tracing::warn!("mocap frame {} not labelled: {e}", frame.frame);
-                }
-                Ok(f64::NAN)
-            }
-        }
-    }
-}
 
 enum Format {
     Csv,

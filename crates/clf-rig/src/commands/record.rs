@@ -484,8 +484,14 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
 }
 
 async fn poll_motor(motor: Arc<actuator::driver::Xm430>, tx: mpsc::Sender<MotorPoll>) {
-    // 100 Hz: at least the 50 Hz the recording needs, with room for commands on the bus.
-    let mut iv = tokio::time::interval(Duration::from_millis(10));
+    // At least the 50 Hz the recording needs, with room for commands on the bus: one state read
+    // takes ~0.5 ms on the wire at 1 Mbps (poll at 100 Hz) but ~7.5 ms at 57 600 baud (50 Hz).
+    let period = if motor.config().baud >= 1_000_000 {
+        Duration::from_millis(10)
+    } else {
+        Duration::from_millis(20)
+    };
+    let mut iv = tokio::time::interval(period);
     iv.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         iv.tick().await;
@@ -733,10 +739,11 @@ impl Run<'_> {
         self.send(WriteMsg::Event(recording::ProtocolEvent {
             host_time_ns: e.host_time_ns,
             kind,
+            event: e.kind.clone(),
             test_id: e.test_id.clone(),
             repetition: u8::try_from(e.repetition).unwrap_or(u8::MAX),
             phase: phase.clone(),
-            reason: format!("{}: {}{latency}", e.kind, e.detail),
+            reason: format!("{}{latency}", e.detail),
         }));
         tracing::debug!(
             "{} rep {} {}: {} {}",
