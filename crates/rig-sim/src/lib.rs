@@ -1,1 +1,15 @@
 //! Physical model of the tendon-driven continuum manipulator rig and the virtual rig.
+
+pub mod batch;
+pub mod error;
+pub mod geometry;
+pub mod params;
+pub mod rig;
+pub mod rod;
+pub mod sensor;
+
+pub use batch::{BatchOptions, Frame, Phase, run_repetition, run_test};
+pub use error::SimError;
+pub use geometry::{Placement, Side, TestId};
+pub use params::RigParams;
+pub use rig::{GaugeModel, MarkerSample, Rig, Truth};

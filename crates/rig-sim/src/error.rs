@@ -1,0 +1,57 @@
+//! Errors of the rig model.
+
+/// Everything that can go wrong in the physics, the sensor model or the protocol runner.
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum SimError {
+    /// A parameter is outside the range the model supports.
+    #[error("parameter `{name}` = {value} is invalid: {reason}")]
+    InvalidParameter {
+        /// Parameter name as in [`crate::params`].
+        name: &'static str,
+        /// The offending value.
+        value: f64,
+        /// Why it is rejected.
+        reason: &'static str,
+    },
+    /// A test id that is not `cv1..cv8` or `cc1..cc8`.
+    #[error("unknown test id `{0}` (expected cv1..cv8 or cc1..cc8)")]
+    UnknownTestId(String),
+    /// The quasi-static solver did not converge.
+    #[error(
+        "{stage} solve did not converge after {iterations} iterations (residual {residual:.3e}, tendon travel {travel_mm:.4} mm)"
+    )]
+    NoConvergence {
+        /// Which problem (free bending or contact).
+        stage: &'static str,
+        /// Iterations spent.
+        iterations: usize,
+        /// Final scaled residual norm.
+        residual: f64,
+        /// Commanded tendon travel, mm.
+        travel_mm: f64,
+    },
+    /// The rolling contact point left the rod (past the tip or behind the base).
+    #[error("contact point left the rod: s_c = {s_c_mm:.3} mm (rod length {length_mm} mm)")]
+    ContactOffRod {
+        /// Contact arc length reached, mm.
+        s_c_mm: f64,
+        /// Rod length, mm.
+        length_mm: f64,
+    },
+    /// A protocol run did not reach the stop force within the travel limit.
+    #[error(
+        "test {test_id} repetition {repetition}: force never reached {stop_force_n} N within {max_travel_mm} mm of tendon travel (peak {peak_force_n:.4} N)"
+    )]
+    StopForceNotReached {
+        /// Test id.
+        test_id: String,
+        /// Repetition.
+        repetition: u32,
+        /// Stop threshold, N.
+        stop_force_n: f64,
+        /// Travel limit, mm.
+        max_travel_mm: f64,
+        /// Largest gauge reading seen, N.
+        peak_force_n: f64,
+    },
+}

@@ -1,0 +1,709 @@
+//! Every parameter of the rig model, with its default, unit and status.
+//!
+//! Status words: **paper** (stated in the paper), **literature** (a standard result, not re-read),
+//! **derived** (computed from other values), **assumed** (an estimate to calibrate). Names carry
+//! their unit (`_mm`, `_n`, `_nm2`, `_s`, `_ue` for microstrain, `_c` for °C). The crate-level
+//! documentation has the same table in one place.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::SimError;
+
+/// Geometry and stiffness of the continuum manipulator (CM) and its notch pattern.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RodParams {
+    /// Length L, mm. Default 170 (paper).
+    pub length_mm: f64,
+    /// Body radius r, mm. Default 7.5 (paper: 15 mm outer diameter).
+    pub radius_mm: f64,
+    /// Homogenised (harmonic-mean) long-term bending stiffness EI_eff, N·m², including the NiTi
+    /// ribbon. Default 1.0e-3 (assumed/derived, range 3e-4..5e-3; physics.md 2.5).
+    pub ei_eff_nm2: f64,
+    /// Notch pitch p, mm. Default 5 (assumed).
+    pub notch_pitch_mm: f64,
+    /// Notch width w, mm. Default 2 (assumed). 0 gives a uniform rod.
+    pub notch_width_mm: f64,
+    /// Offset of the first notch's proximal edge from the base, mm. Default 1.5 (assumed: the
+    /// notch centred in each pitch).
+    pub notch_offset_mm: f64,
+    /// Body stiffness ratio EI_notch/EI_ligament (excluding the ribbon). Default 0.3 (assumed,
+    /// range 0.05..1; 1 = uniform).
+    pub notch_ratio: f64,
+    /// Bending stiffness of the NiTi ribbon, N·m², added to both sections. Default 1.8e-5
+    /// (derived: 75 GPa · 0.813 · 0.152³/12 mm⁴).
+    pub ribbon_ei_nm2: f64,
+    /// Number of integration cells along L. Default 340 (0.5 mm cells, aligned with the default
+    /// notch edges; finer than the 0.65 mm gauges).
+    pub cells: usize,
+}
+
+impl Default for RodParams {
+    fn default() -> Self {
+        Self {
+            length_mm: 170.0,
+            radius_mm: 7.5,
+            ei_eff_nm2: 1.0e-3,
+            notch_pitch_mm: 5.0,
+            notch_width_mm: 2.0,
+            notch_offset_mm: 1.5,
+            notch_ratio: 0.3,
+            ribbon_ei_nm2: 1.8e-5,
+            cells: 340,
+        }
+    }
+}
+
+/// Tendon routing, ball screw and tendon nuisances.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TendonParams {
+    /// Tendon offset d from the neutral axis, mm. Default 5.5 (assumed, range 4.5..6.5).
+    pub offset_mm: f64,
+    /// Tendon axial stiffness k_t (tendon stretch = T/k_t), N/mm. Default 5 (assumed: a
+    /// ~0.3 mm braided line of ~0.3 m). `f64::INFINITY` = inextensible.
+    pub stiffness_n_per_mm: f64,
+    /// Capstan friction coefficient of the tendon in its channel (tension ratio
+    /// exp(μ·wrap angle)). Default 0.04 (assumed). 0 = frictionless (Rucker–Webster).
+    pub friction: f64,
+    /// Tendon travel over which the friction direction reverses (Dahl-like hysteresis), mm.
+    /// Default 0.15 (assumed).
+    pub friction_reversal_mm: f64,
+    /// Ball-screw lead, mm of tendon travel per motor revolution. Default 2.0 (assumed; the
+    /// paper names a ball screw without its lead).
+    pub screw_lead_mm_per_rev: f64,
+    /// Motor ticks per revolution. Default 4096 (XM430 datasheet).
+    pub ticks_per_rev: f64,
+}
+
+impl Default for TendonParams {
+    fn default() -> Self {
+        Self {
+            offset_mm: 5.5,
+            stiffness_n_per_mm: 5.0,
+            friction: 0.04,
+            friction_reversal_mm: 0.15,
+            screw_lead_mm_per_rev: 2.0,
+            ticks_per_rev: 4096.0,
+        }
+    }
+}
+
+/// The probe (force-gauge tip) and the jig that places it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ProbeParams {
+    /// Probe radius r_p, mm. Default 2 (assumed; DFG55 tips vary).
+    pub radius_mm: f64,
+    /// Design contact arc lengths s_k of the 8 jig locations, base to tip, mm. Default
+    /// 20, 40, .., 160 (assumed: the paper gives 8 locations, not their spacing).
+    pub jig_locations_mm: [f64; 8],
+    /// Free tip angle at which contact begins, degrees (the obstacle is placed on the free
+    /// shape at this bend). Default 50 (assumed: gives ~4.8 mm of tendon travel to onset,
+    /// physics.md 2.7).
+    pub onset_tip_angle_deg: f64,
+    /// Angle between the gauge axis and the contact normal at onset, degrees (the jig's
+    /// adjustable contact angle). Default 0 (assumed).
+    pub contact_angle_deg: f64,
+    /// Coulomb friction coefficient μ at the probe. Default 0 (physics.md: frictionless).
+    pub friction: f64,
+    /// Probe and jig compliance along the gauge axis, mm/N. Default 0.2 (assumed: 0.02 mm at
+    /// 0.1 N). 0 = rigid.
+    pub compliance_mm_per_n: f64,
+    /// Per-setup placement error of the probe along the rod (1σ), mm. Default 0.3 (assumed).
+    pub placement_sigma_mm: f64,
+    /// Per-setup error of the onset bend (1σ), degrees. Default 1.0 (assumed).
+    pub onset_sigma_deg: f64,
+}
+
+impl Default for ProbeParams {
+    fn default() -> Self {
+        Self {
+            radius_mm: 2.0,
+            jig_locations_mm: [20.0, 40.0, 60.0, 80.0, 100.0, 120.0, 140.0, 160.0],
+            onset_tip_angle_deg: 50.0,
+            contact_angle_deg: 0.0,
+            friction: 0.0,
+            compliance_mm_per_n: 0.2,
+            placement_sigma_mm: 0.3,
+            onset_sigma_deg: 1.0,
+        }
+    }
+}
+
+/// Viscoelastic creep and relaxation of the elastomer: a standard linear solid on EI.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ViscoParams {
+    /// Switch. Default on.
+    pub enabled: bool,
+    /// Fraction β of the instantaneous stiffness carried by the relaxing branch. The
+    /// instantaneous stiffness is EI/(1−β), the long-term stiffness EI. Default 0.15 (assumed;
+    /// TangoBlack is markedly viscoelastic).
+    pub fraction: f64,
+    /// Relaxation time τ, s. Default 3 (assumed).
+    pub tau_s: f64,
+}
+
+impl Default for ViscoParams {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            fraction: 0.15,
+            tau_s: 3.0,
+        }
+    }
+}
+
+/// Fiber (shape-sensing assembly) strain model, physics.md 2.6.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FiberParams {
+    /// Number of gauges. Default 263 (paper).
+    pub gauges: usize,
+    /// Gauge pitch and length, mm. Default 0.65 (paper).
+    pub pitch_mm: f64,
+    /// Nominal arc length of the centre of gauge 0, mm. Default 0.325 (gauge 0 starts at the
+    /// base).
+    pub first_centre_mm: f64,
+    /// Registration offset between gauge index and arc length (1σ, fixed per rig seed), mm.
+    /// Default 1.0 (physics.md 2.6).
+    pub registration_sigma_mm: f64,
+    /// Fiber offset δ from the ribbon's neutral axis, mm. Default 0.16 (assumed/derived, range
+    /// 0.12..0.25).
+    pub delta_mm: f64,
+    /// Strain sign s_f for positive curvature (toward +y). +1: `cv` tests (bending toward +y)
+    /// read tensile, as the paper labels them. Default +1.
+    pub sign: f64,
+    /// Fraction of the notch-periodic curvature ripple the fiber sees (0 = homogenised rod,
+    /// 1 = the body's full notch ripple). Default 0.15 (assumed; the ribbon and the gauge
+    /// averaging smooth it; unknown on the real rig).
+    pub ripple: f64,
+    /// Axial coupling α: ε_ax = −α·T/EA_ribbon. Default 0.5 (assumed, range 0..1).
+    pub axial_coupling: f64,
+    /// Ribbon axial stiffness EA, N. Default 9300 (derived: 75 GPa · 0.152 · 0.813 mm²).
+    pub ribbon_ea_n: f64,
+}
+
+impl Default for FiberParams {
+    fn default() -> Self {
+        Self {
+            gauges: 263,
+            pitch_mm: 0.65,
+            first_centre_mm: 0.325,
+            registration_sigma_mm: 1.0,
+            delta_mm: 0.16,
+            sign: 1.0,
+            ripple: 0.15,
+            axial_coupling: 0.5,
+            ribbon_ea_n: 9300.0,
+        }
+    }
+}
+
+/// ODiSI-like measurement noise, physics.md 2.9 (all assumed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct OdisiNoiseParams {
+    /// Switch for all of the below. Default on.
+    pub enabled: bool,
+    /// White noise per gauge at 0.65 mm, µε (1σ; scales as 1/√(gauge length)). Default 3.
+    pub white_ue: f64,
+    /// Outlier probability per gauge per frame. Default 1e-3.
+    pub outlier_prob: f64,
+    /// Outlier magnitude range, µε (uniform, random sign). Default 50..500.
+    pub outlier_min_ue: f64,
+    /// See `outlier_min_ue`.
+    pub outlier_max_ue: f64,
+    /// Base NaN-dropout probability per gauge per frame. Default 2e-4.
+    pub dropout_prob: f64,
+    /// Strain gradient at which the dropout probability has grown e-fold, µε/mm. Default 200.
+    pub dropout_gradient_ue_per_mm: f64,
+    /// Nominal quality factor of a good gauge. Default 0.95 (assumed scale 0..1).
+    pub quality_nominal: f64,
+    /// Timestamp jitter (1σ) of the device clock, ms. Default 2.
+    pub timestamp_jitter_ms: f64,
+    /// Probability that a frame is missed (its sequence number is skipped). Default 2e-3.
+    pub missed_frame_prob: f64,
+}
+
+impl Default for OdisiNoiseParams {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            white_ue: 3.0,
+            outlier_prob: 1e-3,
+            outlier_min_ue: 50.0,
+            outlier_max_ue: 500.0,
+            dropout_prob: 2e-4,
+            dropout_gradient_ue_per_mm: 200.0,
+            quality_nominal: 0.95,
+            timestamp_jitter_ms: 2.0,
+            missed_frame_prob: 2e-3,
+        }
+    }
+}
+
+/// Slow drifts and offsets of the strain reading.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct DriftParams {
+    /// Switch for temperature drift. Default on.
+    pub thermal_enabled: bool,
+    /// Apparent strain per °C, µε/°C. Default 15 (literature/assumed, range 8..20).
+    pub apparent_ue_per_c: f64,
+    /// Random-walk size of the room temperature over one run (1σ over 60 s), °C. Default 0.2.
+    pub thermal_walk_c: f64,
+    /// Fraction of the temperature change that appears as a linear gradient along the
+    /// fiber (end to end). Default 0.3 (assumed).
+    pub thermal_gradient: f64,
+    /// Switch for the tare residual pattern and re-tare error. Default on.
+    pub tare_enabled: bool,
+    /// RMS of the fixed smooth residual pattern (per rig seed), µε. Default 20.
+    pub tare_residual_ue: f64,
+    /// RMS of the per-run re-tare error (smooth), µε. Default 8.
+    pub retare_ue: f64,
+    /// Switch for ribbon stick-slip. Default on.
+    pub stick_slip_enabled: bool,
+    /// Strain the ribbon can lag its slide target before it slips, µε. Default 12 (assumed).
+    pub stick_slip_threshold_ue: f64,
+}
+
+impl Default for DriftParams {
+    fn default() -> Self {
+        Self {
+            thermal_enabled: true,
+            apparent_ue_per_c: 15.0,
+            thermal_walk_c: 0.2,
+            thermal_gradient: 0.3,
+            tare_enabled: true,
+            tare_residual_ue: 20.0,
+            retare_ue: 8.0,
+            stick_slip_enabled: true,
+            stick_slip_threshold_ue: 12.0,
+        }
+    }
+}
+
+/// Run-to-run and setup-to-setup spread of the mechanics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SpreadParams {
+    /// Switch. Default on.
+    pub enabled: bool,
+    /// Relative spread of EI per run (1σ). Default 0.03 (assumed).
+    pub ei_rel: f64,
+    /// Relative spread of the tendon offset d per run (1σ). Default 0.015 (assumed).
+    pub d_rel: f64,
+    /// Relative spread of δ per run (1σ). Default 0.03 (assumed).
+    pub delta_rel: f64,
+}
+
+impl Default for SpreadParams {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            ei_rel: 0.03,
+            d_rel: 0.015,
+            delta_rel: 0.03,
+        }
+    }
+}
+
+/// Force-gauge reading model (physics.md 2.10), used by the batch mode. The virtual rig hands
+/// the true axial force to the `gauge` crate's simulator, which applies its own reading model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GaugeParams {
+    /// Resolution (quantisation step), N. Default 0.001 (10 N model, assumed).
+    pub resolution_n: f64,
+    /// White noise (1σ), N. Default 0.003 (assumed, 0.002..0.005).
+    pub noise_n: f64,
+    /// Zero offset per run after taring (1σ), N. Default 0.002 (assumed).
+    pub bias_sigma_n: f64,
+    /// Moving-average filter exponent n (2ⁿ internal samples). Default 8 (assumed).
+    pub filter_exponent: u32,
+    /// Internal sampling rate, Hz. Default 7000 (Series 5, from memory).
+    pub internal_rate_hz: f64,
+}
+
+impl Default for GaugeParams {
+    fn default() -> Self {
+        Self {
+            resolution_n: 0.001,
+            noise_n: 0.003,
+            bias_sigma_n: 0.002,
+            filter_exponent: 8,
+            internal_rate_hz: 7000.0,
+        }
+    }
+}
+
+/// Motion-capture marker model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MarkerParams {
+    /// Marker height above the centreline (+z), mm. Default 12.2 (7.5 body + 4.7 marker radius).
+    pub height_mm: f64,
+    /// Position noise (1σ per axis), mm. Default 0.15 (assumed, Vicon Vero class).
+    pub noise_mm: f64,
+    /// Probability a marker is occluded in a frame. Default 0.01 (assumed).
+    pub occlusion_prob: f64,
+    /// Probability an occlusion persists to the next frame. Default 0.7 (assumed).
+    pub occlusion_persist: f64,
+    /// World-frame position of the manipulator base centre, mm. Default (250, 400, 100).
+    pub world_origin_mm: [f64; 3],
+    /// Rotation of the base frame about world z, degrees. Default 30.
+    pub world_yaw_deg: f64,
+}
+
+impl Default for MarkerParams {
+    fn default() -> Self {
+        Self {
+            height_mm: 12.2,
+            noise_mm: 0.15,
+            occlusion_prob: 0.01,
+            occlusion_persist: 0.7,
+            world_origin_mm: [250.0, 400.0, 100.0],
+            world_yaw_deg: 30.0,
+        }
+    }
+}
+
+/// The experiment protocol of the batch mode (paper section III-A).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ProtocolParams {
+    /// Output frame rate, Hz. Default 20 (paper).
+    pub rate_hz: f64,
+    /// Tendon speed while approaching and returning, mm/s. Default 0.8 (assumed, physics.md 2.7).
+    pub speed_mm_s: f64,
+    /// Acceleration of the motion profile, mm/s². Default 8 (assumed).
+    pub accel_mm_s2: f64,
+    /// Gauge reading that stops the approach, N. Default 0.10 (paper).
+    pub stop_force_n: f64,
+    /// Contact label threshold, N. Default 0.01 (paper).
+    pub contact_force_n: f64,
+    /// Frames the motor keeps moving after the stop reading (drawn uniformly from this
+    /// inclusive range). Default 1..2.
+    pub overshoot_frames: [u32; 2],
+    /// Dwell at the turning point before returning, s. Default 0.5 (assumed).
+    pub dwell_s: f64,
+    /// Settle time at home after returning, s. Default 1.5 (assumed).
+    pub settle_s: f64,
+    /// Idle frames recorded at home before the approach starts, s. Default 0.5.
+    pub lead_in_s: f64,
+    /// Travel limit: abort the approach past this, mm. Default 30.
+    pub max_travel_mm: f64,
+    /// Repetitions per test id. Default 3 (paper).
+    pub repetitions: u32,
+}
+
+impl Default for ProtocolParams {
+    fn default() -> Self {
+        Self {
+            rate_hz: 20.0,
+            speed_mm_s: 0.8,
+            accel_mm_s2: 8.0,
+            stop_force_n: 0.10,
+            contact_force_n: 0.01,
+            overshoot_frames: [1, 2],
+            dwell_s: 0.5,
+            settle_s: 1.5,
+            lead_in_s: 0.5,
+            max_travel_mm: 30.0,
+            repetitions: 3,
+        }
+    }
+}
+
+/// All parameters of the rig model.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RigParams {
+    /// Rod geometry and stiffness.
+    pub rod: RodParams,
+    /// Tendon, ball screw and tendon friction.
+    pub tendon: TendonParams,
+    /// Probe and jig.
+    pub probe: ProbeParams,
+    /// Viscoelasticity.
+    pub visco: ViscoParams,
+    /// Fiber strain model.
+    pub fiber: FiberParams,
+    /// ODiSI noise.
+    pub odisi: OdisiNoiseParams,
+    /// Drifts and offsets.
+    pub drift: DriftParams,
+    /// Run-to-run spread.
+    pub spread: SpreadParams,
+    /// Force-gauge reading model.
+    pub gauge: GaugeParams,
+    /// Markers.
+    pub markers: MarkerParams,
+    /// Batch protocol.
+    pub protocol: ProtocolParams,
+}
+
+fn positive(name: &'static str, value: f64) -> Result<(), SimError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(SimError::InvalidParameter {
+            name,
+            value,
+            reason: "must be finite and > 0",
+        })
+    }
+}
+
+fn non_negative(name: &'static str, value: f64) -> Result<(), SimError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(SimError::InvalidParameter {
+            name,
+            value,
+            reason: "must be finite and >= 0",
+        })
+    }
+}
+
+fn probability(name: &'static str, value: f64) -> Result<(), SimError> {
+    if (0.0..=1.0).contains(&value) {
+        Ok(())
+    } else {
+        Err(SimError::InvalidParameter {
+            name,
+            value,
+            reason: "must be a probability in [0, 1]",
+        })
+    }
+}
+
+impl RigParams {
+    /// The ideal rig: no nuisances, no noise, no spread, frictionless, rigid probe, uniform
+    /// inextensible tendon. The mechanics checks use it.
+    pub fn ideal() -> Self {
+        let mut p = Self::default();
+        p.tendon.friction = 0.0;
+        p.tendon.stiffness_n_per_mm = f64::INFINITY;
+        p.probe.compliance_mm_per_n = 0.0;
+        p.probe.placement_sigma_mm = 0.0;
+        p.probe.onset_sigma_deg = 0.0;
+        p.visco.enabled = false;
+        p.fiber.registration_sigma_mm = 0.0;
+        p.fiber.axial_coupling = 0.0;
+        p.fiber.ripple = 0.0;
+        p.odisi.enabled = false;
+        p.drift.thermal_enabled = false;
+        p.drift.tare_enabled = false;
+        p.drift.stick_slip_enabled = false;
+        p.spread.enabled = false;
+        p.gauge.noise_n = 0.0;
+        p.gauge.bias_sigma_n = 0.0;
+        p.gauge.resolution_n = 0.0;
+        p.gauge.filter_exponent = 0;
+        p.markers.noise_mm = 0.0;
+        p.markers.occlusion_prob = 0.0;
+        p
+    }
+
+    /// Check every parameter; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let r = &self.rod;
+        positive("rod.length_mm", r.length_mm)?;
+        positive("rod.radius_mm", r.radius_mm)?;
+        positive("rod.ei_eff_nm2", r.ei_eff_nm2)?;
+        positive("rod.notch_pitch_mm", r.notch_pitch_mm)?;
+        non_negative("rod.notch_width_mm", r.notch_width_mm)?;
+        if r.notch_width_mm >= r.notch_pitch_mm {
+            return Err(SimError::InvalidParameter {
+                name: "rod.notch_width_mm",
+                value: r.notch_width_mm,
+                reason: "must be smaller than the notch pitch",
+            });
+        }
+        non_negative("rod.notch_offset_mm", r.notch_offset_mm)?;
+        positive("rod.notch_ratio", r.notch_ratio)?;
+        if r.notch_ratio > 1.0 {
+            return Err(SimError::InvalidParameter {
+                name: "rod.notch_ratio",
+                value: r.notch_ratio,
+                reason: "a notch cannot be stiffer than the ligament (must be <= 1)",
+            });
+        }
+        non_negative("rod.ribbon_ei_nm2", r.ribbon_ei_nm2)?;
+        if r.ribbon_ei_nm2 >= r.ei_eff_nm2 {
+            return Err(SimError::InvalidParameter {
+                name: "rod.ribbon_ei_nm2",
+                value: r.ribbon_ei_nm2,
+                reason: "the ribbon alone cannot be stiffer than the whole rod",
+            });
+        }
+        #[allow(clippy::cast_precision_loss)] // cell counts are small
+        if r.cells < 16 || r.cells > 100_000 {
+            return Err(SimError::InvalidParameter {
+                name: "rod.cells",
+                value: r.cells as f64,
+                reason: "must be in 16..=100000",
+            });
+        }
+        let t = &self.tendon;
+        positive("tendon.offset_mm", t.offset_mm)?;
+        if t.stiffness_n_per_mm.is_nan() || t.stiffness_n_per_mm <= 0.0 {
+            return Err(SimError::InvalidParameter {
+                name: "tendon.stiffness_n_per_mm",
+                value: t.stiffness_n_per_mm,
+                reason: "must be > 0 (infinity = inextensible)",
+            });
+        }
+        non_negative("tendon.friction", t.friction)?;
+        positive("tendon.friction_reversal_mm", t.friction_reversal_mm)?;
+        positive("tendon.screw_lead_mm_per_rev", t.screw_lead_mm_per_rev)?;
+        positive("tendon.ticks_per_rev", t.ticks_per_rev)?;
+        let p = &self.probe;
+        positive("probe.radius_mm", p.radius_mm)?;
+        for &s in &p.jig_locations_mm {
+            if !(s > 0.0 && s < r.length_mm) {
+                return Err(SimError::InvalidParameter {
+                    name: "probe.jig_locations_mm",
+                    value: s,
+                    reason: "every jig location must lie strictly inside the rod",
+                });
+            }
+        }
+        if !(p.onset_tip_angle_deg > 0.0 && p.onset_tip_angle_deg < 160.0) {
+            return Err(SimError::InvalidParameter {
+                name: "probe.onset_tip_angle_deg",
+                value: p.onset_tip_angle_deg,
+                reason: "must be in (0, 160) degrees",
+            });
+        }
+        if p.contact_angle_deg.is_nan() || p.contact_angle_deg.abs() >= 80.0 {
+            return Err(SimError::InvalidParameter {
+                name: "probe.contact_angle_deg",
+                value: p.contact_angle_deg,
+                reason: "must be within ±80 degrees of the contact normal",
+            });
+        }
+        non_negative("probe.friction", p.friction)?;
+        non_negative("probe.compliance_mm_per_n", p.compliance_mm_per_n)?;
+        non_negative("probe.placement_sigma_mm", p.placement_sigma_mm)?;
+        non_negative("probe.onset_sigma_deg", p.onset_sigma_deg)?;
+        if self.visco.enabled {
+            if !(0.0..0.9).contains(&self.visco.fraction) {
+                return Err(SimError::InvalidParameter {
+                    name: "visco.fraction",
+                    value: self.visco.fraction,
+                    reason: "must be in [0, 0.9)",
+                });
+            }
+            positive("visco.tau_s", self.visco.tau_s)?;
+        }
+        let f = &self.fiber;
+        #[allow(clippy::cast_precision_loss)]
+        if f.gauges == 0 || f.gauges > 100_000 {
+            return Err(SimError::InvalidParameter {
+                name: "fiber.gauges",
+                value: f.gauges as f64,
+                reason: "must be in 1..=100000",
+            });
+        }
+        positive("fiber.pitch_mm", f.pitch_mm)?;
+        non_negative("fiber.registration_sigma_mm", f.registration_sigma_mm)?;
+        positive("fiber.delta_mm", f.delta_mm)?;
+        if f.sign != 1.0 && f.sign != -1.0 {
+            return Err(SimError::InvalidParameter {
+                name: "fiber.sign",
+                value: f.sign,
+                reason: "must be +1 or -1",
+            });
+        }
+        non_negative("fiber.ripple", f.ripple)?;
+        non_negative("fiber.axial_coupling", f.axial_coupling)?;
+        positive("fiber.ribbon_ea_n", f.ribbon_ea_n)?;
+        let o = &self.odisi;
+        non_negative("odisi.white_ue", o.white_ue)?;
+        probability("odisi.outlier_prob", o.outlier_prob)?;
+        non_negative("odisi.outlier_min_ue", o.outlier_min_ue)?;
+        if o.outlier_max_ue < o.outlier_min_ue {
+            return Err(SimError::InvalidParameter {
+                name: "odisi.outlier_max_ue",
+                value: o.outlier_max_ue,
+                reason: "must be >= outlier_min_ue",
+            });
+        }
+        probability("odisi.dropout_prob", o.dropout_prob)?;
+        positive(
+            "odisi.dropout_gradient_ue_per_mm",
+            o.dropout_gradient_ue_per_mm,
+        )?;
+        probability("odisi.quality_nominal", o.quality_nominal)?;
+        non_negative("odisi.timestamp_jitter_ms", o.timestamp_jitter_ms)?;
+        probability("odisi.missed_frame_prob", o.missed_frame_prob)?;
+        let d = &self.drift;
+        non_negative("drift.apparent_ue_per_c", d.apparent_ue_per_c)?;
+        non_negative("drift.thermal_walk_c", d.thermal_walk_c)?;
+        non_negative("drift.thermal_gradient", d.thermal_gradient)?;
+        non_negative("drift.tare_residual_ue", d.tare_residual_ue)?;
+        non_negative("drift.retare_ue", d.retare_ue)?;
+        non_negative("drift.stick_slip_threshold_ue", d.stick_slip_threshold_ue)?;
+        let s = &self.spread;
+        for (name, v) in [
+            ("spread.ei_rel", s.ei_rel),
+            ("spread.d_rel", s.d_rel),
+            ("spread.delta_rel", s.delta_rel),
+        ] {
+            if !(0.0..0.3).contains(&v) {
+                return Err(SimError::InvalidParameter {
+                    name,
+                    value: v,
+                    reason: "must be in [0, 0.3)",
+                });
+            }
+        }
+        let g = &self.gauge;
+        non_negative("gauge.resolution_n", g.resolution_n)?;
+        non_negative("gauge.noise_n", g.noise_n)?;
+        non_negative("gauge.bias_sigma_n", g.bias_sigma_n)?;
+        if g.filter_exponent > 10 {
+            return Err(SimError::InvalidParameter {
+                name: "gauge.filter_exponent",
+                value: f64::from(g.filter_exponent),
+                reason: "must be 0..=10 (FLTPn)",
+            });
+        }
+        positive("gauge.internal_rate_hz", g.internal_rate_hz)?;
+        let m = &self.markers;
+        non_negative("markers.height_mm", m.height_mm)?;
+        non_negative("markers.noise_mm", m.noise_mm)?;
+        probability("markers.occlusion_prob", m.occlusion_prob)?;
+        probability("markers.occlusion_persist", m.occlusion_persist)?;
+        let pr = &self.protocol;
+        positive("protocol.rate_hz", pr.rate_hz)?;
+        positive("protocol.speed_mm_s", pr.speed_mm_s)?;
+        positive("protocol.accel_mm_s2", pr.accel_mm_s2)?;
+        positive("protocol.stop_force_n", pr.stop_force_n)?;
+        positive("protocol.contact_force_n", pr.contact_force_n)?;
+        if pr.overshoot_frames[0] > pr.overshoot_frames[1] {
+            return Err(SimError::InvalidParameter {
+                name: "protocol.overshoot_frames",
+                value: f64::from(pr.overshoot_frames[0]),
+                reason: "lower bound above upper bound",
+            });
+        }
+        non_negative("protocol.dwell_s", pr.dwell_s)?;
+        non_negative("protocol.settle_s", pr.settle_s)?;
+        non_negative("protocol.lead_in_s", pr.lead_in_s)?;
+        positive("protocol.max_travel_mm", pr.max_travel_mm)?;
+        if pr.repetitions == 0 {
+            return Err(SimError::InvalidParameter {
+                name: "protocol.repetitions",
+                value: 0.0,
+                reason: "must be >= 1",
+            });
+        }
+        Ok(())
+    }
+}
