@@ -1,0 +1,107 @@
+"""Check the virtual rig's difficulty against the paper's contact-classification figures.
+
+Reads batch-mode frames (JSON lines from `examples/batch_dump.rs`), builds the paper's features
+(segment-mean downsampled strain, NaN filled linearly along the fiber), labels contact as
+gauge force >= 0.01 N, trains scikit-learn's GradientBoostingClassifier with leave-one-test-id
+cross-validation and prints ROC-AUC, precision and recall per held-out test id and their mean.
+
+    cargo run -p rig-sim --release --example batch_dump -- --seed 1 --out /tmp/frames.jsonl
+    /work/.venv-dev/bin/python crates/rig-sim/calibration/check.py /tmp/frames.jsonl
+
+Paper (Table): mean ROC-AUC 0.946 (cv 0.981, cc 0.910), recall 0.76, precision 0.88.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+from sklearn.ensemble import GradientBoostingClassifier
+from sklearn.metrics import precision_score, recall_score, roc_auc_score
+
+PAPER_AUC = {
+    "cv1": 0.995, "cv2": 0.996, "cv3": 0.963, "cv4": 0.983, "cv5": 0.990, "cv6": 0.927,
+    "cv7": 0.999, "cv8": 0.994, "cc1": 0.901, "cc2": 0.988, "cc3": 0.929, "cc4": 0.988,
+    "cc5": 0.745, "cc6": 0.935, "cc7": 0.925, "cc8": 0.871,
+}
+
+
+def fill_nan(x: np.ndarray) -> np.ndarray:
+    """Linear interpolation of NaN gauges along each frame (edges take the nearest value)."""
+    out = x.copy()
+    idx = np.arange(x.shape[1])
+    for row in out:
+        bad = ~np.isfinite(row)
+        if bad.all():
+            row[:] = 0.0
+        elif bad.any():
+            row[bad] = np.interp(idx[bad], idx[~bad], row[~bad])
+    return out
+
+
+def downsample(x: np.ndarray, dim: int) -> np.ndarray:
+    """Segment means over `dim` contiguous segments (np.array_split sizes)."""
+    return np.stack([seg.mean(axis=1) for seg in np.array_split(x, dim, axis=1)], axis=1)
+
+
+def load(path: str):
+    strain, force, tests = [], [], []
+    with open(path) as f:
+        for line in f:
+            r = json.loads(line)
+            strain.append([np.nan if v is None else v for v in r["strain_ue"]])
+            force.append(r["gauge_force_n"])
+            tests.append(r["test_id"])
+    return np.asarray(strain, dtype=np.float64), np.asarray(force), np.asarray(tests)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("frames", help="JSON lines from batch_dump")
+    ap.add_argument("--dim", type=int, default=32, help="downsample dimension (default 32)")
+    ap.add_argument("--threshold", type=float, default=0.01, help="contact label threshold, N")
+    ap.add_argument("--estimators", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", help="also write the per-test figures here")
+    args = ap.parse_args()
+
+    strain, force, tests = load(args.frames)
+    x = downsample(fill_nan(strain), args.dim)
+    y = (force >= args.threshold).astype(int)
+    ids = sorted(set(tests), key=lambda t: (t[:2] != "cv", int(t[2:])))
+    print(f"{len(y)} frames, {y.mean():.3f} in contact, {len(ids)} test ids, features {x.shape[1]}")
+    rows = {}
+    for tid in ids:
+        test = tests == tid
+        clf = GradientBoostingClassifier(n_estimators=args.estimators, random_state=args.seed)
+        clf.fit(x[~test], y[~test])
+        p = clf.predict_proba(x[test])[:, 1]
+        yt = y[test]
+        auc = roc_auc_score(yt, p) if 0 < yt.sum() < len(yt) else float("nan")
+        pred = (p >= 0.5).astype(int)
+        rows[tid] = {
+            "auc": auc,
+            "precision": precision_score(yt, pred, zero_division=0),
+            "recall": recall_score(yt, pred, zero_division=0),
+            "n": int(len(yt)),
+            "positives": int(yt.sum()),
+        }
+        r = rows[tid]
+        print(f"{tid:4s} AUC {auc:.3f} (paper {PAPER_AUC.get(tid, float('nan')):.3f})  "
+              f"precision {r['precision']:.3f}  recall {r['recall']:.3f}  n {r['n']}  pos {r['positives']}")
+        sys.stdout.flush()
+    for group in ("cv", "cc", ""):
+        sel = [r for t, r in rows.items() if t.startswith(group)]
+        name = group or "all"
+        print(f"mean {name:3s}: AUC {np.nanmean([r['auc'] for r in sel]):.3f}  "
+              f"precision {np.mean([r['precision'] for r in sel]):.3f}  recall {np.mean([r['recall'] for r in sel]):.3f}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
