@@ -173,6 +173,7 @@ impl Rod {
             th: 0.0,
             c: 1.0,
             s: 0.0,
+            t: load.tension_base,
         };
         let use_visc = visc.len() == self.n;
         let (s_c, pc, f) = match load.contact {
@@ -252,48 +253,64 @@ struct RodPoint {
     th: f64,
     c: f64,
     s: f64,
+    /// Tendon tension, N.
+    t: f64,
 }
 
-/// sin and cos of a small angle without a libm call (Taylor to 7th order; exact to 1e-16 for
-/// |x| < 0.02), falling back to `sin_cos` for larger angles.
+const INV_2: f64 = 1.0 / 2.0;
+const INV_3: f64 = 1.0 / 3.0;
+const INV_6: f64 = 1.0 / 6.0;
+const INV_12: f64 = 1.0 / 12.0;
+const INV_20: f64 = 1.0 / 20.0;
+const INV_30: f64 = 1.0 / 30.0;
+const INV_42: f64 = 1.0 / 42.0;
+const INV_56: f64 = 1.0 / 56.0;
+
+/// sin(x), cos(x) and sin(x)/x of a small angle without a libm call (Taylor to 7th/8th
+/// order, exact to 1e-16 for |x| < 0.02), falling back to libm for larger angles.
 #[inline]
-fn small_sin_cos(x: f64) -> (f64, f64) {
+fn small_sin_cos_sinc(x: f64) -> (f64, f64, f64) {
     if x.abs() < 0.02 {
         let x2 = x * x;
-        let s = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0)));
-        let c = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0)));
-        (s, c)
+        let sinc = 1.0 - x2 * INV_6 * (1.0 - x2 * INV_20 * (1.0 - x2 * INV_42));
+        let c = 1.0 - x2 * INV_2 * (1.0 - x2 * INV_12 * (1.0 - x2 * INV_30 * (1.0 - x2 * INV_56)));
+        (x * sinc, c, sinc)
     } else {
-        x.sin_cos()
+        let (s, c) = x.sin_cos();
+        (s, c, s / x)
     }
 }
 
-/// sin(x)/x.
+/// exp(x) for the tiny capstan increments (|x| < 1e-2): Taylor to 4th order, else libm.
 #[inline]
-fn sinc(x: f64) -> f64 {
-    if x.abs() < 0.02 {
-        let x2 = x * x;
-        1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0))
+fn small_exp(x: f64) -> f64 {
+    if x.abs() < 1e-2 {
+        1.0 + x * (1.0 + x * 0.5 * (1.0 + x * INV_3 * (1.0 + x * 0.25)))
     } else {
-        x.sin() / x
+        x.exp()
+    }
+}
+
+/// Tendon tension at a section with tangent angle `th` (capstan law from the base).
+#[inline]
+fn tension_at(load: &Load, th: f64) -> f64 {
+    if load.capstan == 0.0 {
+        load.tension_base
+    } else {
+        load.tension_base * (-load.capstan * th.abs()).exp()
     }
 }
 
 #[inline]
 fn moment_at(
     load: &Load,
+    tension: f64,
     x: f64,
     y: f64,
-    th: f64,
     contact: bool,
     pc: [f64; 2],
     f: [f64; 2],
 ) -> f64 {
-    let tension = if load.capstan == 0.0 {
-        load.tension_base
-    } else {
-        load.tension_base * (-load.capstan * th.abs()).exp()
-    };
     let mut m = load.sign * load.offset * tension;
     if contact {
         m += (pc[0] - x) * f[1] - (pc[1] - y) * f[0];
@@ -302,9 +319,10 @@ fn moment_at(
 }
 
 /// Advance one (part) cell of length `len`: midpoint moment, constant curvature, exact arc.
-/// Returns the angle increment and the midpoint moment.
+/// Returns the angle increment and the midpoint moment. The tendon tension is carried along
+/// as state and updated multiplicatively (capstan law), so no `exp` is evaluated per cell.
 #[allow(clippy::too_many_arguments)] // hot inner step; a struct would only rename them
-#[inline]
+#[inline(always)]
 fn step(
     st: &mut RodPoint,
     len: f64,
@@ -315,22 +333,33 @@ fn step(
     pc: [f64; 2],
     f: [f64; 2],
 ) -> (f64, f64) {
-    let m0 = moment_at(load, st.x, st.y, st.th, contact, pc, f);
-    let dth_pred = m0 * comp + visc;
-    let q = 0.25 * dth_pred;
-    let xm = st.x + 0.5 * len * (st.c - st.s * q);
-    let ym = st.y + 0.5 * len * (st.s + st.c * q);
-    let m = moment_at(load, xm, ym, st.th + 0.5 * dth_pred, contact, pc, f);
+    // Moment at the cell start and its analytic derivative along s give the midpoint
+    // moment to second order with one evaluation: m' = −t×F (contact) − c_f·sgn(θ)·κ·m_t.
+    let m_tendon = load.sign * load.offset * st.t;
+    let mut m0 = m_tendon;
+    let mut dm = 0.0;
+    if contact {
+        m0 += (pc[0] - st.x) * f[1] - (pc[1] - st.y) * f[0];
+        dm -= st.c * f[1] - st.s * f[0];
+    }
+    if load.capstan != 0.0 && len > 0.0 {
+        let kappa = (m0 * comp + visc) / len;
+        dm -= load.capstan * st.th.signum() * kappa * m_tendon;
+    }
+    let m = m0 + 0.5 * len * dm;
     let dth = m * comp + visc;
     let half = 0.5 * dth;
-    let (sh, ch) = small_sin_cos(half);
+    let (sh, ch, sinc) = small_sin_cos_sinc(half);
     let ca = st.c * ch - st.s * sh;
     let sa = st.s * ch + st.c * sh;
-    let chord = len * sinc(half);
+    let chord = len * sinc;
     st.x += chord * ca;
     st.y += chord * sa;
     st.c = ca * ch - sa * sh;
     st.s = sa * ch + ca * sh;
+    if load.capstan != 0.0 {
+        st.t *= small_exp(-load.capstan * ((st.th + dth).abs() - st.th.abs()));
+    }
     st.th += dth;
     (dth, m)
 }
@@ -596,7 +625,8 @@ impl Equilibrium {
             let implied = (dth - v) / comp;
             let xm = 0.5 * (x0 + x1);
             let ym = 0.5 * (y0 + y1);
-            let expected = moment_at(&load, xm, ym, 0.5 * (t0 + t1), b <= s_c, pc, f);
+            let tension = tension_at(&load, 0.5 * (t0 + t1));
+            let expected = moment_at(&load, tension, xm, ym, b <= s_c, pc, f);
             worst = worst.max((implied - expected).abs());
             scale = scale.max(expected.abs());
         }
@@ -607,10 +637,14 @@ impl Equilibrium {
 /// Warm-start memory of the solver between frames.
 #[derive(Debug, Clone, Default)]
 pub struct SolverState {
-    /// Last free-bending tension, N.
+    /// Last tension, N.
     pub tension: Option<f64>,
-    /// Last contact unknowns (T_base, F_n, φ, s_c).
-    contact: Option<Vector4<f64>>,
+    /// Last slope of the free-bending residual with respect to the tension, rad/N.
+    free_slope: Option<f64>,
+    /// Last contact unknowns (T_base, F_n, φ, s_c) and the travel they solved.
+    contact: Option<(f64, Vector4<f64>)>,
+    /// The contact solution before that, for a linear predictor in travel.
+    previous: Option<(f64, Vector4<f64>)>,
     /// Last contact Jacobian.
     jacobian: Option<Matrix4<f64>>,
 }
@@ -623,6 +657,33 @@ impl SolverState {
     /// Forget everything (cold start).
     pub fn reset(&mut self) {
         *self = Self::default();
+    }
+    /// Warm start for the contact unknowns at `travel`: the last solution, extrapolated
+    /// linearly in travel from the one before when the step is comparable.
+    fn predict(&self, travel: f64) -> Option<Vector4<f64>> {
+        let (t1, u1) = self.contact?;
+        let Some((t0, u0)) = self.previous else {
+            return Some(u1);
+        };
+        let dt = t1 - t0;
+        let step = travel - t1;
+        if dt.abs() < 1e-12 || step.abs() > 2.0 * dt.abs() {
+            return Some(u1);
+        }
+        Some(u1 + (u1 - u0) * (step / dt))
+    }
+    fn accept_contact(&mut self, travel: f64, u: Vector4<f64>) {
+        self.previous = self
+            .contact
+            .filter(|(t, _)| (t - travel).abs() > 1e-12)
+            .or(self.previous);
+        self.contact = Some((travel, u));
+        self.tension = Some(u[0]);
+    }
+    fn leave_contact(&mut self) {
+        self.contact = None;
+        self.previous = None;
+        self.jacobian = None;
     }
 }
 
@@ -678,7 +739,7 @@ pub fn solve(
     state: &mut SolverState,
 ) -> Result<Equilibrium, SimError> {
     let mut evaluations = 0usize;
-    if let (Some(obs), Some(u0)) = (obstacle, state.contact) {
+    if let (Some(obs), Some(u0)) = (obstacle, state.predict(act.travel)) {
         match solve_contact(
             rod,
             act,
@@ -689,8 +750,7 @@ pub fn solve(
             &mut evaluations,
         ) {
             Ok(u) if u[1] >= 0.0 => {
-                state.contact = Some(u);
-                state.tension = Some(u[0]);
+                state.accept_contact(act.travel, u);
                 return Ok(finish_contact(rod, act, obs, visc, &u, evaluations));
             }
             // Negative normal force: the rod has left the probe. Fall through to free bending.
@@ -698,11 +758,9 @@ pub fn solve(
             // A warm start that fails (e.g. a large jump in travel) retries from the free shape.
             Err(_) => {}
         }
-        state.contact = None;
-        state.jacobian = None;
+        state.leave_contact();
     }
-    let free = solve_free(rod, act, visc, &mut evaluations)?;
-    state.tension = Some(free.tension_base);
+    let free = solve_free(rod, act, visc, state, &mut evaluations)?;
     let Some(obs) = obstacle else { return Ok(free) };
     let (gap, s_min) = obs.gap(&free.shape, rod.cell_length());
     if gap >= 0.0 || free.slack {
@@ -723,9 +781,8 @@ pub fn solve(
             travel_mm: act.travel * 1e3,
         });
     }
-    state.contact = Some(u);
+    state.accept_contact(act.travel, u);
     state.jacobian = jac;
-    state.tension = Some(u[0]);
     Ok(finish_contact(rod, act, obs, visc, &u, evaluations))
 }
 
@@ -771,6 +828,7 @@ fn solve_free(
     rod: &Rod,
     act: &Actuation,
     visc: &[f64],
+    state: &mut SolverState,
     evaluations: &mut usize,
 ) -> Result<Equilibrium, SimError> {
     let resid = |t: f64, ev: &mut usize| -> f64 {
@@ -778,42 +836,48 @@ fn solve_free(
         let end = rod.integrate(&act.load(t, None), visc, None);
         end.theta_l - act.theta_target(t)
     };
-    // Slack tendon: with zero tension the rod already sits beyond the commanded tip angle.
-    let r_zero = resid(0.0, evaluations);
-    let mut t = if act.sign * r_zero >= 0.0 {
+    let slack = |ev: &mut usize| -> Equilibrium {
         let load = act.load(0.0, None);
         let mut shape = Shape::default();
         let end = rod.integrate(&load, visc, Some(&mut shape));
-        *evaluations += 1;
-        return Ok(Equilibrium {
+        *ev += 1;
+        Equilibrium {
             tension_base: 0.0,
             tension_tip: 0.0,
             theta_tip: end.theta_l,
             contact: None,
             slack: true,
             shape,
-            evaluations: *evaluations,
+            evaluations: *ev,
             load: Some(load),
-        });
-    } else {
-        // Linear estimate for a frictionless tendon; exact when c_f = 0.
-        let slope = act.sign * act.sign * act.offset * rod.total_compliance()
-            + if act.tendon_stiffness.is_finite() {
-                1.0 / (act.tendon_stiffness * act.offset)
-            } else {
-                0.0
-            };
-        -act.sign * r_zero / slope
+        }
     };
-    // Secant iteration from the bracketing zero-tension point (one step is exact for a
-    // frictionless tendon, whose tip angle is affine in the tension).
-    let (mut t_prev, mut r_prev) = (0.0, r_zero);
-    let mut r = resid(t, evaluations);
+    // Residual slope dr/dT of a frictionless tendon (exact then: the tip angle is affine in T).
+    let stretch = if act.tendon_stiffness.is_finite() {
+        1.0 / (act.tendon_stiffness * act.offset)
+    } else {
+        0.0
+    };
+    let linear_slope = act.sign * (act.offset * rod.total_compliance() + stretch);
+    let (mut t, mut r, mut slope) = match state.tension.filter(|t| *t > 0.0) {
+        Some(t0) => (
+            t0,
+            resid(t0, evaluations),
+            state.free_slope.unwrap_or(linear_slope),
+        ),
+        None => {
+            let r0 = resid(0.0, evaluations);
+            if act.sign * r0 >= 0.0 {
+                state.tension = Some(0.0);
+                return Ok(slack(evaluations));
+            }
+            (0.0, r0, linear_slope)
+        }
+    };
     let mut iterations = 0;
-    while r.abs() > TOLERANCE {
+    while r.abs() > TOLERANCE || t <= 0.0 {
         iterations += 1;
-        let slope = (r - r_prev) / (t - t_prev);
-        if iterations > MAX_ITERATIONS || slope.abs() < 1e-300 || !slope.is_finite() {
+        if iterations > MAX_ITERATIONS || !slope.is_finite() || slope.abs() < 1e-300 {
             return Err(SimError::NoConvergence {
                 stage: "free bending",
                 iterations,
@@ -821,10 +885,25 @@ fn solve_free(
                 travel_mm: act.travel * 1e3,
             });
         }
-        (t_prev, r_prev) = (t, r);
-        t -= r / slope;
-        r = resid(t, evaluations);
+        let t_new = t - r / slope;
+        if t_new <= 0.0 {
+            // The tendon may have gone slack: test zero tension.
+            let r0 = resid(0.0, evaluations);
+            if act.sign * r0 >= 0.0 {
+                state.tension = Some(0.0);
+                return Ok(slack(evaluations));
+            }
+            (t, r, slope) = (0.0, r0, linear_slope);
+            continue;
+        }
+        let r_new = resid(t_new, evaluations);
+        if (t_new - t).abs() > 1e-12 * t_new.abs().max(1e-3) {
+            slope = (r_new - r) / (t_new - t);
+        }
+        (t, r) = (t_new, r_new);
     }
+    state.tension = Some(t);
+    state.free_slope = Some(slope);
     let load = act.load(t, None);
     let mut shape = Shape::default();
     let end = rod.integrate(&load, visc, Some(&mut shape));
