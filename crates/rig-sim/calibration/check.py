@@ -64,6 +64,7 @@ def main() -> int:
     ap.add_argument("--threshold", type=float, default=0.01, help="contact label threshold, N")
     ap.add_argument("--estimators", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--subsample", type=int, default=1, help="train on every k-th frame (speed; default 1 = all)")
     ap.add_argument("--json", help="also write the per-test figures here")
     args = ap.parse_args()
 
@@ -76,7 +77,8 @@ def main() -> int:
     for tid in ids:
         test = tests == tid
         clf = GradientBoostingClassifier(n_estimators=args.estimators, random_state=args.seed)
-        clf.fit(x[~test], y[~test])
+        train = np.flatnonzero(~test)[:: args.subsample]
+        clf.fit(x[train], y[train])
         p = clf.predict_proba(x[test])[:, 1]
         yt = y[test]
         auc = roc_auc_score(yt, p) if 0 < yt.sum() < len(yt) else float("nan")

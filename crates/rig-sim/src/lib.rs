@@ -1,4 +1,4 @@
-//! Physical model of the tendon-driven continuum manipulator rig and the virtual rig.
+#![doc = include_str!("../README.md")]
 
 pub mod batch;
 pub mod error;

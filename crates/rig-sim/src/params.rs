@@ -176,9 +176,13 @@ pub struct FiberParams {
     /// read tensile, as the paper labels them. Default +1.
     pub sign: f64,
     /// Fraction of the notch-periodic curvature ripple the fiber sees (0 = homogenised rod,
-    /// 1 = the body's full notch ripple). Default 0.15 (assumed; the ribbon and the gauge
+    /// 1 = the body's full notch ripple). Default 0.05 (assumed; the ribbon and the gauge
     /// averaging smooth it; unknown on the real rig).
     pub ripple: f64,
+    /// Fraction of compressive bending strain the fiber picks up (the ribbon can lift and
+    /// slide in its 1.3 × 0.6 mm channel when compressed; the paper reports weaker contrast on
+    /// the compressive side). Default 0.85 (assumed). 1 = symmetric.
+    pub compression_transfer: f64,
     /// Axial coupling α: ε_ax = −α·T/EA_ribbon. Default 0.5 (assumed, range 0..1).
     pub axial_coupling: f64,
     /// Ribbon axial stiffness EA, N. Default 9300 (derived: 75 GPa · 0.152 · 0.813 mm²).
@@ -194,7 +198,8 @@ impl Default for FiberParams {
             registration_sigma_mm: 1.0,
             delta_mm: 0.16,
             sign: 1.0,
-            ripple: 0.15,
+            ripple: 0.05,
+            compression_transfer: 0.85,
             axial_coupling: 0.5,
             ribbon_ea_n: 9300.0,
         }
@@ -263,6 +268,12 @@ pub struct DriftParams {
     pub tare_residual_ue: f64,
     /// RMS of the per-run re-tare error (smooth), µε. Default 8.
     pub retare_ue: f64,
+    /// Wander of the compressive reading (ribbon sliding in its channel): a smooth pattern
+    /// along the fiber with a random-walk amplitude, µε per 1000 µε of compressive bending
+    /// strain (1σ). Default 25 (assumed). 0 = off.
+    pub compression_wander_ue: f64,
+    /// Correlation time of that wander, s. Default 2 (assumed).
+    pub compression_wander_tau_s: f64,
     /// Switch for ribbon stick-slip. Default on.
     pub stick_slip_enabled: bool,
     /// Strain the ribbon can lag its slide target before it slips, µε. Default 12 (assumed).
@@ -279,6 +290,8 @@ impl Default for DriftParams {
             tare_enabled: true,
             tare_residual_ue: 20.0,
             retare_ue: 8.0,
+            compression_wander_ue: 25.0,
+            compression_wander_tau_s: 2.0,
             stick_slip_enabled: true,
             stick_slip_threshold_ue: 12.0,
         }
@@ -495,6 +508,8 @@ impl RigParams {
         p.fiber.registration_sigma_mm = 0.0;
         p.fiber.axial_coupling = 0.0;
         p.fiber.ripple = 0.0;
+        p.fiber.compression_transfer = 1.0;
+        p.drift.compression_wander_ue = 0.0;
         p.odisi.enabled = false;
         p.drift.thermal_enabled = false;
         p.drift.tare_enabled = false;
@@ -622,6 +637,13 @@ impl RigParams {
         }
         non_negative("fiber.ripple", f.ripple)?;
         non_negative("fiber.axial_coupling", f.axial_coupling)?;
+        if !(f.compression_transfer > 0.0 && f.compression_transfer <= 1.0) {
+            return Err(SimError::InvalidParameter {
+                name: "fiber.compression_transfer",
+                value: f.compression_transfer,
+                reason: "must be in (0, 1]",
+            });
+        }
         positive("fiber.ribbon_ea_n", f.ribbon_ea_n)?;
         let o = &self.odisi;
         non_negative("odisi.white_ue", o.white_ue)?;
@@ -649,6 +671,8 @@ impl RigParams {
         non_negative("drift.tare_residual_ue", d.tare_residual_ue)?;
         non_negative("drift.retare_ue", d.retare_ue)?;
         non_negative("drift.stick_slip_threshold_ue", d.stick_slip_threshold_ue)?;
+        non_negative("drift.compression_wander_ue", d.compression_wander_ue)?;
+        positive("drift.compression_wander_tau_s", d.compression_wander_tau_s)?;
         let s = &self.spread;
         for (name, v) in [
             ("spread.ei_rel", s.ei_rel),

@@ -121,6 +121,7 @@ struct RunState {
     offset_m: f64,
     delta_mm: f64,
     retare_ue: Vec<f64>,
+    wander_pattern: Vec<f64>,
     rng: ChaCha8Rng,
 }
 
@@ -143,6 +144,7 @@ pub struct Rig {
     s_c_history: [f64; 2],
     stick_slip_ue: f64,
     temperature_c: f64,
+    wander: f64,
     eq: Equilibrium,
     time_s: f64,
     strain_rng: ChaCha8Rng,
@@ -176,6 +178,7 @@ impl Rig {
             offset_m: params.tendon.offset_mm * 1e-3,
             delta_mm: params.fiber.delta_mm,
             retare_ue: vec![0.0; layout.centres_mm.len()],
+            wander_pattern: vec![0.0; layout.centres_mm.len()],
             rng: stream_rng(seed, Stream::Run as u64, 0, 1),
         };
         let mut rig = Self {
@@ -197,6 +200,7 @@ impl Rig {
             s_c_history: [f64::NAN; 2],
             stick_slip_ue: 0.0,
             temperature_c: 0.0,
+            wander: 0.0,
             eq: Equilibrium::default(),
             time_s: 0.0,
             occluded: vec![false; 15],
@@ -321,12 +325,15 @@ impl Rig {
         } else {
             0.0
         };
+        let wander_pattern = smooth_pattern(&mut rng, &self.layout.centres_mm, 1.0);
+        self.wander = normal(&mut rng);
         self.run = RunState {
             repetition,
             rod: Rod::new(&self.params.rod, ei, self.visc_fraction)?,
             offset_m: self.params.tendon.offset_mm * 1e-3 * d,
             delta_mm: self.params.fiber.delta_mm * delta,
             retare_ue,
+            wander_pattern,
             rng,
         };
         self.strain_rng = stream_rng(
@@ -434,6 +441,11 @@ impl Rig {
         } else {
             self.stick_slip_ue = target;
         }
+        if dt_s > 0.0 {
+            let tau = self.params.drift.compression_wander_tau_s;
+            let a = (-dt_s / tau).exp();
+            self.wander = self.wander * a + (1.0 - a * a).sqrt() * normal(&mut self.run.rng);
+        }
         if self.params.drift.thermal_enabled && dt_s > 0.0 {
             self.temperature_c +=
                 self.params.drift.thermal_walk_c * (dt_s / 60.0).sqrt() * normal(&mut self.run.rng);
@@ -480,7 +492,13 @@ impl Rig {
         );
         let dp = &self.params.drift;
         let length = self.params.rod.length_mm;
+        let transfer = fp.compression_transfer;
+        let wander = dp.compression_wander_ue * 1e-3 * self.wander;
         for (i, e) in out.iter_mut().enumerate() {
+            if *e < 0.0 {
+                let w = self.run.wander_pattern.get(i).copied().unwrap_or(0.0);
+                *e = *e * transfer + wander * w * e.abs();
+            }
             let s = self.layout.centres_mm.get(i).copied().unwrap_or(0.0);
             let thermal = if dp.thermal_enabled {
                 dp.apparent_ue_per_c
