@@ -7,6 +7,7 @@ pub mod params;
 pub mod rig;
 pub mod rod;
 pub mod sensor;
+pub mod virtual_rig;
 
 pub use batch::{BatchOptions, Frame, Phase, run_repetition, run_test};
 pub use error::SimError;
