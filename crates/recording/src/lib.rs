@@ -1,1 +1,36 @@
 //! MCAP recordings: ros2msg message types, CDR, writer, reader and dataset builder.
+//!
+//! - [`msg`]: one Rust type per topic, CDR-encoded to match `ros/clf_msgs/msg/*.msg` (embedded
+//!   as the `ros2msg` schemas), [`Topic`] for names, types and schemas.
+//! - [`writer`]: [`RecordingWriter`], profile `ros2`, zstd chunks closed at least once a second.
+//! - [`reader`]: [`RecordingReader`], streaming, reads truncated files up to the damage.
+//! - [`recover()`]: rewrites a truncated recording into a valid one.
+//! - [`dataset`]: fixed-rate samples, contact labels, Gaussian force targets; [`export`]: CSV and
+//!   Parquet.
+//!
+#![doc = include_str!("../README.md")]
+
+pub mod cdr;
+pub mod error;
+pub mod msg;
+
+pub use error::{CdrError, RecordingError, Result};
+pub use msg::*;
+pub mod reader;
+pub mod recover;
+pub mod writer;
+
+pub use reader::{
+    ChannelInfo, MessageRef, Partial, ReadEnd, ReadFilter, RecordingReader, TimedMessage,
+    read_topic,
+};
+pub use recover::{RecoverReport, recover, recovered_path};
+pub use writer::{RecordingInfo, RecordingWriter, WriteSummary, WriterOptions};
+pub mod dataset;
+pub mod synth;
+pub use dataset::{
+    Dataset, DatasetBuilder, DatasetOptions, LocationSource, RecordingReport, Regions,
+    TruthLocation, build_dataset, gaussian_targets,
+};
+pub mod export;
+pub use export::{TargetColumns, write_csv, write_parquet};
