@@ -369,3 +369,67 @@ mod tests {
         assert!(e[100] > 50.0, "bending after 0.8 mm of travel: {}", e[100]);
     }
 }
+
+/// The simulated interrogator's strain source: the shared rig's measured strain.
+///
+/// Missed frames drawn by the rig's noise model are passed on as skipped sequence numbers
+/// once the interrogator's handle is attached with [`RigStrain::attach`]; the interrogator
+/// stamps its own device time, so the rig's timestamp-jitter draw is not applied there.
+#[derive(Debug, Clone)]
+pub struct RigStrain {
+    shared: SharedRig,
+    layout: odisi::SensorLayout,
+    handle: Arc<std::sync::OnceLock<odisi::SimHandle>>,
+    strain: Vec<f64>,
+    quality: Vec<f32>,
+}
+
+impl RigStrain {
+    /// A source for the shared rig on channel 1, with the rig's own gauge count and pitch.
+    pub fn new(shared: SharedRig) -> Self {
+        let (count, pitch) =
+            shared.with_rig(|r| (r.layout().centres_mm.len(), r.params().fiber.pitch_mm));
+        let layout = odisi::SensorLayout {
+            sensors: vec![odisi::SensorSpec {
+                channel: 1,
+                name: "robot".into(),
+                gauge_count: count,
+                pitch_mm: pitch,
+                first_location_mm: 0.0,
+            }],
+        };
+        Self {
+            shared,
+            layout,
+            handle: Arc::new(std::sync::OnceLock::new()),
+            strain: Vec::new(),
+            quality: Vec::new(),
+        }
+    }
+
+    /// Give the source the interrogator's handle (for skipped sequence numbers). Clones share it.
+    pub fn attach(&self, handle: odisi::SimHandle) {
+        let _ = self.handle.set(handle);
+    }
+}
+
+impl odisi::StrainSource for RigStrain {
+    fn layout(&self) -> odisi::SensorLayout {
+        self.layout.clone()
+    }
+
+    fn sample(&mut self, channel: u8, t_ns: u64, strain: &mut Vec<f32>, quality: &mut Vec<f32>) {
+        if channel != 1 {
+            return;
+        }
+        let (_, missed, _) = self
+            .shared
+            .strain(t_ns, &mut self.strain, &mut self.quality);
+        if missed && let Some(h) = self.handle.get() {
+            h.skip_sequence(1);
+        }
+        #[allow(clippy::cast_possible_truncation)] // µε fit f32
+        strain.extend(self.strain.iter().map(|&e| e as f32));
+        quality.extend_from_slice(&self.quality);
+    }
+}
