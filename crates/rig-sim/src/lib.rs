@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 pub mod batch;
+pub mod devices;
 pub mod error;
 pub mod geometry;
 pub mod params;
