@@ -64,7 +64,7 @@ pub struct TendonParams {
     /// ~0.3 mm braided line of ~0.3 m). `f64::INFINITY` = inextensible.
     pub stiffness_n_per_mm: f64,
     /// Capstan friction coefficient of the tendon in its channel (tension ratio
-    /// exp(μ·wrap angle)). Default 0.04 (assumed). 0 = frictionless (Rucker–Webster).
+    /// exp(μ·wrap angle)). Default 0.1 (assumed; calibrated). 0 = frictionless (Rucker–Webster).
     pub friction: f64,
     /// Tendon travel over which the friction direction reverses (Dahl-like hysteresis), mm.
     /// Default 0.15 (assumed).
@@ -81,7 +81,7 @@ impl Default for TendonParams {
         Self {
             offset_mm: 5.5,
             stiffness_n_per_mm: 5.0,
-            friction: 0.04,
+            friction: 0.1,
             friction_reversal_mm: 0.15,
             screw_lead_mm_per_rev: 2.0,
             ticks_per_rev: 4096.0,
@@ -112,7 +112,8 @@ pub struct ProbeParams {
     pub compliance_mm_per_n: f64,
     /// Per-setup placement error of the probe along the rod (1σ), mm. Default 0.3 (assumed).
     pub placement_sigma_mm: f64,
-    /// Per-setup error of the onset bend (1σ), degrees. Default 1.0 (assumed).
+    /// Per-setup spread of the onset bend (1σ), degrees: each jig position meets the rod at its
+    /// own bend. Default 6 (assumed; calibrated, see the crate docs).
     pub onset_sigma_deg: f64,
 }
 
@@ -126,7 +127,7 @@ impl Default for ProbeParams {
             friction: 0.0,
             compliance_mm_per_n: 0.2,
             placement_sigma_mm: 0.3,
-            onset_sigma_deg: 1.0,
+            onset_sigma_deg: 6.0,
         }
     }
 }
@@ -212,7 +213,7 @@ impl Default for FiberParams {
 pub struct OdisiNoiseParams {
     /// Switch for all of the below. Default on.
     pub enabled: bool,
-    /// White noise per gauge at 0.65 mm, µε (1σ; scales as 1/√(gauge length)). Default 3.
+    /// White noise per gauge at 0.65 mm, µε (1σ; scales as 1/√(gauge length)). Default 4.
     pub white_ue: f64,
     /// Outlier probability per gauge per frame. Default 1e-3.
     pub outlier_prob: f64,
@@ -236,7 +237,7 @@ impl Default for OdisiNoiseParams {
     fn default() -> Self {
         Self {
             enabled: true,
-            white_ue: 3.0,
+            white_ue: 4.0,
             outlier_prob: 1e-3,
             outlier_min_ue: 50.0,
             outlier_max_ue: 500.0,
@@ -257,7 +258,7 @@ pub struct DriftParams {
     pub thermal_enabled: bool,
     /// Apparent strain per °C, µε/°C. Default 15 (literature/assumed, range 8..20).
     pub apparent_ue_per_c: f64,
-    /// Random-walk size of the room temperature over one run (1σ over 60 s), °C. Default 0.2.
+    /// Random-walk size of the room temperature over one run (1σ over 60 s), °C. Default 0.4.
     pub thermal_walk_c: f64,
     /// Fraction of the temperature change that appears as a linear gradient along the
     /// fiber (end to end). Default 0.3 (assumed).
@@ -266,11 +267,11 @@ pub struct DriftParams {
     pub tare_enabled: bool,
     /// RMS of the fixed smooth residual pattern (per rig seed), µε. Default 20.
     pub tare_residual_ue: f64,
-    /// RMS of the per-run re-tare error (smooth), µε. Default 8.
+    /// RMS of the per-run re-tare error (smooth), µε. Default 15 (assumed; calibrated).
     pub retare_ue: f64,
     /// Wander of the compressive reading (ribbon sliding in its channel): a smooth pattern
     /// along the fiber with a random-walk amplitude, µε per 1000 µε of compressive bending
-    /// strain (1σ). Default 25 (assumed). 0 = off.
+    /// strain (1σ). Default 40 (assumed; calibrated). 0 = off.
     pub compression_wander_ue: f64,
     /// Correlation time of that wander, s. Default 2 (assumed).
     pub compression_wander_tau_s: f64,
@@ -285,12 +286,12 @@ impl Default for DriftParams {
         Self {
             thermal_enabled: true,
             apparent_ue_per_c: 15.0,
-            thermal_walk_c: 0.2,
+            thermal_walk_c: 0.4,
             thermal_gradient: 0.3,
             tare_enabled: true,
             tare_residual_ue: 20.0,
-            retare_ue: 8.0,
-            compression_wander_ue: 25.0,
+            retare_ue: 15.0,
+            compression_wander_ue: 40.0,
             compression_wander_tau_s: 2.0,
             stick_slip_enabled: true,
             stick_slip_threshold_ue: 12.0,
@@ -304,11 +305,11 @@ impl Default for DriftParams {
 pub struct SpreadParams {
     /// Switch. Default on.
     pub enabled: bool,
-    /// Relative spread of EI per run (1σ). Default 0.03 (assumed).
+    /// Relative spread of EI per run (1σ). Default 0.05 (assumed; calibrated).
     pub ei_rel: f64,
     /// Relative spread of the tendon offset d per run (1σ). Default 0.015 (assumed).
     pub d_rel: f64,
-    /// Relative spread of δ per run (1σ). Default 0.03 (assumed).
+    /// Relative spread of δ per run (1σ). Default 0.05 (assumed; calibrated).
     pub delta_rel: f64,
 }
 
@@ -316,9 +317,9 @@ impl Default for SpreadParams {
     fn default() -> Self {
         Self {
             enabled: true,
-            ei_rel: 0.03,
+            ei_rel: 0.05,
             d_rel: 0.015,
-            delta_rel: 0.03,
+            delta_rel: 0.05,
         }
     }
 }
@@ -330,7 +331,7 @@ impl Default for SpreadParams {
 pub struct GaugeParams {
     /// Resolution (quantisation step), N. Default 0.001 (10 N model, assumed).
     pub resolution_n: f64,
-    /// White noise (1σ), N. Default 0.003 (assumed, 0.002..0.005).
+    /// White noise (1σ), N. Default 0.004 (assumed, 0.002..0.005).
     pub noise_n: f64,
     /// Zero offset per run after taring (1σ), N. Default 0.002 (assumed).
     pub bias_sigma_n: f64,
@@ -344,7 +345,7 @@ impl Default for GaugeParams {
     fn default() -> Self {
         Self {
             resolution_n: 0.001,
-            noise_n: 0.003,
+            noise_n: 0.004,
             bias_sigma_n: 0.002,
             filter_exponent: 8,
             internal_rate_hz: 7000.0,

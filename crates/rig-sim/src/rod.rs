@@ -343,8 +343,10 @@ fn step(
         dm -= st.c * f[1] - st.s * f[0];
     }
     if load.capstan != 0.0 && len > 0.0 {
-        let kappa = (m0 * comp + visc) / len;
-        dm -= load.capstan * st.th.signum() * kappa * m_tendon;
+        let dth0 = m0 * comp + visc;
+        // Sign of θ over the cell (at the clamp θ = 0, so take the direction it moves).
+        let sgn = (st.th + 0.5 * dth0).signum();
+        dm -= load.capstan * sgn * (dth0 / len) * m_tendon;
     }
     let m = m0 + 0.5 * len * dm;
     let dth = m * comp + visc;

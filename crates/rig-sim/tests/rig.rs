@@ -134,6 +134,7 @@ fn ideal_free_bending_strain_is_delta_times_curvature() {
 fn odisi_noise_has_the_configured_statistics() {
     let mut p = RigParams::ideal();
     p.odisi.enabled = true;
+    p.odisi.white_ue = 3.0;
     p.odisi.outlier_prob = 0.01;
     p.odisi.dropout_prob = 0.005;
     let mut rig = Rig::new(p, 3).unwrap();
