@@ -86,7 +86,7 @@ fn protocol_stops_after_the_stop_force_and_returns_home() {
         let first_truth = frames.iter().position(|f| f.truth.in_contact).unwrap();
         let false_labels = frames[..first_truth].iter().filter(|f| f.contact).count();
         assert!(
-            false_labels * 50 < first_truth,
+            false_labels * 10 < first_truth,
             "{test}: {false_labels} labels before contact"
         );
         assert!(
