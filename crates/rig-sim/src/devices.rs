@@ -242,3 +242,136 @@ impl Drop for VirtualRig {
         self.gauge_task.abort();
     }
 }
+
+/// An operator command for a running virtual rig (one line of text, e.g. from stdin).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum OperatorCommand {
+    /// `test cv3 [repetition]`: move the obstacle to the jig position of a test id and start
+    /// a repetition (default 1).
+    Test {
+        /// Test id.
+        test: TestId,
+        /// Repetition.
+        repetition: u32,
+    },
+    /// `clear`: remove the obstacle.
+    Clear,
+    /// `truth`: print the newest ground truth.
+    Truth,
+    /// `stats`: print the counters.
+    Stats,
+}
+
+/// A line that is not an operator command.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "bad command `{line}`: {reason} (commands: test <cv1..cc8> [repetition] | clear | truth | stats)"
+)]
+pub struct CommandError {
+    /// The line.
+    pub line: String,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+impl std::str::FromStr for OperatorCommand {
+    type Err = CommandError;
+    fn from_str(line: &str) -> Result<Self, Self::Err> {
+        let bad = |reason: &str| CommandError {
+            line: line.to_owned(),
+            reason: reason.to_owned(),
+        };
+        let mut words = line.split_whitespace();
+        let cmd = match words.next() {
+            Some("test") => {
+                let test = words.next().ok_or_else(|| bad("missing test id"))?;
+                let test: TestId = test.parse().map_err(|e: SimError| bad(&e.to_string()))?;
+                let repetition = match words.next() {
+                    Some(r) => r
+                        .parse::<u32>()
+                        .ok()
+                        .filter(|r| *r >= 1)
+                        .ok_or_else(|| bad("repetition must be >= 1"))?,
+                    None => 1,
+                };
+                OperatorCommand::Test { test, repetition }
+            }
+            Some("clear") => OperatorCommand::Clear,
+            Some("truth") => OperatorCommand::Truth,
+            Some("stats") => OperatorCommand::Stats,
+            Some(_) => return Err(bad("unknown command")),
+            None => return Err(bad("empty line")),
+        };
+        if words.next().is_some() {
+            return Err(bad("too many words"));
+        }
+        Ok(cmd)
+    }
+}
+
+impl VirtualRig {
+    /// Apply an operator command; returns the JSON line to print for `truth` and `stats`.
+    pub fn apply(&self, cmd: &OperatorCommand) -> Result<Option<String>, SimError> {
+        Ok(match cmd {
+            OperatorCommand::Test { test, repetition } => {
+                self.set_test(Some(*test), *repetition)?;
+                None
+            }
+            OperatorCommand::Clear => {
+                self.set_test(None, 1)?;
+                None
+            }
+            OperatorCommand::Truth => {
+                Some(serde_json::to_string(&self.shared.latest_truth()).unwrap_or_default())
+            }
+            OperatorCommand::Stats => {
+                Some(serde_json::to_string(&self.shared.stats()).unwrap_or_default())
+            }
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn operator_commands_parse_and_reject_bad_lines() {
+        assert_eq!(
+            "test cc3 2".parse::<OperatorCommand>(),
+            Ok(OperatorCommand::Test {
+                test: "cc3".parse().unwrap_or_else(|_| unreachable!()),
+                repetition: 2
+            })
+        );
+        assert!(matches!(
+            "test cv8".parse(),
+            Ok(OperatorCommand::Test { repetition: 1, .. })
+        ));
+        assert_eq!(
+            "clear".parse::<OperatorCommand>(),
+            Ok(OperatorCommand::Clear)
+        );
+        assert_eq!(
+            " truth ".parse::<OperatorCommand>(),
+            Ok(OperatorCommand::Truth)
+        );
+        for bad in [
+            "",
+            "test",
+            "test cv9",
+            "test cv1 0",
+            "test cv1 x",
+            "move cv1",
+            "clear now",
+        ] {
+            let e = bad.parse::<OperatorCommand>().unwrap_err();
+            assert_eq!(e.line, bad);
+        }
+        let e = "test cv9".parse::<OperatorCommand>().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "bad command `test cv9`: unknown test id `cv9` (expected cv1..cv8 or cc1..cc8) (commands: test <cv1..cc8> [repetition] | clear | truth | stats)"
+        );
+    }
+}
