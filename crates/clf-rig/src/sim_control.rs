@@ -37,13 +37,47 @@ pub struct MarkerLine {
     pub markers: Vec<rig_sim::MarkerSample>,
 }
 
+/// Ground truth at one host time. NaN (no contact, no obstacle) travels as `null`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TruthLine {
+    pub host_time_ns: u64,
+    pub test_id: Option<String>,
+    pub in_contact: bool,
+    /// True contact point, mm from the base.
+    pub s_c_mm: Option<f64>,
+    /// Force along the gauge axis, N (compression positive).
+    pub axial_force_n: f64,
+    pub normal_force_n: f64,
+    pub tension_n: f64,
+    pub travel_mm: f64,
+}
+
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+impl From<&TruthSample> for TruthLine {
+    fn from(t: &TruthSample) -> Self {
+        Self {
+            host_time_ns: t.host_time_ns,
+            test_id: t.test_id.map(|x| x.to_string()),
+            in_contact: t.truth.in_contact,
+            s_c_mm: finite(t.truth.s_c_mm),
+            axial_force_n: t.truth.axial_force_n,
+            normal_force_n: t.truth.normal_force_n,
+            tension_n: t.truth.tension_n,
+            travel_mm: t.truth.travel_mm,
+        }
+    }
+}
+
 /// A line from the server.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(rename_all = "snake_case")]
 pub enum ServerLine {
     Ok(String),
     Error(String),
-    Truth(TruthSample),
+    Truth(TruthLine),
     Markers(MarkerLine),
 }
 
@@ -81,7 +115,7 @@ pub async fn serve(listener: TcpListener, rig: SharedRig) {
                 continue;
             }
             for t in stream_rig.drain_truth() {
-                if let Ok(s) = serde_json::to_string(&ServerLine::Truth(t)) {
+                if let Ok(s) = serde_json::to_string(&ServerLine::Truth(TruthLine::from(&t))) {
                     let _ = stream_tx.send(s.into());
                 }
             }
@@ -144,7 +178,7 @@ pub async fn serve(listener: TcpListener, rig: SharedRig) {
 pub struct Client {
     write: tokio::net::tcp::OwnedWriteHalf,
     replies: mpsc::Receiver<ServerLine>,
-    pub truth: mpsc::Receiver<TruthSample>,
+    pub truth: mpsc::Receiver<TruthLine>,
     pub markers: mpsc::Receiver<MarkerLine>,
     task: tokio::task::JoinHandle<u64>,
 }
@@ -165,6 +199,7 @@ impl Client {
         let (mtx, markers) = mpsc::channel(4_096);
         let task = tokio::spawn(async move {
             let mut dropped = 0u64;
+            let mut bad = 0u64;
             let mut lines = BufReader::new(r).lines();
             while let Ok(Some(line)) = lines.next_line().await {
                 match serde_json::from_str::<ServerLine>(&line) {
@@ -183,7 +218,12 @@ impl Client {
                             break;
                         }
                     }
-                    Err(e) => tracing::warn!("control line not understood: {e}"),
+                    Err(e) => {
+                        bad += 1;
+                        if bad == 1 || bad.is_multiple_of(1000) {
+                            tracing::warn!("control line not understood ({bad} so far): {e}");
+                        }
+                    }
                 }
             }
             dropped
@@ -228,6 +268,18 @@ mod tests {
             serde_json::to_string(&r).unwrap(),
             r#"{"cmd":"set_test","test":"cv3","repetition":2}"#
         );
+        let line = ServerLine::Truth(TruthLine {
+            host_time_ns: 5,
+            test_id: None,
+            in_contact: false,
+            s_c_mm: None,
+            axial_force_n: 0.0,
+            normal_force_n: 0.0,
+            tension_n: 1.5,
+            travel_mm: 0.25,
+        });
+        let text = serde_json::to_string(&line).unwrap();
+        assert_eq!(serde_json::from_str::<ServerLine>(&text).unwrap(), line);
         let back: Request = serde_json::from_str(r#"{"cmd":"ping"}"#).unwrap();
         assert_eq!(back, Request::Ping);
         assert!(serde_json::from_str::<Request>(r#"{"cmd":"explode"}"#).is_err());

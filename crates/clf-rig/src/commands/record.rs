@@ -1104,12 +1104,17 @@ async fn run_test(
 }
 
 fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u64) {
-    let mut truth = Vec::new();
+    let mut truth: Vec<sim_control::TruthLine> = Vec::new();
     let mut markers = Vec::new();
     match &mut run.dev.sim {
         SimLink::None => {}
         SimLink::InProcess(v) => {
-            truth = v.rig.drain_truth();
+            truth = v
+                .rig
+                .drain_truth()
+                .iter()
+                .map(sim_control::TruthLine::from)
+                .collect();
             *marker_frame += 1;
             markers.push(sim_control::MarkerLine {
                 host_time_ns: now,
@@ -1130,9 +1135,9 @@ fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u64) {
         run.truth_samples += 1;
         run.send(WriteMsg::Truth(recording::ContactTruth {
             host_time_ns: t.host_time_ns,
-            contact: t.truth.in_contact,
-            location_mm: t.truth.s_c_mm,
-            force_n: t.truth.axial_force_n,
+            contact: t.in_contact,
+            location_mm: t.s_c_mm.unwrap_or(f64::NAN),
+            force_n: t.axial_force_n,
         }));
     }
     for m in markers {
