@@ -6,7 +6,7 @@ The recording and a JSON of the values written come from the Rust example
 the `mcap` package and `mcap-ros2-support` (`mcap_ros2.decoder.DecoderFactory`); the schema
 texts are parsed with the rosidl parser vendored by `mcap-ros2-support`.
 
-Run: /work/.venv-dev/bin/python -m pytest tests/python/test_recording_mcap.py
+Run: $VENV/bin/python -m pytest tests/python/test_recording_mcap.py
 """
 
 from __future__ import annotations

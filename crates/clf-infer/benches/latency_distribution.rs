@@ -5,7 +5,7 @@
 //! `cargo bench -p clf-infer --bench latency_distribution`
 //!
 //! The Python baseline runs when an interpreter with scikit-learn and torch is found:
-//! `$CLF_PYTHON`, else `/work/.venv-dev/bin/python`, else `python3`. Set `CLF_SKIP_PYTHON=1` to
+//! `$CLF_PYTHON`, else `~/.cache/clf-rig/venv/bin/python` (built by `make venv`), else `python3`. Set `CLF_SKIP_PYTHON=1` to
 //! skip it. Criterion's own CLI flags (e.g. `--bench`) are accepted and ignored.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
@@ -96,9 +96,12 @@ fn python() -> Option<PathBuf> {
     if let Some(p) = std::env::var_os("CLF_PYTHON") {
         return Some(p.into());
     }
-    let dev = PathBuf::from("/work/.venv-dev/bin/python");
-    if dev.exists() {
-        return Some(dev);
+    // The environment `make venv` builds (the Makefile's default VENV).
+    if let Some(home) = std::env::var_os("HOME") {
+        let venv = PathBuf::from(home).join(".cache/clf-rig/venv/bin/python");
+        if venv.exists() {
+            return Some(venv);
+        }
     }
     Some("python3".into())
 }

@@ -8,7 +8,7 @@ numpy preprocessing (linear NaN fill, segment means, normalisation), scikit-lear
 under `torch.inference_mode()`, one thread. Prints a summary line and one JSON line with the
 percentiles in µs. Run by `cargo bench -p clf-infer --bench latency_distribution`, or alone:
 
-    /work/.venv-dev/bin/python crates/clf-infer/benches/python_baseline.py [--iterations N]
+    $VENV/bin/python crates/clf-infer/benches/python_baseline.py [--iterations N]
 """
 
 from __future__ import annotations

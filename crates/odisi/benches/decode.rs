@@ -4,7 +4,7 @@
 //! `cargo bench -p odisi --bench decode`. Each case is measured twice: wall time, and the
 //! thread's CPU time (what the decode costs when the machine is shared); the Python script
 //! reports both too. The Python interpreter is `$ODISI_BENCH_PYTHON`,
-//! else `/work/.venv-dev/bin/python` if present, else `python3`; set
+//! else `~/.cache/clf-rig/venv/bin/python` (built by `make venv`) if present, else `python3`; set
 //! `ODISI_BENCH_PYTHON=none` to skip the baseline.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -143,8 +143,12 @@ fn bench_decode<M: CriterionMeasurement>(c: &mut Criterion<M>, clock: &str) {
 
 fn python_baseline() {
     let python = std::env::var("ODISI_BENCH_PYTHON").unwrap_or_else(|_| {
-        if std::path::Path::new("/work/.venv-dev/bin/python").exists() {
-            "/work/.venv-dev/bin/python".into()
+        // The environment `make venv` builds (the Makefile's default VENV), else python3.
+        let venv = std::env::var("HOME")
+            .map(|h| format!("{h}/.cache/clf-rig/venv/bin/python"))
+            .unwrap_or_default();
+        if !venv.is_empty() && std::path::Path::new(&venv).exists() {
+            venv
         } else {
             "python3".into()
         }
