@@ -1,18 +1,15 @@
 //! Vicon Nexus Trajectories CSV: round trip, the committed fixture, and malformed files.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
-
 use std::path::PathBuf;
 
-use common::*;
 use mocap::{
     Flag, LabelConfig, Marker, MarkerFrame, MocapError, ProbeCalibration, label_frame,
     parse_nexus_csv, write_nexus_csv,
 };
+use rig_sim::{BatchOptions, Rig, RigParams, TestId, run_repetition};
 
 const FIXTURE: &str = "nexus_trajectories_cv5.csv";
-const FIXTURE_RATE_HZ: f64 = 100.0;
 const FIXTURE_START_NS: u64 = 1_700_000_000_000_000_000;
 
 fn fixture_path() -> PathBuf {
@@ -21,49 +18,68 @@ fn fixture_path() -> PathBuf {
         .join(FIXTURE)
 }
 
-/// The fixture's frames and true contact arc lengths: test id cv5, 12 force levels from onset
-/// to 0.1 N, 0.1 mm noise, positions rounded to 1e-4 mm as Nexus prints them, `cm_4`
-/// occluded on frame 105 and `cm_9` on frame 108.
-fn fixture_frames() -> (Vec<MarkerFrame>, Vec<f64>) {
-    let config = LabelConfig::default();
-    let cal = ProbeCalibration::default();
-    let t = test_ids().into_iter().find(|t| t.name == "cv5").unwrap();
-    let sc = scenario(&t, &config, 12);
-    let mut rng = Rng::new(2026);
+/// The fixture's frames, capture rate and true contact arc lengths, from the virtual rig
+/// (crates/rig-sim, default parameters, seed 2026, marker noise 0.1 mm, random occlusion off):
+/// test id cv5, repetition 1, 12 frames evenly spread over the contact phase, positions
+/// rounded to 1e-4 mm as Nexus prints them, `cm_4` occluded on the 6th frame and `cm_9` on
+/// the 9th.
+fn fixture_frames() -> (Vec<MarkerFrame>, f64, Vec<f64>) {
+    let mut p = RigParams::default();
+    p.markers.noise_mm = 0.1;
+    p.markers.occlusion_prob = 0.0;
+    let mut rig = Rig::new(p, 2026).unwrap();
+    let rate_hz = rig.params().protocol.rate_hz;
+    let test: TestId = "cv5".parse().unwrap();
+    let opts = BatchOptions {
+        markers: true,
+        quality: false,
+    };
+    let run = run_repetition(&mut rig, test, 1, opts).unwrap();
+    let contact: Vec<_> = run.iter().filter(|f| f.truth.in_contact).collect();
+    assert!(contact.len() >= 12, "{} contact frames", contact.len());
     let mut frames = Vec::new();
     let mut truth = Vec::new();
-    for (i, (_, shape)) in sc.shapes.iter().enumerate() {
-        let frame_no = 100 + i as u64;
-        let occlude: &[usize] = match frame_no {
-            105 => &[3],
-            108 => &[8],
-            _ => &[],
+    for k in 0..12 {
+        let f = contact[k * (contact.len() - 1) / 11];
+        let mut markers: Vec<Marker> = f
+            .markers
+            .as_ref()
+            .unwrap()
+            .iter()
+            .map(|m| {
+                let mut p = m.position_mm;
+                for v in &mut p {
+                    *v = (*v * 1e4).round() / 1e4;
+                }
+                Marker {
+                    name: m.name.clone(),
+                    position_mm: p,
+                    occluded: m.occluded,
+                }
+            })
+            .collect();
+        let hide = match k {
+            5 => Some("cm_4"),
+            8 => Some("cm_9"),
+            _ => None,
         };
-        let mut f = make_frame(
-            &config,
-            &cal,
-            shape,
-            sc.probe_centre,
-            sc.gauge_dir,
-            &mut rng,
-            frame_no,
-            occlude,
-        );
-        for m in &mut f.markers {
-            for v in &mut m.position_mm {
-                *v = (*v * 1e4).round() / 1e4;
-            }
+        if let Some(h) = hide {
+            *markers.iter_mut().find(|m| m.name == h).unwrap() = Marker::occluded(h);
         }
-        frames.push(f);
-        truth.push(shape.s_c);
+        frames.push(MarkerFrame {
+            frame: u64::from(f.index),
+            host_time_ns: FIXTURE_START_NS + (f.time_s * 1e9).round() as u64,
+            markers,
+        });
+        truth.push(f.truth.s_c_mm);
     }
-    (frames, truth)
+    (frames, rate_hz, truth)
 }
 
 fn fixture_text() -> String {
-    let (frames, _) = fixture_frames();
+    let (frames, rate_hz, _) = fixture_frames();
     let mut out = Vec::new();
-    write_nexus_csv(&mut out, &frames, "clf_rig", FIXTURE_RATE_HZ).unwrap();
+    write_nexus_csv(&mut out, &frames, "clf_rig", rate_hz).unwrap();
     String::from_utf8(out).unwrap()
 }
 
@@ -108,21 +124,27 @@ fn fixture_parses_and_labels_within_target() {
         std::fs::read_to_string(fixture_path()).unwrap()
     };
     let t = parse_nexus_csv(&text, FIXTURE_START_NS).unwrap();
-    assert_eq!(t.rate_hz, FIXTURE_RATE_HZ);
+    let (frames, rate_hz, truth) = fixture_frames();
+    assert_eq!(t.rate_hz, rate_hz);
     assert_eq!(t.frames.len(), 12);
     assert_eq!(t.marker_names.len(), 15);
-    assert_eq!(t.frames[0].frame, 100);
+    assert_eq!(t.frames[0].frame, frames[0].frame);
     assert_eq!(t.frames[0].host_time_ns, FIXTURE_START_NS);
-    assert_eq!(t.frames[3].host_time_ns, FIXTURE_START_NS + 30_000_000);
+    // host time from the frame number and the rate
+    let dt = (t.frames[3].frame - t.frames[0].frame) as f64 / rate_hz;
+    assert_eq!(
+        t.frames[3].host_time_ns,
+        FIXTURE_START_NS + (dt * 1e9).round() as u64
+    );
     assert!(t.frames[5].get("cm_4").unwrap().occluded);
-    let (_, truth) = fixture_frames();
+    assert!(t.frames[8].get("cm_9").unwrap().occluded);
     let config = LabelConfig::default();
     let cal = ProbeCalibration::default();
-    for (f, s) in t.frames.iter().zip(&truth) {
+    for (k, (f, s)) in t.frames.iter().zip(&truth).enumerate() {
         let l = label_frame(f, &config, &cal).unwrap();
         let est = l.location_mm().unwrap();
         assert!((est - s).abs() < 1.0, "frame {}: {est} vs {s}", f.frame);
-        if f.frame == 105 {
+        if k == 5 {
             assert!(l.flags.contains(&Flag::BackboneMarkerMissing {
                 name: "cm_4".into()
             }));
@@ -132,7 +154,7 @@ fn fixture_parses_and_labels_within_target() {
 
 #[test]
 fn round_trip_is_exact() {
-    let (mut frames, _) = fixture_frames();
+    let (mut frames, _, _) = fixture_frames();
     // absent from a frame and NaN without the occluded flag both become empty cells
     frames[2].markers.retain(|m| m.name != "mount_2");
     frames[3].markers[0].position_mm[0] = f64::NAN;
@@ -154,7 +176,9 @@ fn round_trip_is_exact() {
             }
         }
     }
-    assert_eq!(back.frames[1].host_time_ns, 5 + 4_000_000);
+    // host time from the frame numbers at 250 Hz: 4 ms per frame
+    let df = back.frames[1].frame - back.frames[0].frame;
+    assert_eq!(back.frames[1].host_time_ns, 5 + df * 4_000_000);
 }
 
 #[test]
