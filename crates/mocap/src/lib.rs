@@ -115,9 +115,10 @@
 //! any one backbone marker occluded (720 frames); 0.19 mm RMS, 0.65 mm worst with two adjacent
 //! markers occluded (with `cm_8` and `cm_9` both gone, contacts more than one marker spacing
 //! beyond `cm_7` are flagged instead); 0.07 mm RMS, 0.20 mm worst against a static setup.
-//! Against the virtual rig's own truth (`tests/rig_sim.rs`, crates/rig-sim, 16 test ids, every
-//! contact frame of repetition 1, 0.1 mm marker noise): 0.20 mm RMS, 0.77 mm worst over 1914
-//! frames; 0.21 mm RMS with one backbone marker occluded; 0.08 mm RMS with a static setup.
+//! Against the virtual rig's own truth (`tests/rig_sim.rs`, crates/rig-sim, 16 test ids,
+//! repetition 1, 0.1 mm marker noise): every contact frame (1914, measured once with the test's
+//! frame stride set to 1) 0.20 mm RMS, 0.77 mm worst; 0.21 mm RMS with one backbone marker
+//! occluded; 0.08 mm RMS with a static setup. The test itself takes every 4th frame (485).
 //! Most of the per-frame error is the gauge-mount pose: the probe centre sits ~50 mm from the
 //! mount markers, so their noise moves it along the body.
 //!
