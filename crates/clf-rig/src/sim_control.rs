@@ -34,7 +34,39 @@ pub enum Request {
 pub struct MarkerLine {
     pub host_time_ns: u64,
     pub frame: u64,
-    pub markers: Vec<rig_sim::MarkerSample>,
+    pub markers: Vec<MarkerPoint>,
+}
+
+/// One marker; an occluded marker's NaN coordinates travel as `null`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct MarkerPoint {
+    pub name: String,
+    pub position_mm: [Option<f64>; 3],
+    pub occluded: bool,
+}
+
+impl MarkerPoint {
+    /// Position with NaN for what was not seen.
+    pub fn position_or_nan(&self) -> [f64; 3] {
+        self.position_mm.map(|v| v.unwrap_or(f64::NAN))
+    }
+}
+
+impl MarkerLine {
+    pub fn new(host_time_ns: u64, frame: u64, markers: Vec<rig_sim::MarkerSample>) -> Self {
+        Self {
+            host_time_ns,
+            frame,
+            markers: markers
+                .into_iter()
+                .map(|m| MarkerPoint {
+                    name: m.name,
+                    position_mm: m.position_mm.map(finite),
+                    occluded: m.occluded,
+                })
+                .collect(),
+        }
+    }
 }
 
 /// Ground truth at one host time. NaN (no contact, no obstacle) travels as `null`.
@@ -46,10 +78,10 @@ pub struct TruthLine {
     /// True contact point, mm from the base.
     pub s_c_mm: Option<f64>,
     /// Force along the gauge axis, N (compression positive).
-    pub axial_force_n: f64,
-    pub normal_force_n: f64,
-    pub tension_n: f64,
-    pub travel_mm: f64,
+    pub axial_force_n: Option<f64>,
+    pub normal_force_n: Option<f64>,
+    pub tension_n: Option<f64>,
+    pub travel_mm: Option<f64>,
 }
 
 fn finite(v: f64) -> Option<f64> {
@@ -63,10 +95,10 @@ impl From<&TruthSample> for TruthLine {
             test_id: t.test_id.map(|x| x.to_string()),
             in_contact: t.truth.in_contact,
             s_c_mm: finite(t.truth.s_c_mm),
-            axial_force_n: t.truth.axial_force_n,
-            normal_force_n: t.truth.normal_force_n,
-            tension_n: t.truth.tension_n,
-            travel_mm: t.truth.travel_mm,
+            axial_force_n: finite(t.truth.axial_force_n),
+            normal_force_n: finite(t.truth.normal_force_n),
+            tension_n: finite(t.truth.tension_n),
+            travel_mm: finite(t.truth.travel_mm),
         }
     }
 }
@@ -120,11 +152,7 @@ pub async fn serve(listener: TcpListener, rig: SharedRig) {
                 }
             }
             frame += 1;
-            let m = ServerLine::Markers(MarkerLine {
-                host_time_ns: now,
-                frame,
-                markers: stream_rig.markers(now),
-            });
+            let m = ServerLine::Markers(MarkerLine::new(now, frame, stream_rig.markers(now)));
             if let Ok(s) = serde_json::to_string(&m) {
                 let _ = stream_tx.send(s.into());
             }
@@ -273,13 +301,24 @@ mod tests {
             test_id: None,
             in_contact: false,
             s_c_mm: None,
-            axial_force_n: 0.0,
-            normal_force_n: 0.0,
-            tension_n: 1.5,
-            travel_mm: 0.25,
+            axial_force_n: Some(0.0),
+            normal_force_n: None,
+            tension_n: Some(1.5),
+            travel_mm: Some(0.25),
         });
         let text = serde_json::to_string(&line).unwrap();
         assert_eq!(serde_json::from_str::<ServerLine>(&text).unwrap(), line);
+        let m = ServerLine::Markers(MarkerLine::new(
+            1,
+            2,
+            vec![rig_sim::MarkerSample {
+                name: "cm_9".into(),
+                position_mm: [f64::NAN; 3],
+                occluded: true,
+            }],
+        ));
+        let text = serde_json::to_string(&m).unwrap();
+        assert_eq!(serde_json::from_str::<ServerLine>(&text).unwrap(), m);
         let back: Request = serde_json::from_str(r#"{"cmd":"ping"}"#).unwrap();
         assert_eq!(back, Request::Ping);
         assert!(serde_json::from_str::<Request>(r#"{"cmd":"explode"}"#).is_err());

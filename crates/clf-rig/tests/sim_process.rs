@@ -78,6 +78,8 @@ fn record_drives_a_sim_started_by_hand() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("not understood"), "{stderr}");
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["outcome"], "completed", "{report}");
     let peak = report["peak_force_n"][0].as_f64().unwrap();

@@ -1116,11 +1116,11 @@ fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u64) {
                 .map(sim_control::TruthLine::from)
                 .collect();
             *marker_frame += 1;
-            markers.push(sim_control::MarkerLine {
-                host_time_ns: now,
-                frame: *marker_frame,
-                markers: v.rig.markers(now),
-            });
+            markers.push(sim_control::MarkerLine::new(
+                now,
+                *marker_frame,
+                v.rig.markers(now),
+            ));
         }
         SimLink::Remote(c) => {
             while let Ok(t) = c.truth.try_recv() {
@@ -1137,7 +1137,7 @@ fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u64) {
             host_time_ns: t.host_time_ns,
             contact: t.in_contact,
             location_mm: t.s_c_mm.unwrap_or(f64::NAN),
-            force_n: t.axial_force_n,
+            force_n: t.axial_force_n.unwrap_or(f64::NAN),
         }));
     }
     for m in markers {
@@ -1148,8 +1148,8 @@ fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u64) {
                 .markers
                 .into_iter()
                 .map(|k| recording::Marker {
+                    position_mm: k.position_or_nan(),
                     name: k.name,
-                    position_mm: k.position_mm,
                     occluded: k.occluded,
                 })
                 .collect(),
