@@ -5,7 +5,9 @@
 //! then serves: the simulated ODiSI (OMSP over TCP), XM430 (Dynamixel 2.0 on a pty) and DFG55
 //! (GCL2 on a pty) all driven by one mechanics model, plus the JSON-lines control channel of
 //! [`crate::sim_control`] (obstacle placement by test id, ground truth and markers streamed).
-//! `--test` places the obstacle at start. Logs go to stderr.
+//! `--test` places the obstacle at start. Lines typed on stdin are operator commands as well
+//! (`test cc5 [repetition]`, `clear`, `truth`, `stats`; the replies go to stderr so that stdout
+//! keeps the single endpoints line). Logs go to stderr.
 
 use std::io::Write;
 use std::process::ExitCode;
@@ -68,8 +70,10 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
             options.seed
         );
         let server = tokio::spawn(sim_control::serve(listener, vr.rig.clone()));
+        let console = tokio::spawn(operator_console(vr.rig.clone()));
         wait_for_stop().await;
         server.abort();
+        console.abort();
         let stats = vr.rig.stats();
         tracing::info!(
             "virtual rig stopped: {} solves, {} reused, {} failed",
@@ -102,5 +106,36 @@ async fn wait_for_stop() {
     #[cfg(not(unix))]
     {
         let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+/// Operator commands typed on stdin (rig-sim's text commands), until stdin closes.
+async fn operator_console(rig: rig_sim::virtual_rig::SharedRig) {
+    use rig_sim::devices::OperatorCommand;
+    use tokio::io::AsyncBufReadExt;
+    let mut lines = tokio::io::BufReader::new(tokio::io::stdin()).lines();
+    while let Ok(Some(line)) = lines.next_line().await {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let reply = match line.parse::<OperatorCommand>() {
+            Ok(OperatorCommand::Test { test, repetition }) => rig
+                .set_test(Some(test), repetition)
+                .map(|()| format!("obstacle at {test}, repetition {repetition}")),
+            Ok(OperatorCommand::Clear) => rig
+                .set_test(None, 1)
+                .map(|()| "obstacle removed".to_string()),
+            Ok(OperatorCommand::Truth) => {
+                Ok(serde_json::to_string(&rig.latest_truth()).unwrap_or_default())
+            }
+            Ok(OperatorCommand::Stats) => {
+                Ok(serde_json::to_string(&rig.stats()).unwrap_or_default())
+            }
+            Err(e) => Ok(e.to_string()),
+        };
+        match reply {
+            Ok(r) => tracing::info!("{r}"),
+            Err(e) => tracing::error!("{e}"),
+        }
     }
 }
