@@ -1,6 +1,6 @@
 //! Typed OMSP messages, their JSON decoding (typed serde with borrowed strings) and encoding.
 //!
-//! Field names follow the ODiSI 6 User's Guide, Tables 8-4 to 8-6 (see `shared/protocols.md`
+//! Field names follow the ODiSI 6 User's Guide, Tables 8-4 to 8-6 (see `docs/protocols.md`
 //! section 1). The metadata keys below the top level (`sensors[]`, `gages[]`, `segments[]`)
 //! are partly unverified: aliases are accepted where the spelling is uncertain, and unknown
 //! keys are ignored everywhere.
