@@ -61,7 +61,7 @@ pub struct TendonParams {
     /// Tendon offset d from the neutral axis, mm. Default 5.5 (assumed, range 4.5..6.5).
     pub offset_mm: f64,
     /// Tendon axial stiffness k_t (tendon stretch = T/k_t), N/mm. Default 5 (assumed: a
-    /// ~0.3 mm braided line of ~0.3 m). `f64::INFINITY` = inextensible.
+    /// ~0.3 mm braided line of ~0.3 m). `f64::INFINITY` (or a huge value, for JSON) = inextensible.
     pub stiffness_n_per_mm: f64,
     /// Capstan friction coefficient of the tendon in its channel (tension ratio
     /// exp(μ·wrap angle)). Default 0.1 (assumed; calibrated). 0 = frictionless (Rucker–Webster).
@@ -501,7 +501,8 @@ impl RigParams {
     pub fn ideal() -> Self {
         let mut p = Self::default();
         p.tendon.friction = 0.0;
-        p.tendon.stiffness_n_per_mm = f64::INFINITY;
+        // Effectively inextensible, and representable in JSON (infinity is not).
+        p.tendon.stiffness_n_per_mm = 1e12;
         p.probe.compliance_mm_per_n = 0.0;
         p.probe.placement_sigma_mm = 0.0;
         p.probe.onset_sigma_deg = 0.0;
