@@ -404,13 +404,33 @@ impl Rig {
         } else {
             &[]
         };
-        self.eq = solve(
+        self.eq = match solve(
             &self.run.rod,
             &act,
             obstacle.as_ref(),
             visc,
             &mut self.solver,
-        )?;
+        ) {
+            Ok(eq) => eq,
+            // A Coulomb contact can lose its solution when the slip direction flips (the
+            // regularised friction is taken from the previous step). Fall back to a
+            // frictionless contact for this step rather than stop the run.
+            Err(_) if act.contact_friction != 0.0 => {
+                self.solver.reset();
+                let act = Actuation {
+                    contact_friction: 0.0,
+                    ..act
+                };
+                solve(
+                    &self.run.rod,
+                    &act,
+                    obstacle.as_ref(),
+                    visc,
+                    &mut self.solver,
+                )?
+            }
+            Err(e) => return Err(e),
+        };
         self.time_s += dt_s;
         // Memory updates after the solve.
         if self.visc_fraction > 0.0 && dt_s > 0.0 {
