@@ -2,8 +2,8 @@
 //! servo driving the mechanics, all fed by one [`SharedRig`] in real time.
 //!
 //! [`VirtualRig::start_with_motor`] takes any [`MotorSource`] and the endpoint a client should
-//! open for it; [`VirtualRig::start`] (see `servo`) uses the actuator crate's simulated XM430
-//! on a pty. The endpoints serialise to the JSON line `clf-rig sim` prints:
+//! open for it (the actuator crate's simulated XM430 on a pty, through an adapter, once that
+//! crate provides it). The endpoints serialise to the JSON line `clf-rig sim` prints:
 //! `{"odisi": "127.0.0.1:PORT", "motor": "/dev/pts/N", "gauge": "/dev/pts/M"}`.
 
 use std::net::SocketAddr;
