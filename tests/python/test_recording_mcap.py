@@ -6,7 +6,7 @@ The recording and a JSON of the values written come from the Rust example
 the `mcap` package and `mcap-ros2-support` (`mcap_ros2.decoder.DecoderFactory`); the schema
 texts are parsed with the rosidl parser vendored by `mcap-ros2-support`.
 
-Run: /work/.venv-dev/bin/python -m pytest tests/python/test_recording_mcap.py
+Run: $VENV/bin/python -m pytest tests/python/test_recording_mcap.py
 """
 
 from __future__ import annotations
@@ -106,7 +106,9 @@ def test_every_message_decodes_to_the_values_written(fixture) -> None:
     expected = doc["messages"]
     decoded = []
     with mcap_path.open("rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        reader = make_reader(
+            f, validate_crcs=True, decoder_factories=[DecoderFactory()]
+        )
         for schema, channel, message, ros_msg in reader.iter_decoded_messages(
             log_time_order=False
         ):
@@ -118,7 +120,10 @@ def test_every_message_decodes_to_the_values_written(fixture) -> None:
     ):
         assert channel.topic == exp["topic"], i
         assert schema.name == exp["type"] == EXPECTED_TYPES[channel.topic]
-        assert message.log_time == exp["log_time_ns"]
+        assert message.log_time == exp["log_time_ns"] == message.publish_time
+        if channel.topic == "/odisi/strain":
+            # The MCAP sequence is the OMSP sequence number.
+            assert message.sequence == exp["fields"]["sequence"]
         _same(exp["fields"], ros_msg, f"message {i} on {channel.topic}")
         topics_seen.add(channel.topic)
     assert topics_seen == set(EXPECTED_TYPES), topics_seen
@@ -148,6 +153,16 @@ def test_summary_profile_statistics_and_channels(fixture) -> None:
     )
     assert metadata["clf_rig"] == doc["metadata"]["clf_rig"]
     assert metadata["clf_rig"]["rig"] == "virtual"
+
+
+def test_linear_read_validates_chunk_and_data_crcs(fixture) -> None:
+    from mcap.reader import NonSeekingReader
+
+    mcap_path, doc = fixture
+    with mcap_path.open("rb") as f:
+        reader = NonSeekingReader(f, validate_crcs=True)
+        count = sum(1 for _ in reader.iter_messages())
+    assert count == len(doc["messages"])
 
 
 def _split_ros2msg(name: str, text: str) -> list[tuple[str, str]]:

@@ -135,6 +135,12 @@ pub trait RosMessage: Sized {
     /// The time stored as MCAP `log_time` (host time, ns since the Unix epoch).
     fn log_time_ns(&self) -> u64;
 
+    /// The MCAP `sequence` to store: the device's own counter where it has one (the OMSP
+    /// sequence number of a strain frame), else `None` for the writer's per-channel count.
+    fn mcap_sequence(&self) -> Option<u32> {
+        None
+    }
+
     /// Append the payload (after the encapsulation header) to `w`.
     fn encode(&self, w: &mut CdrWriter);
 
@@ -252,6 +258,10 @@ impl RosMessage for StrainFrame {
 
     fn log_time_ns(&self) -> u64 {
         self.host_time_ns
+    }
+
+    fn mcap_sequence(&self) -> Option<u32> {
+        Some(self.sequence)
     }
 
     fn encode(&self, w: &mut CdrWriter) {
@@ -559,6 +569,8 @@ impl EventKind {
 pub struct ProtocolEvent {
     pub host_time_ns: u64,
     pub kind: EventKind,
+    /// The protocol's own name for the event (`phase`, `stop-force`, `peak`, `finished`, ...).
+    pub event: String,
     pub test_id: String,
     pub repetition: u8,
     pub phase: String,
@@ -575,6 +587,7 @@ impl RosMessage for ProtocolEvent {
     fn encode(&self, w: &mut CdrWriter) {
         w.u64(self.host_time_ns);
         w.u8(self.kind.to_u8());
+        w.string(&self.event);
         w.string(&self.test_id);
         w.u8(self.repetition);
         w.string(&self.phase);
@@ -585,6 +598,7 @@ impl RosMessage for ProtocolEvent {
         Ok(Self {
             host_time_ns: r.u64("host_time_ns")?,
             kind: EventKind::from_u8(r.u8("kind")?),
+            event: r.string("event")?,
             test_id: r.string("test_id")?,
             repetition: r.u8("repetition")?,
             phase: r.string("phase")?,
@@ -817,6 +831,7 @@ mod tests {
         roundtrip(&ProtocolEvent {
             host_time_ns: 13,
             kind: EventKind::TestStart,
+            event: "phase".into(),
             test_id: "cv3".into(),
             repetition: 2,
             phase: "approach".into(),
