@@ -661,3 +661,24 @@ impl GaugeModel {
         if q > 0.0 { (raw / q).round() * q } else { raw }
     }
 }
+
+impl From<MarkerSample> for mocap::Marker {
+    fn from(m: MarkerSample) -> Self {
+        mocap::Marker {
+            name: m.name,
+            position_mm: m.position_mm,
+            occluded: m.occluded,
+        }
+    }
+}
+
+impl Rig {
+    /// The markers of the current shape as a motion-capture frame (mocap's types).
+    pub fn marker_frame(&mut self, frame: u64, host_time_ns: u64) -> mocap::MarkerFrame {
+        mocap::MarkerFrame {
+            frame,
+            host_time_ns,
+            markers: self.markers().into_iter().map(Into::into).collect(),
+        }
+    }
+}

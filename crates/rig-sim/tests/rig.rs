@@ -294,3 +294,28 @@ fn moving_the_obstacle_changes_where_contact_happens() {
     rig.step(0.05, 12.0).unwrap();
     assert!(!rig.truth().in_contact);
 }
+
+#[test]
+fn marker_frames_label_with_the_mocap_crate_at_the_true_contact() {
+    let mut p = RigParams::default();
+    p.markers.occlusion_prob = 0.0;
+    let mut rig = Rig::new(p, 4).unwrap();
+    rig.set_test(Some(test_id("cc5"))).unwrap();
+    rig.start_run(1).unwrap();
+    let mut travel = 0.0;
+    while rig.truth().axial_force_n < 0.05 {
+        travel += 0.05;
+        rig.step(0.05, travel).unwrap();
+    }
+    let frame = rig.marker_frame(7, 123);
+    assert_eq!(frame.markers.len(), 15);
+    let label = mocap::label_frame(
+        &frame,
+        &mocap::LabelConfig::default(),
+        &mocap::ProbeCalibration::default(),
+    )
+    .unwrap();
+    let s = label.location_mm().expect("a valid location");
+    let truth = rig.truth().s_c_mm;
+    assert!((s - truth).abs() < 1.5, "mocap {s} mm vs truth {truth} mm");
+}
