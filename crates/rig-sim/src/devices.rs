@@ -2,8 +2,9 @@
 //! servo driving the mechanics, all fed by one [`SharedRig`] in real time.
 //!
 //! [`VirtualRig::start_with_motor`] takes any [`MotorSource`] and the endpoint a client should
-//! open for it (the actuator crate's simulated XM430 on a pty, through an adapter, once that
-//! crate provides it). The endpoints serialise to the JSON line `clf-rig sim` prints:
+//! open for it; [`VirtualRig::start`] uses the actuator crate's simulated XM430 on a pty
+//! through [`crate::servo::ServoMotor`]. The endpoints serialise to the JSON line `clf-rig sim`
+//! prints:
 //! `{"odisi": "127.0.0.1:PORT", "motor": "/dev/pts/N", "gauge": "/dev/pts/M"}`.
 
 use std::net::SocketAddr;
@@ -77,6 +78,12 @@ pub struct VirtualRigConfig {
     pub gauge: gauge::sim::SimConfig,
     /// Real-time stepping.
     pub step: StepConfig,
+    /// The servo simulator's configuration.
+    pub motor: actuator::sim::SimConfig,
+    /// +1 when increasing servo ticks pull the tendon, −1 when they release it.
+    pub motor_direction: f64,
+    /// Tendon tension → Present Current.
+    pub current: crate::servo::CurrentModel,
 }
 
 impl Default for VirtualRigConfig {
@@ -96,6 +103,9 @@ impl Default for VirtualRigConfig {
             repetition: 1,
             gauge,
             step: StepConfig::default(),
+            motor: actuator::sim::SimConfig::default(),
+            motor_direction: 1.0,
+            current: crate::servo::CurrentModel::default(),
         }
     }
 }
@@ -108,7 +118,8 @@ pub struct VirtualRig {
     gauge_task: tokio::task::JoinHandle<()>,
     gauge_handle: gauge::sim::SimHandle,
     _gauge_pty: gauge::sim::PtyGuard,
-    _motor_guard: Option<Box<dyn Send + Sync>>,
+    _motor_guard: Option<Box<dyn Send>>,
+    servo: Option<actuator::sim::SimHandle>,
 }
 
 impl std::fmt::Debug for VirtualRig {
@@ -127,7 +138,7 @@ impl VirtualRig {
         mut config: VirtualRigConfig,
         motor: impl MotorSource,
         motor_endpoint: String,
-        motor_guard: Option<Box<dyn Send + Sync>>,
+        motor_guard: Option<Box<dyn Send>>,
     ) -> Result<Self, VirtualRigError> {
         if config.gauge.stiffness_n_per_mm > 0.0 {
             config.params.probe.compliance_mm_per_n = 1.0 / config.gauge.stiffness_n_per_mm;
@@ -180,7 +191,38 @@ impl VirtualRig {
             gauge_handle,
             _gauge_pty: guard,
             _motor_guard: motor_guard,
+            servo: None,
         })
+    }
+
+    /// Start the whole virtual rig: the interrogator, the gauge, and the simulated XM430 on a
+    /// pty whose motion drives the mechanics (its Present Current follows the tendon tension).
+    /// Needs a tokio runtime.
+    pub async fn start(mut config: VirtualRigConfig) -> Result<Self, VirtualRigError> {
+        config.current.lead_mm_per_rev = config.params.tendon.screw_lead_mm_per_rev;
+        let servo = actuator::sim::PtySim::start(
+            config.motor.clone(),
+            actuator::sim::ServeOptions::default(),
+        )
+        .map_err(|source| VirtualRigError::Pty {
+            device: "motor",
+            source,
+        })?;
+        let motor = crate::servo::ServoMotor::new(
+            servo.handle.clone(),
+            config.motor_direction,
+            config.current,
+        );
+        let path = servo.path.clone();
+        let handle = servo.handle.clone();
+        let mut rig = Self::start_with_motor(config, motor, path, Some(Box::new(servo))).await?;
+        rig.servo = Some(handle);
+        Ok(rig)
+    }
+
+    /// The servo simulator's handle (snapshot, fault injection), when started with [`Self::start`].
+    pub fn servo_handle(&self) -> Option<actuator::sim::SimHandle> {
+        self.servo.clone()
     }
 
     /// Where clients connect.

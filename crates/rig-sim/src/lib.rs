@@ -8,6 +8,7 @@ pub mod params;
 pub mod rig;
 pub mod rod;
 pub mod sensor;
+pub mod servo;
 pub mod virtual_rig;
 
 pub use batch::{BatchOptions, Frame, Phase, run_repetition, run_test};

@@ -85,3 +85,65 @@ async fn odisi_client_and_gauge_driver_talk_to_the_virtual_rig() {
     h.stop().await.unwrap();
     rig.shutdown();
 }
+
+/// All three device clients against the full virtual rig: the actuator driver moves the
+/// simulated XM430, whose motion bends the rod into the probe; the gauge driver reads the force
+/// and the servo's Present Current rises with the tendon tension.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_servo_drives_the_rig_into_the_probe() {
+    let config = VirtualRigConfig {
+        odisi_bind: "127.0.0.1:0".parse().unwrap(),
+        test: Some("cv2".parse().unwrap()),
+        ..VirtualRigConfig::default()
+    };
+    let rig = VirtualRig::start(config).await.unwrap();
+    assert!(rig.endpoints().motor.starts_with("/dev/"));
+    let screw = actuator::units::BallScrew {
+        lead_mm_per_rev: 2.0,
+        ..Default::default()
+    };
+    let mut dxl = actuator::driver::Xm430::open(
+        &rig.endpoints().motor,
+        // About 2.3 mm/s of tendon travel (300 × 0.229 rpm, 2 mm/rev) keeps the test short.
+        actuator::driver::DriverConfig {
+            screw,
+            profile_velocity: 300,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    dxl.bring_up().await.unwrap();
+    dxl.set_home_here().await.unwrap();
+    let idle_ma = dxl.state().await.unwrap().current_ma;
+    dxl.move_to_mm(7.5).await.unwrap();
+
+    let port = gauge::open_serial(&rig.endpoints().gauge, 115_200).unwrap();
+    let clock: Arc<dyn gauge::Clock> = Arc::new(gauge::SystemClock);
+    let g = gauge::Gauge::connect(port, gauge::DriverConfig::default(), clock)
+        .await
+        .unwrap();
+    let mut h = g.spawn();
+    let reading = tokio::time::timeout(Duration::from_secs(60), async {
+        loop {
+            let r = h.readings.recv().await.unwrap();
+            if r.force_n > 0.03 {
+                return r;
+            }
+        }
+    })
+    .await
+    .expect("the gauge reads a contact within 60 s");
+    let truth = rig.rig().latest_truth().unwrap().truth;
+    assert!(truth.in_contact && truth.travel_mm > 4.0, "{truth:?}");
+    assert!((reading.force_n - truth.axial_force_n).abs() < 0.03);
+    let state = dxl.state().await.unwrap();
+    assert!(
+        state.current_ma >= idle_ma,
+        "current {} mA vs idle {idle_ma} mA",
+        state.current_ma
+    );
+    assert_eq!(rig.stats().solve_failures, 0);
+    h.stop().await.unwrap();
+    dxl.shutdown().await.unwrap();
+    rig.shutdown();
+}
