@@ -76,3 +76,17 @@ impl MotorSource for ServoMotor {
             .set_load_current_ma(self.current.current_ma(tension_n));
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tension_adds_current_through_the_screw_and_the_torque_constant() {
+        let m = CurrentModel::default();
+        assert_eq!(m.current_ma(0.0), 60.0);
+        // 2 N · 2 mm / (2π · 0.9) = 7.07e-4 N·m → 0.397 mA at 1.78 N·m/A.
+        let extra = m.current_ma(2.0) - 60.0;
+        assert!((extra - 0.397).abs() < 0.001, "{extra}");
+    }
+}
