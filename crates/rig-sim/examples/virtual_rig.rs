@@ -9,11 +9,8 @@
 //! ```
 //! `--hold-mm` / `--ramp-mm-s` replace the servo with a stand-in motor (held, or ramping from
 //! start), for looking at strain without driving a servo.
-use std::io::Write;
-use std::time::Duration;
 
-use rig_sim::devices::{OperatorCommand, VirtualRig, VirtualRigConfig};
-use tokio::io::AsyncBufReadExt;
+use rig_sim::devices::{RunOptions, VirtualRig, VirtualRigConfig, run};
 
 #[tokio::main]
 async fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -54,39 +51,19 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
     } else {
         VirtualRig::start(config).await?
     };
-    println!("{}", rig.endpoints_json());
-    std::io::stdout().flush()?;
-    let mut lines = tokio::io::BufReader::new(tokio::io::stdin()).lines();
-    let mut tick = tokio::time::interval(Duration::from_millis(50));
-    loop {
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => break,
-            line = lines.next_line() => {
-                let Some(line) = line? else { break };
-                if line.trim().is_empty() {
-                    continue;
-                }
-                match line.parse::<OperatorCommand>() {
-                    Ok(cmd) => match rig.apply(&cmd) {
-                        Ok(Some(out)) => println!("{out}"),
-                        Ok(None) => {}
-                        Err(e) => eprintln!("{e}"),
-                    },
-                    Err(e) => eprintln!("{e}"),
-                }
-            }
-            _ = tick.tick() => {
-                // Keep the mechanics moving (and the truth log filled) even with no client.
-                rig.rig().advance(odisi::system_now_ns());
-                if let Some(f) = truth_out.as_mut() {
-                    for t in rig.drain_truth() {
-                        serde_json::to_writer(&mut *f, &t)?;
-                        f.write_all(b"\n")?;
-                    }
-                }
-            }
-        }
-    }
+    let stdin = tokio::io::BufReader::new(tokio::io::stdin());
+    let shutdown = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    run(
+        &rig,
+        stdin,
+        std::io::stdout(),
+        truth_out,
+        shutdown,
+        RunOptions::default(),
+    )
+    .await?;
     rig.shutdown();
     Ok(())
 }

@@ -364,6 +364,7 @@ impl VirtualRig {
                 None
             }
             OperatorCommand::Truth => {
+                self.shared.advance(odisi::system_now_ns());
                 Some(serde_json::to_string(&self.shared.latest_truth()).unwrap_or_default())
             }
             OperatorCommand::Stats => {
@@ -416,4 +417,81 @@ mod tests {
             "bad command `test cv9`: unknown test id `cv9` (expected cv1..cv8 or cc1..cc8) (commands: test <cv1..cc8> [repetition] | clear | truth | stats)"
         );
     }
+}
+
+/// Options of [`run`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunOptions {
+    /// How often the mechanics are advanced and the truth log flushed when no client asks.
+    pub tick: Duration,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            tick: Duration::from_millis(50),
+        }
+    }
+}
+
+/// Run a started virtual rig until `shutdown` completes or `commands` ends: print the endpoints
+/// JSON line to `out` first, apply each operator command line (answers to `truth` and `stats`
+/// go to `out`, bad lines are answered with their error), and append every truth sample as a
+/// JSON line to `truth_out`. This is the body of `clf-rig sim`.
+pub async fn run<C, O, T, S>(
+    rig: &VirtualRig,
+    commands: C,
+    mut out: O,
+    mut truth_out: Option<T>,
+    shutdown: S,
+    options: RunOptions,
+) -> std::io::Result<()>
+where
+    C: tokio::io::AsyncBufRead + Unpin,
+    O: std::io::Write,
+    T: std::io::Write,
+    S: std::future::Future<Output = ()>,
+{
+    use tokio::io::AsyncBufReadExt;
+    writeln!(out, "{}", rig.endpoints_json())?;
+    out.flush()?;
+    let mut lines = commands.lines();
+    let mut tick = tokio::time::interval(options.tick);
+    tokio::pin!(shutdown);
+    let mut commands_open = true;
+    loop {
+        tokio::select! {
+            () = &mut shutdown => break,
+            line = lines.next_line(), if commands_open => {
+                match line? {
+                    None => commands_open = false,
+                    Some(line) if line.trim().is_empty() => {}
+                    Some(line) => {
+                        let reply = match line.parse::<OperatorCommand>() {
+                            Ok(cmd) => match rig.apply(&cmd) {
+                                Ok(r) => r,
+                                Err(e) => Some(serde_json::json!({ "error": e.to_string() }).to_string()),
+                            },
+                            Err(e) => Some(serde_json::json!({ "error": e.to_string() }).to_string()),
+                        };
+                        if let Some(r) = reply {
+                            writeln!(out, "{r}")?;
+                            out.flush()?;
+                        }
+                    }
+                }
+            }
+            _ = tick.tick() => {
+                rig.rig().advance(odisi::system_now_ns());
+                if let Some(t) = truth_out.as_mut() {
+                    for sample in rig.drain_truth() {
+                        serde_json::to_writer(&mut *t, &sample).map_err(std::io::Error::other)?;
+                        t.write_all(b"\n")?;
+                    }
+                    t.flush()?;
+                }
+            }
+        }
+    }
+    Ok(())
 }

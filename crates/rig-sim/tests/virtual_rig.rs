@@ -147,3 +147,50 @@ async fn the_servo_drives_the_rig_into_the_probe() {
     dxl.shutdown().await.unwrap();
     rig.shutdown();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn run_prints_endpoints_applies_commands_and_logs_truth() {
+    use rig_sim::devices::{RunOptions, run};
+    let config = VirtualRigConfig {
+        odisi_bind: "127.0.0.1:0".parse().unwrap(),
+        ..VirtualRigConfig::default()
+    };
+    let rig =
+        VirtualRig::start_with_motor(config, |_t: u64| 7.0 / 2.0 * 4096.0, "none".into(), None)
+            .await
+            .unwrap();
+    let commands: &[u8] = b"test cc4 2\ntruth\nbogus\n";
+    let mut out = Vec::new();
+    let mut truth = Vec::new();
+    let shutdown = tokio::time::sleep(Duration::from_millis(400));
+    run(
+        &rig,
+        commands,
+        &mut out,
+        Some(&mut truth),
+        shutdown,
+        RunOptions {
+            tick: Duration::from_millis(20),
+        },
+    )
+    .await
+    .unwrap();
+    let out = String::from_utf8(out).unwrap();
+    let lines: Vec<&str> = out.lines().collect();
+    assert!(lines[0].contains("\"odisi\":\"127.0.0.1:"), "{out}");
+    assert!(lines[1].contains("\"test_id\":\"cc4\""), "{out}");
+    assert!(
+        lines[2].starts_with("{\"error\":\"bad command `bogus`"),
+        "{out}"
+    );
+    let truth = String::from_utf8(truth).unwrap();
+    assert!(truth.lines().count() >= 5, "{truth}");
+    assert!(
+        truth
+            .lines()
+            .last()
+            .unwrap()
+            .contains("\"in_contact\":true")
+    );
+    assert_eq!(rig.rig().test().unwrap().to_string(), "cc4");
+}
