@@ -22,9 +22,22 @@ from sklearn.ensemble import GradientBoostingClassifier
 from sklearn.metrics import precision_score, recall_score, roc_auc_score
 
 PAPER_AUC = {
-    "cv1": 0.995, "cv2": 0.996, "cv3": 0.963, "cv4": 0.983, "cv5": 0.990, "cv6": 0.927,
-    "cv7": 0.999, "cv8": 0.994, "cc1": 0.901, "cc2": 0.988, "cc3": 0.929, "cc4": 0.988,
-    "cc5": 0.745, "cc6": 0.935, "cc7": 0.925, "cc8": 0.871,
+    "cv1": 0.995,
+    "cv2": 0.996,
+    "cv3": 0.963,
+    "cv4": 0.983,
+    "cv5": 0.990,
+    "cv6": 0.927,
+    "cv7": 0.999,
+    "cv8": 0.994,
+    "cc1": 0.901,
+    "cc2": 0.988,
+    "cc3": 0.929,
+    "cc4": 0.988,
+    "cc5": 0.745,
+    "cc6": 0.935,
+    "cc7": 0.925,
+    "cc8": 0.871,
 }
 
 
@@ -43,7 +56,9 @@ def fill_nan(x: np.ndarray) -> np.ndarray:
 
 def downsample(x: np.ndarray, dim: int) -> np.ndarray:
     """Segment means over `dim` contiguous segments (np.array_split sizes)."""
-    return np.stack([seg.mean(axis=1) for seg in np.array_split(x, dim, axis=1)], axis=1)
+    return np.stack(
+        [seg.mean(axis=1) for seg in np.array_split(x, dim, axis=1)], axis=1
+    )
 
 
 def load(path: str):
@@ -58,13 +73,24 @@ def load(path: str):
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("frames", help="JSON lines from batch_dump")
-    ap.add_argument("--dim", type=int, default=32, help="downsample dimension (default 32)")
-    ap.add_argument("--threshold", type=float, default=0.01, help="contact label threshold, N")
+    ap.add_argument(
+        "--dim", type=int, default=32, help="downsample dimension (default 32)"
+    )
+    ap.add_argument(
+        "--threshold", type=float, default=0.01, help="contact label threshold, N"
+    )
     ap.add_argument("--estimators", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--subsample", type=int, default=1, help="train on every k-th frame (speed; default 1 = all)")
+    ap.add_argument(
+        "--subsample",
+        type=int,
+        default=1,
+        help="train on every k-th frame (speed; default 1 = all)",
+    )
     ap.add_argument("--json", help="also write the per-test figures here")
     args = ap.parse_args()
 
@@ -72,11 +98,15 @@ def main() -> int:
     x = downsample(fill_nan(strain), args.dim)
     y = (force >= args.threshold).astype(int)
     ids = sorted(set(tests), key=lambda t: (t[:2] != "cv", int(t[2:])))
-    print(f"{len(y)} frames, {y.mean():.3f} in contact, {len(ids)} test ids, features {x.shape[1]}")
+    print(
+        f"{len(y)} frames, {y.mean():.3f} in contact, {len(ids)} test ids, features {x.shape[1]}"
+    )
     rows = {}
     for tid in ids:
         test = tests == tid
-        clf = GradientBoostingClassifier(n_estimators=args.estimators, random_state=args.seed)
+        clf = GradientBoostingClassifier(
+            n_estimators=args.estimators, random_state=args.seed
+        )
         train = np.flatnonzero(~test)[:: args.subsample]
         clf.fit(x[train], y[train])
         p = clf.predict_proba(x[test])[:, 1]
@@ -87,18 +117,22 @@ def main() -> int:
             "auc": auc,
             "precision": precision_score(yt, pred, zero_division=0),
             "recall": recall_score(yt, pred, zero_division=0),
-            "n": int(len(yt)),
+            "n": len(yt),
             "positives": int(yt.sum()),
         }
         r = rows[tid]
-        print(f"{tid:4s} AUC {auc:.3f} (paper {PAPER_AUC.get(tid, float('nan')):.3f})  "
-              f"precision {r['precision']:.3f}  recall {r['recall']:.3f}  n {r['n']}  pos {r['positives']}")
+        print(
+            f"{tid:4s} AUC {auc:.3f} (paper {PAPER_AUC.get(tid, float('nan')):.3f})  "
+            f"precision {r['precision']:.3f}  recall {r['recall']:.3f}  n {r['n']}  pos {r['positives']}"
+        )
         sys.stdout.flush()
     for group in ("cv", "cc", ""):
         sel = [r for t, r in rows.items() if t.startswith(group)]
         name = group or "all"
-        print(f"mean {name:3s}: AUC {np.nanmean([r['auc'] for r in sel]):.3f}  "
-              f"precision {np.mean([r['precision'] for r in sel]):.3f}  recall {np.mean([r['recall'] for r in sel]):.3f}")
+        print(
+            f"mean {name:3s}: AUC {np.nanmean([r['auc'] for r in sel]):.3f}  "
+            f"precision {np.mean([r['precision'] for r in sel]):.3f}  recall {np.mean([r['recall'] for r in sel]):.3f}"
+        )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
