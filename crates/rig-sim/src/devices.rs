@@ -2,8 +2,9 @@
 //! servo driving the mechanics, all fed by one [`SharedRig`] in real time.
 //!
 //! [`VirtualRig::start_with_motor`] takes any [`MotorSource`] and the endpoint a client should
-//! open for it; [`VirtualRig::start`] (see `servo`) uses the actuator crate's simulated XM430
-//! on a pty. The endpoints serialise to the JSON line `clf-rig sim` prints:
+//! open for it; [`VirtualRig::start`] uses the actuator crate's simulated XM430 on a pty
+//! through [`crate::servo::ServoMotor`]. The endpoints serialise to the JSON line `clf-rig sim`
+//! prints:
 //! `{"odisi": "127.0.0.1:PORT", "motor": "/dev/pts/N", "gauge": "/dev/pts/M"}`.
 
 use std::net::SocketAddr;
@@ -77,6 +78,12 @@ pub struct VirtualRigConfig {
     pub gauge: gauge::sim::SimConfig,
     /// Real-time stepping.
     pub step: StepConfig,
+    /// The servo simulator's configuration.
+    pub motor: actuator::sim::SimConfig,
+    /// +1 when increasing servo ticks pull the tendon, −1 when they release it.
+    pub motor_direction: f64,
+    /// Tendon tension → Present Current.
+    pub current: crate::servo::CurrentModel,
 }
 
 impl Default for VirtualRigConfig {
@@ -96,6 +103,9 @@ impl Default for VirtualRigConfig {
             repetition: 1,
             gauge,
             step: StepConfig::default(),
+            motor: actuator::sim::SimConfig::default(),
+            motor_direction: 1.0,
+            current: crate::servo::CurrentModel::default(),
         }
     }
 }
@@ -108,7 +118,8 @@ pub struct VirtualRig {
     gauge_task: tokio::task::JoinHandle<()>,
     gauge_handle: gauge::sim::SimHandle,
     _gauge_pty: gauge::sim::PtyGuard,
-    _motor_guard: Option<Box<dyn Send + Sync>>,
+    _motor_guard: Option<Box<dyn Send>>,
+    servo: Option<actuator::sim::SimHandle>,
 }
 
 impl std::fmt::Debug for VirtualRig {
@@ -127,7 +138,7 @@ impl VirtualRig {
         mut config: VirtualRigConfig,
         motor: impl MotorSource,
         motor_endpoint: String,
-        motor_guard: Option<Box<dyn Send + Sync>>,
+        motor_guard: Option<Box<dyn Send>>,
     ) -> Result<Self, VirtualRigError> {
         if config.gauge.stiffness_n_per_mm > 0.0 {
             config.params.probe.compliance_mm_per_n = 1.0 / config.gauge.stiffness_n_per_mm;
@@ -180,7 +191,38 @@ impl VirtualRig {
             gauge_handle,
             _gauge_pty: guard,
             _motor_guard: motor_guard,
+            servo: None,
         })
+    }
+
+    /// Start the whole virtual rig: the interrogator, the gauge, and the simulated XM430 on a
+    /// pty whose motion drives the mechanics (its Present Current follows the tendon tension).
+    /// Needs a tokio runtime.
+    pub async fn start(mut config: VirtualRigConfig) -> Result<Self, VirtualRigError> {
+        config.current.lead_mm_per_rev = config.params.tendon.screw_lead_mm_per_rev;
+        let servo = actuator::sim::PtySim::start(
+            config.motor.clone(),
+            actuator::sim::ServeOptions::default(),
+        )
+        .map_err(|source| VirtualRigError::Pty {
+            device: "motor",
+            source,
+        })?;
+        let motor = crate::servo::ServoMotor::new(
+            servo.handle.clone(),
+            config.motor_direction,
+            config.current,
+        );
+        let path = servo.path.clone();
+        let handle = servo.handle.clone();
+        let mut rig = Self::start_with_motor(config, motor, path, Some(Box::new(servo))).await?;
+        rig.servo = Some(handle);
+        Ok(rig)
+    }
+
+    /// The servo simulator's handle (snapshot, fault injection), when started with [`Self::start`].
+    pub fn servo_handle(&self) -> Option<actuator::sim::SimHandle> {
+        self.servo.clone()
     }
 
     /// Where clients connect.
@@ -322,6 +364,7 @@ impl VirtualRig {
                 None
             }
             OperatorCommand::Truth => {
+                self.shared.advance(odisi::system_now_ns());
                 Some(serde_json::to_string(&self.shared.latest_truth()).unwrap_or_default())
             }
             OperatorCommand::Stats => {
@@ -374,4 +417,81 @@ mod tests {
             "bad command `test cv9`: unknown test id `cv9` (expected cv1..cv8 or cc1..cc8) (commands: test <cv1..cc8> [repetition] | clear | truth | stats)"
         );
     }
+}
+
+/// Options of [`run`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunOptions {
+    /// How often the mechanics are advanced and the truth log flushed when no client asks.
+    pub tick: Duration,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            tick: Duration::from_millis(50),
+        }
+    }
+}
+
+/// Run a started virtual rig until `shutdown` completes or `commands` ends: print the endpoints
+/// JSON line to `out` first, apply each operator command line (answers to `truth` and `stats`
+/// go to `out`, bad lines are answered with their error), and append every truth sample as a
+/// JSON line to `truth_out`. This is the body of `clf-rig sim`.
+pub async fn run<C, O, T, S>(
+    rig: &VirtualRig,
+    commands: C,
+    mut out: O,
+    mut truth_out: Option<T>,
+    shutdown: S,
+    options: RunOptions,
+) -> std::io::Result<()>
+where
+    C: tokio::io::AsyncBufRead + Unpin,
+    O: std::io::Write,
+    T: std::io::Write,
+    S: std::future::Future<Output = ()>,
+{
+    use tokio::io::AsyncBufReadExt;
+    writeln!(out, "{}", rig.endpoints_json())?;
+    out.flush()?;
+    let mut lines = commands.lines();
+    let mut tick = tokio::time::interval(options.tick);
+    tokio::pin!(shutdown);
+    let mut commands_open = true;
+    loop {
+        tokio::select! {
+            () = &mut shutdown => break,
+            line = lines.next_line(), if commands_open => {
+                match line? {
+                    None => commands_open = false,
+                    Some(line) if line.trim().is_empty() => {}
+                    Some(line) => {
+                        let reply = match line.parse::<OperatorCommand>() {
+                            Ok(cmd) => match rig.apply(&cmd) {
+                                Ok(r) => r,
+                                Err(e) => Some(serde_json::json!({ "error": e.to_string() }).to_string()),
+                            },
+                            Err(e) => Some(serde_json::json!({ "error": e.to_string() }).to_string()),
+                        };
+                        if let Some(r) = reply {
+                            writeln!(out, "{r}")?;
+                            out.flush()?;
+                        }
+                    }
+                }
+            }
+            _ = tick.tick() => {
+                rig.rig().advance(odisi::system_now_ns());
+                if let Some(t) = truth_out.as_mut() {
+                    for sample in rig.drain_truth() {
+                        serde_json::to_writer(&mut *t, &sample).map_err(std::io::Error::other)?;
+                        t.write_all(b"\n")?;
+                    }
+                    t.flush()?;
+                }
+            }
+        }
+    }
+    Ok(())
 }

@@ -404,13 +404,33 @@ impl Rig {
         } else {
             &[]
         };
-        self.eq = solve(
+        self.eq = match solve(
             &self.run.rod,
             &act,
             obstacle.as_ref(),
             visc,
             &mut self.solver,
-        )?;
+        ) {
+            Ok(eq) => eq,
+            // A Coulomb contact can lose its solution when the slip direction flips (the
+            // regularised friction is taken from the previous step). Fall back to a
+            // frictionless contact for this step rather than stop the run.
+            Err(_) if act.contact_friction != 0.0 => {
+                self.solver.reset();
+                let act = Actuation {
+                    contact_friction: 0.0,
+                    ..act
+                };
+                solve(
+                    &self.run.rod,
+                    &act,
+                    obstacle.as_ref(),
+                    visc,
+                    &mut self.solver,
+                )?
+            }
+            Err(e) => return Err(e),
+        };
         self.time_s += dt_s;
         // Memory updates after the solve.
         if self.visc_fraction > 0.0 && dt_s > 0.0 {
@@ -639,5 +659,26 @@ impl GaugeModel {
         let raw = self.filtered + self.bias + self.params.noise_n * normal(&mut self.rng);
         let q = self.params.resolution_n;
         if q > 0.0 { (raw / q).round() * q } else { raw }
+    }
+}
+
+impl From<MarkerSample> for mocap::Marker {
+    fn from(m: MarkerSample) -> Self {
+        mocap::Marker {
+            name: m.name,
+            position_mm: m.position_mm,
+            occluded: m.occluded,
+        }
+    }
+}
+
+impl Rig {
+    /// The markers of the current shape as a motion-capture frame (mocap's types).
+    pub fn marker_frame(&mut self, frame: u64, host_time_ns: u64) -> mocap::MarkerFrame {
+        mocap::MarkerFrame {
+            frame,
+            host_time_ns,
+            markers: self.markers().into_iter().map(Into::into).collect(),
+        }
     }
 }
