@@ -6,7 +6,7 @@ gauge force >= 0.01 N, trains scikit-learn's GradientBoostingClassifier with lea
 cross-validation and prints ROC-AUC, precision and recall per held-out test id and their mean.
 
     cargo run -p rig-sim --release --example batch_dump -- --seed 1 --out /tmp/frames.jsonl
-    /work/.venv-dev/bin/python crates/rig-sim/calibration/check.py /tmp/frames.jsonl
+    $VENV/bin/python crates/rig-sim/calibration/check.py /tmp/frames.jsonl
 
 Paper (Table): mean ROC-AUC 0.946 (cv 0.981, cc 0.910), recall 0.76, precision 0.88.
 """

@@ -2,7 +2,7 @@
 run), next to the rod shape and the probe.
 
     cargo run -p rig-sim --release --example figure_data -- cv6 cc6 > /tmp/profiles.json
-    /work/.venv-dev/bin/python crates/rig-sim/scripts/strain_figure.py /tmp/profiles.json \
+    $VENV/bin/python crates/rig-sim/scripts/strain_figure.py /tmp/profiles.json \
         docs/rig-sim-strain-profiles.png
 """
 
