@@ -1,0 +1,3 @@
+from clf_rig.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,223 @@
+"""``python -m clf_rig dataset|train|cv|report|export``: the training workflow from a shell.
+
+Each subcommand is a thin wrapper over the API functions of the same name; logs and progress go
+to stderr, tables to stdout; a clf-rig error exits with status 2 and its message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from clf_rig.dataset import PAPER_TEST_IDS
+from clf_rig.errors import ClfError
+
+
+def _command(argv: Sequence[str]) -> str:
+    return "python -m clf_rig " + " ".join(shlex.quote(a) for a in argv)
+
+
+def _config(a: argparse.Namespace) -> Any:
+    from clf_rig.cnn import CnnConfig
+    from clf_rig.gb import GbConfig
+    from clf_rig.train import TrainConfig
+
+    return TrainConfig(
+        gb=GbConfig(
+            dims=tuple(a.dims), inner_folds=a.inner_folds, n_estimators=a.trees, seed=a.seed
+        ),
+        cnn=CnnConfig(
+            epochs=a.epochs,
+            batch_size=a.batch_size,
+            learning_rate=a.lr,
+            seed=a.seed,
+            threads=a.threads,
+        ),
+        sigma_mm=a.sigma_mm,
+        threshold=a.threshold,
+        max_nan_fraction=a.max_nan_fraction,
+    )
+
+
+def _train_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("data", type=Path, help="dataset .npz (from `dataset`)")
+    p.add_argument("--test-ids", nargs="+", help="use only these test ids (default: all)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--dims",
+        type=int,
+        nargs="+",
+        default=[8, 16, 32, 64],
+        help="candidate GB downsample dimensions, tuned by inner CV",
+    )
+    p.add_argument("--inner-folds", type=int, default=3)
+    p.add_argument("--trees", type=int, default=100, help="boosting stages")
+    p.add_argument("--epochs", type=int, default=60)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--sigma-mm", type=float, default=2.65)
+    p.add_argument("--threshold", type=float, default=0.5)
+    p.add_argument("--max-nan-fraction", type=float, default=0.2)
+    p.add_argument("--threads", type=int, default=1, help="torch threads (0: torch default)")
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m clf_rig", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    p = sub.add_parser("dataset", help="build a dataset .npz from recordings or the virtual rig")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--recordings", nargs="+", type=Path, help="MCAP recordings")
+    src.add_argument("--simulate", action="store_true", help="virtual rig batch mode")
+    p.add_argument("--test-ids", nargs="+", default=list(PAPER_TEST_IDS))
+    p.add_argument("--repetitions", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rate-hz", type=float, default=20.0)
+    p.add_argument("--out", type=Path, required=True)
+
+    p = sub.add_parser("train", help="train the cascade on every frame of a dataset")
+    _train_args(p)
+    p.add_argument("--out", type=Path, required=True, help="folder for the trained cascade")
+
+    p = sub.add_parser("cv", help="leave-one-test-id cross-validation with report and figures")
+    _train_args(p)
+    p.add_argument("--out", type=Path, required=True, help="report folder")
+
+    p = sub.add_parser("report", help="rewrite table and figures of a cv folder; print table")
+    p.add_argument("folder", type=Path)
+
+    p = sub.add_parser("export", help="write a model bundle from a trained cascade")
+    p.add_argument("trained", type=Path, help="folder written by `train`")
+    p.add_argument("data", type=Path, help="dataset the golden cases are drawn from")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--name", default=None)
+    p.add_argument("--report", type=Path, default=None, help="cv folder to include")
+    p.add_argument("--golden", type=int, default=8, help="number of golden cases")
+    p.add_argument(
+        "--command",
+        default=None,
+        help="the command line to record in the bundle (default: this export)",
+    )
+    return ap
+
+
+def _load(a: argparse.Namespace) -> Any:
+    import numpy as np
+
+    from clf_rig.dataset import Dataset
+
+    d = Dataset.load(a.data)
+    if a.test_ids:
+        d = d.subset(np.isin(d.test_id, a.test_ids))
+    return d
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    a = parser().parse_args(argv)
+    try:
+        return _run(a, argv)
+    except ClfError as e:
+        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
+        return 2
+
+
+def _run(a: argparse.Namespace, argv: list[str]) -> int:
+    from tqdm import tqdm
+
+    if a.cmd == "dataset":
+        from clf_rig import sources
+
+        if a.simulate:
+            d = sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz)
+        else:
+            d = sources.from_recordings(a.recordings, a.rate_hz)
+        d.meta["command"] = _command(argv)
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        d.save(a.out)
+        print(
+            f"{len(d)} frames, {int(d.contact.sum())} in contact, test ids "
+            f"{' '.join(d.test_ids)} -> {a.out}",
+            file=sys.stderr,
+        )
+        return 0
+
+    if a.cmd in ("train", "cv"):
+        from clf_rig import train
+
+        cfg = _config(a)
+        d = _load(a)
+        prep = train.prepare(d, cfg)
+        if prep.dropped:
+            print(
+                f"{prep.dropped} frames dropped (more than {cfg.max_nan_fraction:.0%} NaN gauges)",
+                file=sys.stderr,
+            )
+        if a.cmd == "train":
+            import numpy as np
+
+            casc = train.fit_cascade(
+                prep,
+                np.ones(len(prep.data), bool),
+                cfg,
+                progress=lambda n: tqdm(range(n), desc="CNN-FiLM epochs", file=sys.stderr),
+            )
+            casc.save(a.out)
+            (a.out / "command.txt").write_text(_command(argv) + "\n", encoding="utf-8")
+            print(
+                f"trained on {casc.n_train_frames} frames (D = {casc.classifier.dim}) -> {a.out}",
+                file=sys.stderr,
+            )
+            return 0
+        from clf_rig import cv, report
+
+        res = cv.cross_validate(
+            prep, cfg, progress=lambda f: tqdm(f, desc="folds", file=sys.stderr)
+        )
+        report.write(res, a.out)
+        (a.out / "command.txt").write_text(_command(argv) + "\n", encoding="utf-8")
+        print(report.table_markdown(res))
+        return 0
+
+    if a.cmd == "report":
+        from clf_rig import cv, report
+
+        res = cv.CvResult.load(a.folder)
+        report.write(res, a.folder)
+        print(report.table_markdown(res))
+        return 0
+
+    if a.cmd == "export":
+        import json
+
+        from clf_rig import export
+        from clf_rig.dataset import Dataset
+        from clf_rig.train import Cascade
+
+        casc = Cascade.load(a.trained)
+        d = Dataset.load(a.data)
+        cmd = a.command
+        if cmd is None:
+            cf = a.trained / "command.txt"
+            cmd = cf.read_text(encoding="utf-8").strip() + "\n" if cf.exists() else ""
+            cmd += _command(argv)
+        cv_mean = None
+        if a.report is not None:
+            cv_mean = json.loads((a.report / "report.json").read_text(encoding="utf-8"))["mean"]
+        path = export.export_bundle(
+            casc,
+            d,
+            a.out,
+            a.name or a.out.name,
+            cmd,
+            cv_mean=cv_mean,
+            report_dir=a.report,
+            golden_count=a.golden,
+        )
+        print(f"bundle -> {path.parent}", file=sys.stderr)
+        return 0
+    raise AssertionError(a.cmd)  # pragma: no cover - argparse restricts cmd

@@ -1,0 +1,177 @@
+"""The CNN-FiLM force-distribution regressor (paper section III-B, Tables I-III) and its training.
+
+Input strain ``[B, 1, 263]`` passes three blocks ``Conv1d -> BatchNorm1d -> ReLU -> MaxPool1d(2)
+-> Dropout`` with (1->16, k7, p3, d2), (16->32, k7, p3, d2), (32->64, k3, p1, d1): lengths
+263 -> 257 -> 128 -> 122 -> 61 -> 61 -> 30. A FiLM generator
+``Linear(1->128) ReLU Linear(128->128)`` maps the motor position to gamma and beta (64 each),
+applied per channel. The head flattens (64 x 30) and applies
+``Linear(1920->128) ReLU Linear(128->64) ReLU Linear(64->R)``.
+
+Training: MSE between the output and the Gaussian-encoded force distribution, Adam, fixed seeds,
+CPU. Forces are a few hundredths of a newton, so training works on ``tau / force_scale_n`` and the
+scale is folded into the last layer's weights afterwards: the trained module maps inputs straight
+to ``tau`` in newtons with exactly the architecture above.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import nn
+
+from clf_rig.errors import ShapeError
+
+
+def conv_out_len(n: int, kernel: int, padding: int, dilation: int) -> int:
+    return n + 2 * padding - dilation * (kernel - 1)
+
+
+class CnnFilm(nn.Module):
+    """CNN-FiLM of the paper. ``forward(strain [B,1,G], motor [B,1]) -> tau [B,R]``."""
+
+    BLOCKS = ((1, 16, 7, 3, 2), (16, 32, 7, 3, 2), (32, 64, 3, 1, 1))
+
+    def __init__(self, gauge_count: int = 263, regions: int = 64, dropout: float = 0.1) -> None:
+        super().__init__()
+        self.gauge_count = gauge_count
+        self.regions = regions
+        layers: list[nn.Module] = []
+        n = gauge_count
+        for cin, cout, k, p, d in self.BLOCKS:
+            layers += [
+                nn.Conv1d(cin, cout, kernel_size=k, padding=p, dilation=d),
+                nn.BatchNorm1d(cout),
+                nn.ReLU(),
+                nn.MaxPool1d(2),
+                nn.Dropout(dropout),
+            ]
+            n = conv_out_len(n, k, p, d) // 2
+        if n < 1:
+            raise ShapeError(f"gauge count {gauge_count} is too short for the convolution blocks")
+        self.features = nn.Sequential(*layers)
+        self.channels = self.BLOCKS[-1][1]
+        self.feature_len = n
+        self.film = nn.Sequential(nn.Linear(1, 128), nn.ReLU(), nn.Linear(128, 2 * self.channels))
+        self.head = nn.Sequential(
+            nn.Flatten(),
+            nn.Linear(self.channels * n, 128),
+            nn.ReLU(),
+            nn.Linear(128, 64),
+            nn.ReLU(),
+            nn.Linear(64, regions),
+        )
+
+    def forward(self, strain: torch.Tensor, motor: torch.Tensor) -> torch.Tensor:
+        x = self.features(strain)
+        gb = self.film(motor)
+        gamma = gb[:, : self.channels]
+        beta = gb[:, self.channels :]
+        x = gamma[:, :, None] * x + beta[:, :, None]
+        return self.head(x)
+
+    @torch.no_grad()
+    def scale_output(self, factor: float) -> None:
+        """Multiply the output by ``factor`` by scaling the last layer's weight and bias."""
+        last = self.head[-1]
+        assert isinstance(last, nn.Linear)
+        last.weight.mul_(factor)
+        last.bias.mul_(factor)
+
+
+@dataclass(frozen=True)
+class CnnConfig:
+    epochs: int = 60
+    batch_size: int = 64
+    learning_rate: float = 1e-3
+    weight_decay: float = 0.0
+    dropout: float = 0.1
+    force_scale_n: float = 0.1
+    seed: int = 0
+
+    # torch threads; 1 is fastest on a shared 2-core machine (2 threads ran 10x slower under
+    # load); 0 leaves torch's default.
+    threads: int = 1
+
+
+def set_seed(seed: int) -> None:
+    torch.manual_seed(seed)
+
+
+def _check(x_strain: NDArray, x_motor: NDArray, tau: NDArray | None = None) -> None:
+    if x_strain.dtype != np.float32 or x_motor.dtype != np.float32:
+        raise TypeError(
+            f"CNN inputs must be float32 (from clf_rig.preprocess.cnn_input), got "
+            f"{x_strain.dtype} and {x_motor.dtype}"
+        )
+    n = x_strain.shape[0]
+    if x_strain.ndim != 3 or x_strain.shape[1] != 1 or x_motor.shape != (n, 1):
+        raise ShapeError(
+            f"CNN inputs must be strain (n, 1, G) and motor (n, 1), got {x_strain.shape} and "
+            f"{x_motor.shape}"
+        )
+    if tau is not None and (tau.ndim != 2 or tau.shape[0] != n):
+        raise ShapeError(f"tau must be ({n}, R), got {tau.shape}")
+
+
+def fit(
+    x_strain: NDArray[np.float32],
+    x_motor: NDArray[np.float32],
+    tau: NDArray[np.float64],
+    config: CnnConfig,
+    progress: Iterable[int] | None = None,
+) -> CnnFilm:
+    """Train a CNN-FiLM on normalised inputs and Gaussian targets ``tau`` (N). CPU, seeded."""
+    _check(x_strain, x_motor, tau)
+    if config.threads > 0:
+        torch.set_num_threads(config.threads)
+    set_seed(config.seed)
+    model = CnnFilm(x_strain.shape[2], tau.shape[1], config.dropout)
+    xs = torch.from_numpy(np.ascontiguousarray(x_strain))
+    xm = torch.from_numpy(np.ascontiguousarray(x_motor))
+    y = torch.from_numpy(np.ascontiguousarray(tau / config.force_scale_n, dtype=np.float32))
+    opt = torch.optim.Adam(
+        model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+    )
+    loss_fn = nn.MSELoss()
+    gen = torch.Generator().manual_seed(config.seed)
+    n = xs.shape[0]
+    # BatchNorm needs more than one value per channel: drop a last batch of one.
+    epochs = progress if progress is not None else range(config.epochs)
+    model.train()
+    for _ in epochs:
+        perm = torch.randperm(n, generator=gen)
+        for start in range(0, n, config.batch_size):
+            idx = perm[start : start + config.batch_size]
+            if idx.numel() < 2:
+                continue
+            opt.zero_grad(set_to_none=True)
+            loss = loss_fn(model(xs[idx], xm[idx]), y[idx])
+            loss.backward()
+            opt.step()
+    model.eval()
+    model.scale_output(config.force_scale_n)
+    return model
+
+
+@torch.no_grad()
+def predict(
+    model: CnnFilm,
+    x_strain: NDArray[np.float32],
+    x_motor: NDArray[np.float32],
+    batch_size: int = 1024,
+) -> NDArray[np.float64]:
+    """``tau`` ``[n, R]`` in N (eval mode)."""
+    _check(x_strain, x_motor)
+    model.eval()
+    out = []
+    for start in range(0, x_strain.shape[0], batch_size):
+        xs = torch.from_numpy(np.ascontiguousarray(x_strain[start : start + batch_size]))
+        xm = torch.from_numpy(np.ascontiguousarray(x_motor[start : start + batch_size]))
+        out.append(model(xs, xm).numpy().astype(np.float64))
+    if not out:
+        return np.zeros((0, model.regions))
+    return np.concatenate(out)

@@ -1,0 +1,81 @@
+"""Datasets from recordings (Rust dataset builder) and from the virtual rig (rig-sim batch mode).
+
+Both go through the native module: this module only turns the columns the bindings return into a
+:class:`clf_rig.dataset.Dataset`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from clf_rig import _native
+from clf_rig.dataset import Dataset
+from clf_rig.errors import ClfError
+
+
+def _native_fn(name: str, crate: str) -> Any:
+    fn = getattr(_native, name, None)
+    if fn is None:
+        raise ClfError(
+            f"clf_rig._native has no {name!r}: this build lacks the {crate} binding (rebuild the "
+            f"package from a tree that contains crates/{crate})"
+        )
+    return fn
+
+
+def _dataset(cols: dict[str, Any], meta: dict[str, Any]) -> Dataset:
+    return Dataset(
+        strain=cols["strain"],
+        motor_mm=cols["motor_mm"],
+        force_n=cols["force_n"],
+        contact=cols["contact"],
+        location_mm=cols["location_mm"],
+        test_id=cols["test_id"],
+        repetition=cols["repetition"],
+        time_ns=cols["time_ns"],
+        meta=meta,
+    )
+
+
+def from_recordings(
+    paths: Sequence[str | Path], rate_hz: float = 20.0, contact_threshold_n: float = 0.01
+) -> Dataset:
+    """Build the dataset from MCAP recordings with the Rust dataset builder (``recording``)."""
+    build = _native_fn("build_dataset", "recording")
+    parts = []
+    for p in paths:
+        cols = build(str(p), float(rate_hz), float(contact_threshold_n))
+        parts.append(
+            _dataset(
+                cols,
+                {
+                    "recordings": [str(p)],
+                    "rate_hz": rate_hz,
+                    "gauge_pitch_mm": float(cols.get("gauge_pitch_mm", 0.65)),
+                },
+            )
+        )
+    d = Dataset.concat(parts)
+    d.meta["recordings"] = [str(p) for p in paths]
+    return d
+
+
+def simulate(
+    test_ids: Sequence[str], repetitions: int = 3, seed: int = 0, rate_hz: float = 20.0
+) -> Dataset:
+    """Whole protocol runs on the virtual rig without sockets (``rig-sim`` batch mode)."""
+    run = _native_fn("simulate_protocol", "rig-sim")
+    cols = run(list(test_ids), int(repetitions), int(seed), float(rate_hz))
+    return _dataset(
+        cols,
+        {
+            "source": "rig-sim",
+            "seed": seed,
+            "repetitions": repetitions,
+            "rate_hz": rate_hz,
+            "test_ids": list(test_ids),
+            "gauge_pitch_mm": float(cols.get("gauge_pitch_mm", 0.65)),
+        },
+    )
