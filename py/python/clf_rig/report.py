@@ -33,7 +33,13 @@ PAPER_TABLE_IV: dict[str, tuple[float, float, float, float, float]] = {
 }
 
 
+# The means the paper states in its text (section V). Its localisation figure differs from the
+# unweighted mean of its own table rows (2.050 mm); both are shown.
+PAPER_STATED_MEAN = {"roc_auc": 0.946, "force_mae_n": 0.011, "loc_mae_mm": 2.112}
+
+
 def paper_mean() -> dict[str, float]:
+    """Unweighted mean of the paper's 16 Table IV rows."""
     rows = np.array(list(PAPER_TABLE_IV.values()))
     return dict(zip(metrics.METRIC_KEYS, (float(v) for v in rows.mean(axis=0))))
 
@@ -88,7 +94,12 @@ def write(result: CvResult, folder: str | Path) -> list[Path]:
         "Leave-one-test-id cross-validation (ours beside the paper's Table IV; the paper's mean "
         "is the unweighted mean of its 16 rows). Classification metrics at threshold "
         f"{result.config['threshold']}; force and localisation MAE over frames in true contact; "
-        "'–' = undefined (e.g. no contact frame).\n\n" + table_markdown(result),
+        "'–' = undefined (e.g. no contact frame).\n\n"
+        + table_markdown(result)
+        + "\nThe paper's text states mean ROC-AUC "
+        + f"{PAPER_STATED_MEAN['roc_auc']}, force MAE {PAPER_STATED_MEAN['force_mae_n']} N and "
+        + f"localisation MAE {PAPER_STATED_MEAN['loc_mae_mm']} mm; the mean of its table rows "
+        + "is the paper column of the mean row.\n",
         encoding="utf-8",
     )
     return [p / "report.json", p / "table.md", *figures(result, p)]
