@@ -47,8 +47,18 @@ def test_stub_class_bases_match_the_module() -> None:
         if not isinstance(node, ast.ClassDef):
             continue
         cls = getattr(_native, name)
-        bases = [b.id for b in node.bases if isinstance(b, ast.Name)]
+        bases = [b.id for b in node.bases if isinstance(b, ast.Name)] or ["object"]
         assert [b.__name__ for b in cls.__bases__] == bases, name
+        stub_members = {n.name: n for n in node.body if isinstance(n, ast.FunctionDef)}
+        own = {k for k in vars(cls) if not k.startswith("_")}
+        assert own == {k for k in stub_members if not k.startswith("_")}, name
+        for m, fn in stub_members.items():
+            if m.startswith("_") or any(
+                isinstance(d, ast.Name) and d.id == "property" for d in fn.decorator_list
+            ):
+                continue
+            params = [a.arg for a in fn.args.args[1:]]
+            assert list(inspect.signature(getattr(cls, m)).parameters)[1:] == params, (name, m)
 
 
 @pytest.mark.parametrize(

@@ -136,6 +136,8 @@ class Dataset:
                 }
         except KeyError as e:
             raise DatasetError(f"{path}: missing column {e}") from None
+        except (OSError, ValueError, EOFError) as e:
+            raise DatasetError(f"{path}: not a readable .npz dataset ({e})") from None
         meta = {k: v for k, v in meta.items() if k not in ("format", "format_version")}
         return cls(**cols, meta=meta)
 
