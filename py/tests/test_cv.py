@@ -136,3 +136,12 @@ def test_cascade_save_load(tmp_path) -> None:
     np.testing.assert_array_equal(a.contact_probability, b.contact_probability)
     np.testing.assert_array_equal(a.tau, b.tau)
     assert c2.config == CFG
+
+
+def test_parallel_folds_give_the_serial_result() -> None:
+    d = synthetic_dataset(["cv1", "cv2", "cc1"], frames_per_id=16)
+    prep = _prepared(d)
+    a = cv.cross_validate(prep, CFG, cnn_input=_test_cnn_input)
+    b = cv.cross_validate(prep, CFG, cnn_input=_test_cnn_input, jobs=2)
+    assert a.report_json() == b.report_json()
+    np.testing.assert_array_equal(a.force_pred_n, b.force_pred_n)

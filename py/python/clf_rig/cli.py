@@ -63,6 +63,7 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold", type=float, default=0.5)
     p.add_argument("--max-nan-fraction", type=float, default=0.2)
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: torch default)")
+    p.add_argument("--jobs", type=int, default=1, help="cv folds trained at once (processes)")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -77,6 +78,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--repetitions", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate-hz", type=float, default=20.0)
+    p.add_argument(
+        "--sim-params",
+        type=Path,
+        default=None,
+        help="JSON file of virtual-rig parameters (rig_sim::RigParams)",
+    )
     p.add_argument("--out", type=Path, required=True)
 
     p = sub.add_parser("train", help="train the cascade on every frame of a dataset")
@@ -133,7 +140,8 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
         from clf_rig import sources
 
         if a.simulate:
-            d = sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz)
+            params = a.sim_params.read_text(encoding="utf-8") if a.sim_params else None
+            d = sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz, params)
         else:
             d = sources.from_recordings(a.recordings, a.rate_hz)
         d.meta["command"] = _command(argv)

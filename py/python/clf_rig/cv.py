@@ -137,46 +137,82 @@ def from_predictions(
     )
 
 
+def _fold(
+    prep: Prepared,
+    config: TrainConfig,
+    cnn_input: CnnInput,
+    t: str,
+    train_rows: NDArray[np.bool_],
+    test_rows: NDArray[np.bool_],
+) -> tuple[str, int, dict[str, NDArray]]:
+    """Train on ``train_rows``, predict ``test_rows``: one fold (runs in a worker process too)."""
+    d = prep.data
+    if np.any(d.test_id[train_rows] == t):  # pragma: no cover - guarded by construction
+        raise AssertionError(f"test id {t} leaked into its own training fold")
+    cascade = fit_cascade(prep, train_rows, config, cnn_input)
+    pred = predict(cascade, prep, test_rows, cnn_input)
+    dec = targets.decode(pred.tau, config.grid)
+    cols = {
+        "test_id": d.test_id[test_rows],
+        "contact": d.contact[test_rows],
+        "probability": pred.contact_probability,
+        "force_true_n": d.force_n[test_rows],
+        "force_pred_n": dec.force_n,
+        "loc_true_mm": d.location_mm[test_rows],
+        "loc_pred_mm": dec.location_mm,
+        "loc_refined_mm": dec.refined_location_mm,
+    }
+    return t, cascade.classifier.dim, cols
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(prep: Prepared, config: TrainConfig, cnn_input: CnnInput) -> None:
+    _WORKER.update(prep=prep, config=config, cnn_input=cnn_input)
+
+
+def _worker_fold(t: str) -> tuple[str, int, dict[str, NDArray]]:
+    prep = _WORKER["prep"]
+    test = prep.data.test_id == t
+    return _fold(prep, _WORKER["config"], _WORKER["cnn_input"], t, ~test, test)
+
+
 def cross_validate(
     prep: Prepared,
     config: TrainConfig,
     cnn_input: CnnInput = preprocess.cnn_input,
-    progress: Callable[[list[str]], Any] | None = None,
+    progress: Callable[[Any], Any] | None = None,
+    jobs: int = 1,
 ) -> CvResult:
-    """Leave-one-test-id cross-validation of the cascade on a prepared dataset."""
-    d = prep.data
-    fold_list = list(folds(d.test_id))
+    """Leave-one-test-id cross-validation of the cascade on a prepared dataset.
+
+    ``jobs > 1`` trains that many folds at once in worker processes (each seeded as in a serial
+    run, so the result is the same).
+    """
+    fold_list = list(folds(prep.data.test_id))
     ids = [f[0] for f in fold_list]
-    parts: dict[str, list[NDArray]] = {
-        k: []
-        for k in (
-            "test_id",
-            "contact",
-            "probability",
-            "force_true_n",
-            "force_pred_n",
-            "loc_true_mm",
-            "loc_pred_mm",
-            "loc_refined_mm",
-        )
-    }
-    chosen: dict[str, int] = {}
-    it = progress(fold_list) if progress else fold_list
-    for t, train_rows, test_rows in it:
-        if np.any(d.test_id[train_rows] == t):  # pragma: no cover - guarded by construction
-            raise AssertionError(f"test id {t} leaked into its own training fold")
-        cascade = fit_cascade(prep, train_rows, config, cnn_input)
-        chosen[t] = cascade.classifier.dim
-        pred = predict(cascade, prep, test_rows, cnn_input)
-        dec = targets.decode(pred.tau, config.grid)
-        contact = d.contact[test_rows]
-        parts["test_id"].append(d.test_id[test_rows])
-        parts["contact"].append(contact)
-        parts["probability"].append(pred.contact_probability)
-        parts["force_true_n"].append(d.force_n[test_rows])
-        parts["force_pred_n"].append(dec.force_n)
-        parts["loc_true_mm"].append(d.location_mm[test_rows])
-        parts["loc_pred_mm"].append(dec.location_mm)
-        parts["loc_refined_mm"].append(dec.refined_location_mm)
-    cols = {k: np.concatenate(v) for k, v in parts.items()}
+    results: dict[str, tuple[int, dict[str, NDArray]]] = {}
+    if jobs <= 1:
+        it = progress(fold_list) if progress else fold_list
+        for t, train_rows, test_rows in it:
+            _, dim, cols = _fold(prep, config, cnn_input, t, train_rows, test_rows)
+            results[t] = (dim, cols)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(
+            max_workers=jobs,
+            mp_context=mp.get_context("spawn"),
+            initializer=_init_worker,
+            initargs=(prep, config, cnn_input),
+        ) as pool:
+            futs = [pool.submit(_worker_fold, t) for t in ids]
+            done = as_completed(futs)
+            for f in progress(done) if progress else done:
+                t, dim, cols = f.result()
+                results[t] = (dim, cols)
+    chosen = {t: results[t][0] for t in ids}
+    cols = {k: np.concatenate([results[t][1][k] for t in ids]) for k in results[ids[0]][1]}
     return from_predictions(ids, cols, chosen, config.to_json(), config.threshold)

@@ -63,19 +63,46 @@ def from_recordings(
 
 
 def simulate(
-    test_ids: Sequence[str], repetitions: int = 3, seed: int = 0, rate_hz: float = 20.0
+    test_ids: Sequence[str],
+    repetitions: int = 3,
+    seed: int = 0,
+    rate_hz: float = 20.0,
+    params_json: str | None = None,
 ) -> Dataset:
-    """Whole protocol runs on the virtual rig without sockets (``rig-sim`` batch mode)."""
+    """Whole protocol runs on the virtual rig without sockets (``rig-sim`` batch mode).
+
+    Labels as on the real rig: ``contact`` is the gauge reading >= 0.01 N and ``force_n`` the
+    gauge reading. The location of a contact frame is the simulator's true rolling contact
+    point (what the motion-capture relabelling estimates on the real rig); a frame labelled in
+    contact by the lagging gauge while the rod has already left the probe takes the jig's design
+    location. ``time_ns`` counts from the start of each repetition.
+    """
+    import numpy as np
+
     run = _native_fn("simulate_protocol", "rig-sim")
-    cols = run(list(test_ids), int(repetitions), int(seed), float(rate_hz))
-    return _dataset(
-        cols,
-        {
-            "source": "rig-sim",
+    cols = run(list(test_ids), int(repetitions), int(seed), float(rate_hz), params_json)
+    contact = cols["contact"]
+    loc = np.where(cols["truth_in_contact"], cols["truth_s_c_mm"], cols["design_s_mm"])
+    loc = np.where(contact, loc, np.nan)
+    return Dataset(
+        strain=cols["strain"],
+        motor_mm=cols["motor_mm"],
+        force_n=cols["gauge_force_n"],
+        contact=contact,
+        location_mm=loc,
+        test_id=np.array(cols["test_id"]),
+        repetition=cols["repetition"],
+        time_ns=np.round(cols["time_s"] * 1e9).astype(np.uint64),
+        meta={
+            "source": "rig-sim batch mode",
             "seed": seed,
             "repetitions": repetitions,
             "rate_hz": rate_hz,
             "test_ids": list(test_ids),
-            "gauge_pitch_mm": float(cols.get("gauge_pitch_mm", 0.65)),
+            "gauge_pitch_mm": float(cols["gauge_pitch_mm"]),
+            "first_gauge": 0,
+            "params_json": params_json,
+            "frames_with_true_contact": int(np.sum(cols["truth_in_contact"])),
+            "contact_frames_without_true_contact": int(np.sum(contact & ~cols["truth_in_contact"])),
         },
     )
