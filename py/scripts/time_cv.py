@@ -10,12 +10,13 @@ is a simple bump model: for timing only, its metrics mean nothing.
 
 from __future__ import annotations
 
+import resource
 import sys
 import time
 
 import numpy as np
 
-from clf_rig import cli, cv, train
+from clf_rig import cli, cv, report, train
 from clf_rig.dataset import PAPER_TEST_IDS, Dataset
 
 
@@ -65,6 +66,13 @@ def stand_in(frames_per_rep: int, seed: int = 0) -> Dataset:
     )
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children (the fold workers)."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + ch.ru_utime + ch.ru_stime
+
+
 def main() -> int:
     ap = cli.parser()
     sub = ap._subparsers._group_actions[0].choices["cv"]  # reuse the cv options
@@ -80,16 +88,19 @@ def main() -> int:
     t1 = time.perf_counter()
     prep = train.prepare(d, cfg)
     t2 = time.perf_counter()
+    c2 = _cpu()
     res = cv.cross_validate(prep, cfg, jobs=a.jobs)
     t3 = time.perf_counter()
+    c3 = _cpu()
     print(
         f"frames {len(d)} ({int(d.contact.sum())} in contact), test ids {len(d.test_ids)}, "
         f"jobs {a.jobs}, epochs {cfg.cnn.epochs}, dims {cfg.gb.dims}"
     )
     print(
         f"load {t1 - t0:.1f} s, preprocess {t2 - t1:.1f} s, cross-validation {t3 - t2:.1f} s "
-        f"({(t3 - t2) / 60:.1f} min)"
+        f"({(t3 - t2) / 60:.1f} min wall, {(c3 - c2) / 60:.1f} min CPU over all processes)"
     )
+    print(report.table_markdown(res))
     print({k: round(v, 4) for k, v in res.mean.items()})
     return 0
 

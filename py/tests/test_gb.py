@@ -15,7 +15,7 @@ def _features(seed: int = 0, n: int = 240) -> tuple[dict[int, np.ndarray], np.nd
     """Features where only D=4 carries the label (D=2 is noise): inner CV must pick 4."""
     rng = np.random.default_rng(seed)
     y = rng.random(n) < 0.4
-    groups = np.array([f"cv{1 + i % 6}" for i in range(n)])
+    groups = np.array([f"cv{1 + i // 40}" for i in range(n)])  # 6 ids of 40 consecutive rows
     f4 = rng.normal(size=(n, 4))
     f4[:, 2] += 2.5 * y
     f2 = rng.normal(size=(n, 2))

@@ -55,6 +55,12 @@ def _train_args(p: argparse.ArgumentParser) -> None:
         help="candidate GB downsample dimensions, tuned by inner CV",
     )
     p.add_argument("--inner-folds", type=int, default=3)
+    p.add_argument(
+        "--tune-stride",
+        type=int,
+        default=3,
+        help="inner CV scores every n-th training frame (final fit: all frames)",
+    )
     p.add_argument("--trees", type=int, default=100, help="boosting stages")
     p.add_argument("--epochs", type=int, default=60)
     p.add_argument("--batch-size", type=int, default=64)

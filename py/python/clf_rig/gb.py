@@ -32,6 +32,10 @@ class GbConfig:
     max_depth: int = 3
     subsample: float = 1.0
     seed: int = 0
+    # The inner cross-validation scores each candidate on every ``tune_stride``-th training frame
+    # (consecutive 20 Hz frames are nearly identical, so this costs little information and
+    # divides the tuning time by the stride); the chosen model is fitted on every frame.
+    tune_stride: int = 3
 
 
 @dataclass
@@ -82,18 +86,20 @@ def fit(
     n_groups = len(np.unique(g))
     dims = tuple(sorted(set(config.dims)))
     scores: dict[int, float] = {}
-    if len(dims) > 1 and n_groups >= 2:
-        splitter = GroupKFold(n_splits=min(config.inner_folds, n_groups))
-        splits = list(splitter.split(np.zeros(len(y)), y, g))
+    sub = np.arange(0, len(y), max(1, config.tune_stride))
+    if len(dims) > 1 and n_groups >= 2 and len(np.unique(g[sub])) >= 2:
+        ys, gs = y[sub], g[sub]
+        splitter = GroupKFold(n_splits=max(2, min(config.inner_folds, len(np.unique(gs)))))
+        splits = list(splitter.split(np.zeros(len(ys)), ys, gs))
         it: Iterable[int] = progress(dims) if progress else dims
         for d in it:
-            x = _features(get, d, len(y))
+            x = _features(get, d, len(y))[sub]
             aucs = []
             for tr, va in splits:
-                if y[tr].all() or not y[tr].any():
+                if ys[tr].all() or not ys[tr].any():
                     continue
-                clf = _new(config).fit(x[tr], y[tr])
-                a = metrics.roc_auc(y[va], clf.predict_proba(x[va])[:, 1])
+                clf = _new(config).fit(x[tr], ys[tr])
+                a = metrics.roc_auc(ys[va], clf.predict_proba(x[va])[:, 1])
                 if np.isfinite(a):
                     aucs.append(a)
             scores[d] = float(np.mean(aucs)) if aucs else float("nan")
