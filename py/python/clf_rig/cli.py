@@ -190,7 +190,12 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
         from clf_rig import cv, report
 
         res = cv.cross_validate(
-            prep, cfg, progress=lambda f: tqdm(f, desc="folds", file=sys.stderr)
+            prep,
+            cfg,
+            jobs=a.jobs,
+            progress=lambda f: tqdm(
+                f, desc="folds", total=len(prep.data.test_ids), file=sys.stderr
+            ),
         )
         report.write(res, a.out)
         (a.out / "command.txt").write_text(_command(argv) + "\n", encoding="utf-8")
