@@ -2,7 +2,8 @@
 //! dtype or shape (rust-numpy alone raises a bare `TypeError` and never converts dtypes).
 
 use numpy::{
-    PyArrayDescrMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArray, PyUntypedArrayMethods,
+    PyArrayDescrMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArray,
+    PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 
@@ -48,22 +49,31 @@ fn check<'py>(
 }
 
 /// A 1-D float32 array.
-#[allow(dead_code)]
 pub fn f32_1d<'py>(obj: &Bound<'py, PyAny>, arg: &str) -> PyResult<PyReadonlyArray1<'py, f32>> {
     check(obj, arg, 1, "float32", "(n,)")?;
     obj.extract()
 }
 
 /// A 2-D float32 array.
-#[allow(dead_code)]
 pub fn f32_2d<'py>(obj: &Bound<'py, PyAny>, arg: &str) -> PyResult<PyReadonlyArray2<'py, f32>> {
     check(obj, arg, 2, "float32", "(n, m)")?;
     obj.extract()
 }
 
 /// A 1-D float64 array.
-#[allow(dead_code)]
 pub fn f64_1d<'py>(obj: &Bound<'py, PyAny>, arg: &str) -> PyResult<PyReadonlyArray1<'py, f64>> {
     check(obj, arg, 1, "float64", "(n,)")?;
+    obj.extract()
+}
+
+/// A 2-D float64 array.
+pub fn f64_2d<'py>(obj: &Bound<'py, PyAny>, arg: &str) -> PyResult<PyReadonlyArray2<'py, f64>> {
+    check(obj, arg, 2, "float64", "(n, m)")?;
+    obj.extract()
+}
+
+/// A 3-D float64 array.
+pub fn f64_3d<'py>(obj: &Bound<'py, PyAny>, arg: &str) -> PyResult<PyReadonlyArray3<'py, f64>> {
+    check(obj, arg, 3, "float64", "(n, m, k)")?;
     obj.extract()
 }

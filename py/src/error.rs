@@ -8,6 +8,7 @@
 use pyo3::PyErr;
 use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyTypeError};
+use pyo3::prelude::*;
 
 create_exception!(
     clf_rig,
@@ -83,4 +84,156 @@ pub fn dtype_error(arg: &str, expected: &str, got: &str) -> PyErr {
         "argument '{arg}': expected a numpy array of dtype {expected}, got dtype {got} \
          (convert with np.asarray(x, dtype=np.{expected}))"
     ))
+}
+
+// --- clf-infer ------------------------------------------------------------------------------
+
+/// `clf_infer::PreprocessError`, variant by variant.
+pub fn preprocess(e: clf_infer::PreprocessError) -> PyErr {
+    use clf_infer::PreprocessError as E;
+    let msg = e.to_string();
+    match e {
+        E::FrameTooShort { .. } | E::EmptyWindow | E::LengthMismatch { .. } => {
+            ShapeError::new_err(msg)
+        }
+        E::BadDownsampleDim { .. } => ShapeError::new_err(msg),
+        E::TooManyNan { .. } | E::AllNan { .. } => PreprocessError::new_err(msg),
+    }
+}
+
+/// `clf_infer::TreeError`, variant by variant.
+pub fn trees(e: clf_infer::TreeError) -> PyErr {
+    use clf_infer::TreeError as E;
+    let msg = e.to_string();
+    match e {
+        E::Json(_) | E::Field { .. } | E::Malformed { .. } => ModelError::new_err(msg),
+        E::FeatureCount { .. } => ShapeError::new_err(msg),
+        E::NanFeature { .. } => PreprocessError::new_err(msg),
+    }
+}
+
+/// `clf_infer::RegressorError`, variant by variant.
+pub fn regressor(e: clf_infer::RegressorError) -> PyErr {
+    use clf_infer::RegressorError as E;
+    let msg = e.to_string();
+    match e {
+        E::Decode { .. }
+        | E::ExternalData { .. }
+        | E::MissingTensor { .. }
+        | E::TensorMismatch { .. }
+        | E::Prepare { .. }
+        | E::Run { .. }
+        | E::NonFinite { .. } => ModelError::new_err(msg),
+        E::InputLength { .. } => ShapeError::new_err(msg),
+    }
+}
+
+/// `clf_infer::BundleError`, variant by variant.
+pub fn bundle(e: clf_infer::BundleError) -> PyErr {
+    use clf_infer::BundleError as E;
+    let msg = e.to_string();
+    match e {
+        E::Io { .. }
+        | E::Json { .. }
+        | E::Field { .. }
+        | E::HashMismatch { .. }
+        | E::FileOutsideBundle { .. }
+        | E::Trees { .. }
+        | E::Regressor(_) => ModelError::new_err(msg),
+    }
+}
+
+/// `clf_infer::EstimateError`, by its source.
+pub fn estimate(e: clf_infer::EstimateError) -> PyErr {
+    use clf_infer::EstimateError as E;
+    match e {
+        E::Preprocess(p) => preprocess(p),
+        E::Classifier(t) => trees(t),
+        E::Regressor(r) => regressor(r),
+    }
+}
+
+/// `clf_infer::GoldenError`, variant by variant (a failing case keeps its name).
+pub fn golden(e: clf_infer::GoldenError) -> PyErr {
+    use clf_infer::GoldenError as E;
+    let msg = e.to_string();
+    match e {
+        E::Json(_) | E::Field { .. } => ModelError::new_err(msg),
+        E::Estimate { source, .. } => {
+            let inner = estimate(*source);
+            Python::attach(|py| {
+                let t = inner.get_type(py);
+                PyErr::from_type(t, msg)
+            })
+        }
+    }
+}
+
+// --- rig-sim --------------------------------------------------------------------------------
+
+/// `rig_sim::SimError`, variant by variant.
+pub fn sim(e: rig_sim::SimError) -> PyErr {
+    use rig_sim::SimError as E;
+    let msg = e.to_string();
+    match e {
+        E::InvalidParameter { .. }
+        | E::UnknownTestId(_)
+        | E::NoConvergence { .. }
+        | E::ContactOffRod { .. }
+        | E::StopForceNotReached { .. } => SimulationError::new_err(msg),
+    }
+}
+
+// --- recording ------------------------------------------------------------------------------
+
+/// `recording::RecordingError`, variant by variant.
+pub fn recording(e: recording::RecordingError) -> PyErr {
+    use recording::RecordingError as E;
+    let msg = e.to_string();
+    match e {
+        E::Io { .. }
+        | E::Mcap { .. }
+        | E::Damaged { .. }
+        | E::NotMcap { .. }
+        | E::UnknownSchema { .. }
+        | E::UnsupportedEncoding { .. }
+        | E::Decode { .. }
+        | E::UnknownChannel { .. }
+        | E::NothingRecoverable { .. }
+        | E::Parquet { .. } => RecordingError::new_err(msg),
+        E::MissingTopic { .. } | E::InvalidOption { .. } => DatasetError::new_err(msg),
+        E::GaugePitchMismatch { .. } => DatasetError::new_err(msg),
+        E::GaugeCountMismatch { .. } | E::RaggedDataset { .. } => ShapeError::new_err(msg),
+    }
+}
+
+// --- mocap ----------------------------------------------------------------------------------
+
+/// `mocap::MocapError`, variant by variant.
+pub fn mocap(e: mocap::MocapError) -> PyErr {
+    use mocap::MocapError as E;
+    let msg = e.to_string();
+    match e {
+        E::MissingMarker { .. }
+        | E::NonFinitePosition { .. }
+        | E::DuplicateMarker { .. }
+        | E::TooFewBackboneMarkers { .. }
+        | E::NonRigid { .. }
+        | E::DegenerateTriangle { .. }
+        | E::SetupMoved { .. }
+        | E::InvalidConfig { .. }
+        | E::FitDidNotConverge { .. }
+        | E::NotEnoughTouchFrames { .. }
+        | E::CalibrationResidual { .. }
+        | E::CalibrationFrameFlagged { .. }
+        | E::ArcLengthOutOfRange { .. } => MocapError::new_err(msg),
+        E::LengthMismatch { .. } => ShapeError::new_err(msg),
+        E::CsvNoTrajectories { .. }
+        | E::CsvHeader { .. }
+        | E::CsvField { .. }
+        | E::CsvPartialMarker { .. }
+        | E::CsvRowLength { .. }
+        | E::CsvUnit { .. }
+        | E::Io { .. } => RecordingError::new_err(msg),
+    }
 }

@@ -7,6 +7,10 @@
 
 mod arrays;
 mod error;
+mod infer;
+mod mocap;
+mod recording;
+mod sim;
 
 use pyo3::prelude::*;
 
@@ -25,5 +29,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("RecordingError", py.get_type::<error::RecordingError>())?;
     m.add("MocapError", py.get_type::<error::MocapError>())?;
     m.add("SimulationError", py.get_type::<error::SimulationError>())?;
+    infer::register(m)?;
+    sim::register(m)?;
+    recording::register(m)?;
+    mocap::register(m)?;
     Ok(())
 }

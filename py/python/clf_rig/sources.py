@@ -12,7 +12,7 @@ from typing import Any
 
 from clf_rig import _native
 from clf_rig.dataset import Dataset
-from clf_rig.errors import ClfError
+from clf_rig.errors import ClfError, DatasetError
 
 
 def _native_fn(name: str, crate: str) -> Any:
@@ -40,26 +40,43 @@ def _dataset(cols: dict[str, Any], meta: dict[str, Any]) -> Dataset:
 
 
 def from_recordings(
-    paths: Sequence[str | Path], rate_hz: float = 20.0, contact_threshold_n: float = 0.01
+    paths: Sequence[str | Path],
+    rate_hz: float = 20.0,
+    contact_threshold_n: float = 0.01,
+    gauge_count: int = 263,
+    first_gauge: int = 0,
 ) -> Dataset:
-    """Build the dataset from MCAP recordings with the Rust dataset builder (``recording``)."""
+    """Build the dataset from MCAP recordings with the Rust dataset builder (``recording``).
+
+    Contact locations come from the recordings' ``/sim/truth`` topic (virtual-rig recordings).
+    A recording damaged part-way keeps its samples up to the damage, which is recorded in
+    ``meta["damage"]``.
+    """
     build = _native_fn("build_dataset", "recording")
-    parts = []
-    for p in paths:
-        cols = build(str(p), float(rate_hz), float(contact_threshold_n))
-        parts.append(
-            _dataset(
-                cols,
-                {
-                    "recordings": [str(p)],
-                    "rate_hz": rate_hz,
-                    "gauge_pitch_mm": float(cols.get("gauge_pitch_mm", 0.65)),
-                },
-            )
-        )
-    d = Dataset.concat(parts)
-    d.meta["recordings"] = [str(p) for p in paths]
-    return d
+    cols = build(
+        [str(p) for p in paths],
+        float(rate_hz),
+        float(contact_threshold_n),
+        int(gauge_count),
+        int(first_gauge),
+    )
+    import numpy as np
+
+    if len(cols["motor_mm"]) == 0:
+        raise DatasetError(f"no samples in {', '.join(map(str, paths))}")
+    meta = {
+        "source": "recordings",
+        "recordings": list(cols["sources"]),
+        "rate_hz": rate_hz,
+        "first_gauge": first_gauge,
+        "reports": cols["reports"],
+        "damage": cols["damage"],
+    }
+    # the builder gives NaN locations for contact samples whose location was unknown; such
+    # samples cannot be targets, so they are dropped (by _dataset) and counted
+    bad = np.asarray(cols["contact"]) & ~np.isfinite(np.asarray(cols["location_mm"]))
+    meta["contact_without_location_dropped"] = int(bad.sum())
+    return _dataset(cols, meta)
 
 
 def simulate(

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from clf_rig import cnn, gb, preprocess, targets
-from clf_rig.dataset import Dataset
+from clf_rig.dataset import Dataset, id_order
 from clf_rig.errors import DatasetError, ModelError
 from clf_rig.preprocess import NormStats
 
@@ -171,7 +171,13 @@ def fit_cascade(
     epochs = progress(config.cnn.epochs) if progress else None
     net = cnn.fit(xs, xm, tau, config.cnn, epochs)
     return Cascade(
-        clf, net, stats, config, sorted(set(map(str, groups))), int(rows.sum()), int(c.sum())
+        clf,
+        net,
+        stats,
+        config,
+        sorted(set(map(str, groups)), key=id_order),
+        int(rows.sum()),
+        int(c.sum()),
     )
 
 

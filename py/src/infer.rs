@@ -1,0 +1,291 @@
+//! Bindings of `clf-infer`: the bundle preprocessing on numpy arrays and the Rust cascade.
+//!
+//! Type conversion only: every value is computed by `clf_infer`; the batch forms loop over rows
+//! and call the per-frame function, releasing the GIL while they do.
+
+use clf_infer::cascade::{CascadeConfig, MotorInput, RegressorPolicy};
+use clf_infer::golden::Golden;
+use clf_infer::preprocess;
+use numpy::ndarray::{Array2, Array3, Axis};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::arrays::{f32_1d, f32_2d, f64_1d};
+use crate::error::{self, ShapeError};
+
+/// Filled rows and the mask of rows that could be filled.
+type Filled<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<bool>>);
+
+/// Linear NaN fill of one window `(G,)` float32; raises `PreprocessError` when it cannot.
+#[pyfunction]
+#[pyo3(signature = (frame, max_nan_fraction))]
+fn fill_nan<'py>(
+    py: Python<'py>,
+    frame: &Bound<'py, PyAny>,
+    max_nan_fraction: f64,
+) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    let frame = f32_1d(frame, "frame")?;
+    let v = frame.as_array().to_vec();
+    let (out, _) = py
+        .detach(|| preprocess::fill_nan_linear(&v, max_nan_fraction))
+        .map_err(error::preprocess)?;
+    Ok(PyArray1::from_vec(py, out))
+}
+
+/// NaN fill of each row of `(n, G)` float32. Returns `(filled, ok)`: rows that cannot be filled
+/// have `ok[i] = False` and are left NaN.
+#[pyfunction]
+#[pyo3(signature = (strain, max_nan_fraction))]
+fn fill_nan_batch<'py>(
+    py: Python<'py>,
+    strain: &Bound<'py, PyAny>,
+    max_nan_fraction: f64,
+) -> PyResult<Filled<'py>> {
+    let strain = f32_2d(strain, "strain")?;
+    let x = strain.as_array().to_owned();
+    let (out, ok) = py.detach(|| {
+        let mut out = Array2::<f32>::from_elem(x.dim(), f32::NAN);
+        let mut ok = Vec::with_capacity(x.nrows());
+        let mut row = vec![0.0f32; x.ncols()];
+        for (src, mut dst) in x.axis_iter(Axis(0)).zip(out.axis_iter_mut(Axis(0))) {
+            row.iter_mut().zip(src.iter()).for_each(|(r, s)| *r = *s);
+            let mut filled = vec![0.0f32; row.len()];
+            let good =
+                preprocess::fill_nan_linear_into(&row, max_nan_fraction, &mut filled).is_ok();
+            if good {
+                dst.iter_mut().zip(filled).for_each(|(d, f)| *d = f);
+            }
+            ok.push(good);
+        }
+        (out, ok)
+    });
+    Ok((out.into_pyarray(py), PyArray1::from_vec(py, ok)))
+}
+
+/// Segment-mean downsample of one filled window `(G,)` float32 to `(dim,)` float64.
+#[pyfunction]
+#[pyo3(signature = (filled, dim))]
+fn gb_features<'py>(
+    py: Python<'py>,
+    filled: &Bound<'py, PyAny>,
+    dim: usize,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let filled = f32_1d(filled, "filled")?;
+    let v = filled.as_array().to_vec();
+    let out = py
+        .detach(|| preprocess::segment_mean(&v, dim))
+        .map_err(error::preprocess)?;
+    Ok(PyArray1::from_vec(py, out))
+}
+
+/// Segment-mean downsample of each row of `(n, G)` float32 to `(n, dim)` float64.
+#[pyfunction]
+#[pyo3(signature = (filled, dim))]
+fn gb_features_batch<'py>(
+    py: Python<'py>,
+    filled: &Bound<'py, PyAny>,
+    dim: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let filled = f32_2d(filled, "filled")?;
+    let x = filled.as_array().to_owned();
+    let out = py
+        .detach(|| {
+            let mut out = Array2::<f64>::zeros((x.nrows(), dim));
+            let mut row = vec![0.0f32; x.ncols()];
+            let mut feat = vec![0.0f64; dim];
+            for (src, mut dst) in x.axis_iter(Axis(0)).zip(out.axis_iter_mut(Axis(0))) {
+                row.iter_mut().zip(src.iter()).for_each(|(r, s)| *r = *s);
+                preprocess::segment_mean_into(&row, &mut feat)?;
+                dst.iter_mut().zip(&feat).for_each(|(d, f)| *d = *f);
+            }
+            Ok(out)
+        })
+        .map_err(error::preprocess)?;
+    Ok(out.into_pyarray(py))
+}
+
+/// Normalised CNN inputs of filled rows `(n, G)` float32 and motor positions `(n,)` float64:
+/// strain `(n, 1, G)` float32 and motor `(n, 1)` float32.
+#[pyfunction]
+#[pyo3(signature = (filled, motor_mm, strain_mean, strain_std, motor_mean_mm, motor_std_mm))]
+#[allow(clippy::type_complexity)]
+fn cnn_input_batch<'py>(
+    py: Python<'py>,
+    filled: &Bound<'py, PyAny>,
+    motor_mm: &Bound<'py, PyAny>,
+    strain_mean: &Bound<'py, PyAny>,
+    strain_std: &Bound<'py, PyAny>,
+    motor_mean_mm: f64,
+    motor_std_mm: f64,
+) -> PyResult<(Bound<'py, PyArray3<f32>>, Bound<'py, PyArray2<f32>>)> {
+    let filled = f32_2d(filled, "filled")?;
+    let motor = f64_1d(motor_mm, "motor_mm")?;
+    let mean = f64_1d(strain_mean, "strain_mean")?.as_array().to_vec();
+    let std = f64_1d(strain_std, "strain_std")?.as_array().to_vec();
+    let x = filled.as_array().to_owned();
+    let m = motor.as_array().to_vec();
+    if m.len() != x.nrows() {
+        return Err(error::shape_error(
+            "motor_mm",
+            &format!("({},)", x.nrows()),
+            &[m.len()],
+        ));
+    }
+    let (xs, xm) = py
+        .detach(|| {
+            let (n, g) = x.dim();
+            let mut xs = Array3::<f32>::zeros((n, 1, g));
+            let mut xm = Array2::<f32>::zeros((n, 1));
+            let mut row = vec![0.0f32; g];
+            let mut norm = vec![0.0f32; g];
+            for (i, src) in x.axis_iter(Axis(0)).enumerate() {
+                row.iter_mut().zip(src.iter()).for_each(|(r, s)| *r = *s);
+                preprocess::normalise_into(&row, &mean, &std, &mut norm)?;
+                xs.index_axis_mut(Axis(0), i)
+                    .iter_mut()
+                    .zip(&norm)
+                    .for_each(|(d, v)| *d = *v);
+                if let (Some(slot), Some(mm)) = (xm.get_mut((i, 0)), m.get(i)) {
+                    *slot = preprocess::normalise_motor(*mm, motor_mean_mm, motor_std_mm);
+                }
+            }
+            Ok((xs, xm))
+        })
+        .map_err(error::preprocess)?;
+    Ok((xs.into_pyarray(py), xm.into_pyarray(py)))
+}
+
+/// A model bundle loaded and validated by `clf-infer`, run by the Rust cascade.
+#[pyclass(module = "clf_rig._native", name = "Cascade", unsendable)]
+struct PyCascade {
+    inner: clf_infer::Cascade,
+    golden_json: String,
+}
+
+#[pymethods]
+impl PyCascade {
+    /// Load and validate the bundle folder `path`. `always_regress` runs the CNN-FiLM on every
+    /// frame (offline evaluation) instead of only on contact.
+    #[new]
+    #[pyo3(signature = (path, always_regress = false))]
+    fn new(path: std::path::PathBuf, always_regress: bool) -> PyResult<Self> {
+        let bundle = clf_infer::Bundle::load(&path).map_err(error::bundle)?;
+        let golden_json = bundle.golden_json.clone();
+        let config = CascadeConfig {
+            regressor: if always_regress {
+                RegressorPolicy::Always
+            } else {
+                RegressorPolicy::OnContact
+            },
+            ..CascadeConfig::default()
+        };
+        Ok(Self {
+            inner: clf_infer::Cascade::new(bundle, config),
+            golden_json,
+        })
+    }
+
+    /// Number of gauges of the bundle's window.
+    #[getter]
+    fn gauge_count(&self) -> usize {
+        self.inner.manifest().preprocessing.gauge_count
+    }
+
+    /// Estimates for frames `(n, gauges)` float32 (whole measurements; the bundle's window is
+    /// taken) and motor positions `(n,)` float64 (NaN = missing). Returns a dict of arrays:
+    /// `contact_probability`, `contact`, `force_n`, `location_mm`, `refined_location_mm`
+    /// (NaN where the regressor did not run), `tau` `(n, R)` float32 (NaN likewise).
+    #[pyo3(signature = (strain, motor_mm))]
+    fn estimate<'py>(
+        &mut self,
+        py: Python<'py>,
+        strain: &Bound<'py, PyAny>,
+        motor_mm: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let strain = f32_2d(strain, "strain")?;
+        let motor = f64_1d(motor_mm, "motor_mm")?;
+        let x = strain.as_array().to_owned();
+        let m = motor.as_array().to_vec();
+        let n = x.nrows();
+        if m.len() != n {
+            return Err(error::shape_error(
+                "motor_mm",
+                &format!("({n},)"),
+                &[m.len()],
+            ));
+        }
+        let regions = self.inner.manifest().regions.count;
+        let mut prob = Vec::with_capacity(n);
+        let mut contact = Vec::with_capacity(n);
+        let mut force = Vec::with_capacity(n);
+        let mut loc = Vec::with_capacity(n);
+        let mut refined = Vec::with_capacity(n);
+        let mut tau = Array2::<f32>::from_elem((n, regions), f32::NAN);
+        let mut row = vec![0.0f32; x.ncols()];
+        for (i, src) in x.axis_iter(Axis(0)).enumerate() {
+            row.iter_mut().zip(src.iter()).for_each(|(r, s)| *r = *s);
+            let mi = m.get(i).copied().unwrap_or(f64::NAN);
+            let motor = if mi.is_finite() {
+                MotorInput::Measured(mi)
+            } else {
+                MotorInput::Missing
+            };
+            let est = self.inner.estimate(&row, motor).map_err(error::estimate)?;
+            prob.push(est.contact_probability);
+            contact.push(est.contact);
+            force.push(est.force_n.unwrap_or(f64::NAN));
+            loc.push(est.location_mm.unwrap_or(f64::NAN));
+            refined.push(est.refined_location_mm.unwrap_or(f64::NAN));
+            if let Some(t) = est.tau {
+                if t.len() != regions {
+                    return Err(ShapeError::new_err(format!(
+                        "regressor returned {} regions, the bundle has {regions}",
+                        t.len()
+                    )));
+                }
+                tau.index_axis_mut(Axis(0), i)
+                    .iter_mut()
+                    .zip(t)
+                    .for_each(|(d, v)| *d = v);
+            }
+        }
+        let d = PyDict::new(py);
+        d.set_item("contact_probability", PyArray1::from_vec(py, prob))?;
+        d.set_item("contact", PyArray1::from_vec(py, contact))?;
+        d.set_item("force_n", PyArray1::from_vec(py, force))?;
+        d.set_item("location_mm", PyArray1::from_vec(py, loc))?;
+        d.set_item("refined_location_mm", PyArray1::from_vec(py, refined))?;
+        d.set_item("tau", tau.into_pyarray(py))?;
+        Ok(d)
+    }
+
+    /// Check the bundle's own `golden.json` with this cascade. Returns a dict: `cases`,
+    /// `max_feature_error`, `max_probability_error`, `max_tau_error`, `max_force_error`,
+    /// `max_location_error_mm`, `failures` (list of str), `passed` (bool).
+    fn verify_golden<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let golden = Golden::from_json(&self.golden_json).map_err(error::golden)?;
+        let r = golden.verify(&mut self.inner).map_err(error::golden)?;
+        let d = PyDict::new(py);
+        d.set_item("cases", r.cases)?;
+        d.set_item("max_feature_error", r.max_feature_error)?;
+        d.set_item("max_probability_error", r.max_probability_error)?;
+        d.set_item("max_tau_error", r.max_tau_error)?;
+        d.set_item("max_force_error", r.max_force_error)?;
+        d.set_item("max_location_error_mm", r.max_location_error_mm)?;
+        d.set_item("passed", r.passed())?;
+        d.set_item("failures", r.failures)?;
+        Ok(d)
+    }
+}
+
+/// Register the clf-infer bindings.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(fill_nan, m)?)?;
+    m.add_function(wrap_pyfunction!(fill_nan_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(gb_features, m)?)?;
+    m.add_function(wrap_pyfunction!(gb_features_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(cnn_input_batch, m)?)?;
+    m.add_class::<PyCascade>()?;
+    Ok(())
+}
