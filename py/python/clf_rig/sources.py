@@ -1,0 +1,125 @@
+"""Datasets from recordings (Rust dataset builder) and from the virtual rig (rig-sim batch mode).
+
+Both go through the native module: this module only turns the columns the bindings return into a
+:class:`clf_rig.dataset.Dataset`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from clf_rig import _native
+from clf_rig.dataset import Dataset
+from clf_rig.errors import ClfError, DatasetError
+
+
+def _native_fn(name: str, crate: str) -> Any:
+    fn = getattr(_native, name, None)
+    if fn is None:
+        raise ClfError(
+            f"clf_rig._native has no {name!r}: this build lacks the {crate} binding (rebuild the "
+            f"package from a tree that contains crates/{crate})"
+        )
+    return fn
+
+
+def _dataset(cols: dict[str, Any], meta: dict[str, Any]) -> Dataset:
+    return Dataset(
+        strain=cols["strain"],
+        motor_mm=cols["motor_mm"],
+        force_n=cols["force_n"],
+        contact=cols["contact"],
+        location_mm=cols["location_mm"],
+        test_id=cols["test_id"],
+        repetition=cols["repetition"],
+        time_ns=cols["time_ns"],
+        meta=meta,
+    )
+
+
+def from_recordings(
+    paths: Sequence[str | Path],
+    rate_hz: float = 20.0,
+    contact_threshold_n: float = 0.01,
+    gauge_count: int = 263,
+    first_gauge: int = 0,
+) -> Dataset:
+    """Build the dataset from MCAP recordings with the Rust dataset builder (``recording``).
+
+    Contact locations come from the recordings' ``/sim/truth`` topic (virtual-rig recordings).
+    A recording damaged part-way keeps its samples up to the damage, which is recorded in
+    ``meta["damage"]``.
+    """
+    build = _native_fn("build_dataset", "recording")
+    cols = build(
+        [str(p) for p in paths],
+        float(rate_hz),
+        float(contact_threshold_n),
+        int(gauge_count),
+        int(first_gauge),
+    )
+    import numpy as np
+
+    if len(cols["motor_mm"]) == 0:
+        raise DatasetError(f"no samples in {', '.join(map(str, paths))}")
+    meta = {
+        "source": "recordings",
+        "recordings": list(cols["sources"]),
+        "rate_hz": rate_hz,
+        "first_gauge": first_gauge,
+        "reports": cols["reports"],
+        "damage": cols["damage"],
+    }
+    # the builder gives NaN locations for contact samples whose location was unknown; such
+    # samples cannot be targets, so they are dropped (by _dataset) and counted
+    bad = np.asarray(cols["contact"]) & ~np.isfinite(np.asarray(cols["location_mm"]))
+    meta["contact_without_location_dropped"] = int(bad.sum())
+    return _dataset(cols, meta)
+
+
+def simulate(
+    test_ids: Sequence[str],
+    repetitions: int = 3,
+    seed: int = 0,
+    rate_hz: float = 20.0,
+    params_json: str | None = None,
+) -> Dataset:
+    """Whole protocol runs on the virtual rig without sockets (``rig-sim`` batch mode).
+
+    Labels as on the real rig: ``contact`` is the gauge reading >= 0.01 N and ``force_n`` the
+    gauge reading. The location of a contact frame is the simulator's true rolling contact
+    point (what the motion-capture relabelling estimates on the real rig); a frame labelled in
+    contact by the lagging gauge while the rod has already left the probe takes the jig's design
+    location. ``time_ns`` counts from the start of each repetition.
+    """
+    import numpy as np
+
+    run = _native_fn("simulate_protocol", "rig-sim")
+    cols = run(list(test_ids), int(repetitions), int(seed), float(rate_hz), params_json)
+    contact = cols["contact"]
+    loc = np.where(cols["truth_in_contact"], cols["truth_s_c_mm"], cols["design_s_mm"])
+    loc = np.where(contact, loc, np.nan)
+    return Dataset(
+        strain=cols["strain"],
+        motor_mm=cols["motor_mm"],
+        force_n=cols["gauge_force_n"],
+        contact=contact,
+        location_mm=loc,
+        test_id=np.array(cols["test_id"]),
+        repetition=cols["repetition"],
+        time_ns=np.round(cols["time_s"] * 1e9).astype(np.uint64),
+        meta={
+            "source": "rig-sim batch mode",
+            "seed": seed,
+            "repetitions": repetitions,
+            "rate_hz": rate_hz,
+            "test_ids": list(test_ids),
+            "gauge_pitch_mm": float(cols["gauge_pitch_mm"]),
+            "first_gauge": 0,
+            "params_json": params_json,
+            "frames_with_true_contact": int(np.sum(cols["truth_in_contact"])),
+            "contact_frames_without_true_contact": int(np.sum(contact & ~cols["truth_in_contact"])),
+        },
+    )
