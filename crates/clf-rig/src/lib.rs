@@ -11,7 +11,6 @@ pub mod exit;
 pub mod logging;
 pub mod protocol;
 pub mod sim_control;
-pub mod virtual_rig;
 
 use std::process::ExitCode;
 

@@ -141,7 +141,7 @@ pub async fn serve(listener: TcpListener, rig: SharedRig) {
         let mut frame = 0u64;
         loop {
             tick.tick().await;
-            let now = crate::virtual_rig::now_ns();
+            let now = odisi::system_now_ns();
             if stream_tx.receiver_count() == 0 {
                 let _ = stream_rig.drain_truth();
                 continue;

@@ -8,8 +8,8 @@ use std::sync::{Arc, Mutex};
 use clf_rig::commands::record::{RecordOptions, TestReport, record};
 use clf_rig::config::Config;
 use clf_rig::protocol::ProtocolEvent;
-use clf_rig::virtual_rig::{VirtualRig, VirtualRigOptions};
 use recording::{ActuatorCommand, ActuatorState, CommandKind, EventKind, StrainFrame, read_topic};
+use rig_sim::devices::VirtualRig;
 
 static SERIAL: Mutex<()> = Mutex::new(());
 
@@ -63,10 +63,17 @@ async fn run(
         if e.kind == "finished"
             && let Some(v) = vr
         {
-            cap.lock().unwrap().at_finish = Some(v.motor.snapshot());
+            cap.lock().unwrap().at_finish = Some(v.servo_handle().unwrap().snapshot());
         }
         inner.as_mut().is_some_and(|h| h(e, vr))
     });
+    let mut virtual_rig = clf_rig::commands::sim::virtual_rig_config(&config(repetitions)).unwrap();
+    // Line timing to the timer's resolution: no spinning on a shared test machine.
+    virtual_rig.gauge.precise_timing = false;
+    assert_eq!(virtual_rig.seed, 7);
+    assert_eq!(virtual_rig.strain_rate_hz, 100.0);
+    assert_eq!(virtual_rig.params.tendon.screw_lead_mm_per_rev, 2.0);
+    assert_eq!(virtual_rig.motor.baud_code, 3, "1 Mbaud");
     let opts = RecordOptions {
         config: config(repetitions),
         config_path: None,
@@ -79,15 +86,7 @@ async fn run(
         quiet: true,
         overwrite: true,
         on_event: Some(hook),
-        virtual_rig: Some(VirtualRigOptions {
-            seed: 7,
-            strain_rate_hz: 100.0,
-            motor_baud: 1_000_000,
-            lead_mm_per_rev: 2.0,
-            // Line timing to the timer's resolution: no spinning on a shared test machine.
-            precise_gauge_timing: false,
-            ..VirtualRigOptions::default()
-        }),
+        virtual_rig: Some(virtual_rig),
     };
     let mut reports = record(opts).await.unwrap();
     assert_eq!(reports.len(), 1);
@@ -279,7 +278,7 @@ fn interlock(kind: &str, mut inject: impl FnMut(&VirtualRig) + Send + 'static, t
 fn gauge_silent_stops_and_returns() {
     interlock(
         "gauge-silent",
-        |v| v.gauge.set_fault(gauge::sim::Fault::Silent),
+        |v| v.gauge_handle().set_fault(gauge::sim::Fault::Silent),
         false,
     );
 }
@@ -288,7 +287,10 @@ fn gauge_silent_stops_and_returns() {
 fn strain_stall_stops_and_returns() {
     interlock(
         "strain-lost",
-        |v| v.odisi.stall_for(std::time::Duration::from_secs(3)),
+        |v| {
+            v.odisi_handle()
+                .stall_for(std::time::Duration::from_secs(3))
+        },
         false,
     );
 }
@@ -297,7 +299,11 @@ fn strain_stall_stops_and_returns() {
 fn servo_overload_stops_and_cuts_torque() {
     interlock(
         "servo-fault",
-        |v| v.motor.inject(actuator::sim::Fault::Overload),
+        |v| {
+            v.servo_handle()
+                .unwrap()
+                .inject(actuator::sim::Fault::Overload)
+        },
         true,
     );
 }
@@ -314,9 +320,9 @@ fn travel_limit_on_a_runaway_servo_cuts_torque() {
         |v| {
             // No obstacle, and a goal far past the limit written straight into the servo (as a
             // second program on the bus would), fast.
-            v.rig.set_test(None, 1).unwrap();
-            let t = clf_rig::virtual_rig::now_ns();
-            v.motor.with_core(|c| {
+            v.set_test(None, 1).unwrap();
+            let t = odisi::system_now_ns();
+            v.servo_handle().unwrap().with_core(|c| {
                 let _ = c.write_item(t, &actuator::control_table::PROFILE_VELOCITY, 1000);
                 let _ = c.write_item(t, &actuator::control_table::GOAL_POSITION, 40_000);
             });

@@ -3,11 +3,16 @@
 //!
 //! [`VirtualRig::start_with_motor`] takes any [`MotorSource`] and the endpoint a client should
 //! open for it; [`VirtualRig::start`] uses the actuator crate's simulated XM430 on a pty
-//! through [`crate::servo::ServoMotor`]. The endpoints serialise to the JSON line `clf-rig sim`
-//! prints:
+//! through [`crate::servo::ServoMotor`], with a [`WireTap`] on the servo's side of the pty that
+//! timestamps every Goal Position write as it arrives ([`VirtualRig::take_goal_writes`]: the
+//! stop latency is measured on the servo's wire). The gauge's force can be offset on purpose
+//! ([`VirtualRig::set_force_offset_n`]) to stand for someone pressing on the probe. The
+//! endpoints serialise to the JSON line
 //! `{"odisi": "127.0.0.1:PORT", "motor": "/dev/pts/N", "gauge": "/dev/pts/M"}`.
 
 use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
@@ -19,6 +24,7 @@ use crate::rig::{MarkerSample, Rig};
 use crate::virtual_rig::{
     MotorSource, RigForce, RigStats, RigStrain, SharedRig, StepConfig, TruthSample,
 };
+use crate::wire_tap::{GoalWrite, GoalWriteLog, WireTap};
 
 /// Errors of starting or running the virtual rig.
 #[derive(Debug, thiserror::Error)]
@@ -41,6 +47,15 @@ pub enum VirtualRigError {
         device: &'static str,
         /// Cause.
         source: std::io::Error,
+    },
+    /// The simulated gauge's thread could not be started.
+    #[error("thread for the simulated gauge: {0}")]
+    GaugeThread(std::io::Error),
+    /// The XM430 has no such baud rate.
+    #[error("the XM430 has no baud rate {baud} (it has 9600, 57600, 115200, 1M, 2M, 3M, 4M, 4.5M)")]
+    UnsupportedBaud {
+        /// The baud rate asked for.
+        baud: u32,
     },
 }
 
@@ -84,6 +99,25 @@ pub struct VirtualRigConfig {
     pub motor_direction: f64,
     /// Tendon tension → Present Current.
     pub current: crate::servo::CurrentModel,
+    /// Pass the missed frames drawn by the rig's noise model on as skipped sequence numbers.
+    /// Default true; false keeps the stream contiguous (gaps can still be injected on the
+    /// interrogator's handle).
+    pub missed_frames: bool,
+    /// Serve the gauge on its own thread with blocking I/O instead of a tokio task. Default
+    /// false; use it with `gauge.precise_timing`, whose spin would otherwise hold a worker.
+    pub gauge_thread: bool,
+    /// Goal Position writes the servo's wire tap keeps until taken (the oldest are dropped and
+    /// counted beyond). Default 4096.
+    pub goal_write_capacity: usize,
+}
+
+impl VirtualRigConfig {
+    /// Set the simulated servo's baud rate (its replies are paced like that wire).
+    pub fn set_motor_baud(&mut self, baud: u32) -> Result<(), VirtualRigError> {
+        self.motor.baud_code =
+            crate::servo::xm430_baud_code(baud).ok_or(VirtualRigError::UnsupportedBaud { baud })?;
+        Ok(())
+    }
 }
 
 impl Default for VirtualRigConfig {
@@ -106,6 +140,9 @@ impl Default for VirtualRigConfig {
             motor: actuator::sim::SimConfig::default(),
             motor_direction: 1.0,
             current: crate::servo::CurrentModel::default(),
+            missed_frames: true,
+            gauge_thread: false,
+            goal_write_capacity: 4096,
         }
     }
 }
@@ -114,12 +151,45 @@ impl Default for VirtualRigConfig {
 pub struct VirtualRig {
     shared: SharedRig,
     endpoints: Endpoints,
+    params: RigParams,
+    seed: u64,
     odisi: odisi::SimServer,
-    gauge_task: tokio::task::JoinHandle<()>,
+    gauge_task: GaugeTask,
     gauge_handle: gauge::sim::SimHandle,
     _gauge_pty: gauge::sim::PtyGuard,
+    force_offset: Arc<AtomicU64>,
     _motor_guard: Option<Box<dyn Send>>,
     servo: Option<actuator::sim::SimHandle>,
+    goal_writes: GoalWriteLog,
+}
+
+enum GaugeTask {
+    Task(tokio::task::JoinHandle<()>),
+    Thread(Option<std::thread::JoinHandle<()>>),
+}
+
+/// The gauge's force source: the rig's true axial force plus an injectable offset.
+struct OffsetForce {
+    rig: RigForce,
+    offset: Arc<AtomicU64>,
+}
+
+impl gauge::sim::ForceSource for OffsetForce {
+    fn force_n(&mut self, t_ns: u64) -> f64 {
+        self.rig.force_n(t_ns) + f64::from_bits(self.offset.load(Ordering::Relaxed))
+    }
+}
+
+/// The servo simulator served through the wire tap; dropping it stops the simulator.
+struct TappedServo {
+    task: tokio::task::JoinHandle<std::io::Result<()>>,
+    _pty: gauge::sim::PtyGuard,
+}
+
+impl Drop for TappedServo {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
 }
 
 impl std::fmt::Debug for VirtualRig {
@@ -147,7 +217,7 @@ impl VirtualRig {
         rig.set_test(config.test)?;
         rig.start_run(config.repetition)?;
         let shared = SharedRig::new(rig, motor, config.step);
-        let source = RigStrain::new(shared.clone());
+        let source = RigStrain::new(shared.clone()).with_missed_frames(config.missed_frames);
         let odisi_config = odisi::SimConfig {
             bind: config.odisi_bind,
             rate_hz: config.strain_rate_hz,
@@ -165,19 +235,38 @@ impl VirtualRig {
             device: "gauge",
             source,
         })?;
-        let (master, gauge_path, guard) =
-            pty.into_parts().map_err(|source| VirtualRigError::Pty {
-                device: "gauge",
-                source,
-            })?;
-        let clock: std::sync::Arc<dyn gauge::Clock> = std::sync::Arc::new(gauge::SystemClock);
-        let sim = gauge::sim::Simulator::new(config.gauge.clone(), RigForce(shared.clone()), clock);
+        let clock: Arc<dyn gauge::Clock> = Arc::new(gauge::SystemClock);
+        let force_offset = Arc::new(AtomicU64::new(0f64.to_bits()));
+        let force = OffsetForce {
+            rig: RigForce(shared.clone()),
+            offset: force_offset.clone(),
+        };
+        let sim = gauge::sim::Simulator::new(config.gauge.clone(), force, clock);
         let gauge_handle = sim.handle();
-        let gauge_task = tokio::spawn(async move {
-            if let Err(e) = sim.serve(master).await {
-                tracing::warn!(error = %e, "virtual rig: simulated gauge stopped");
-            }
-        });
+        let (gauge_task, gauge_path, guard) = if config.gauge_thread {
+            let (master, path, guard) = pty.into_blocking();
+            let thread = std::thread::Builder::new()
+                .name("dfg55-sim".into())
+                .spawn(move || {
+                    if let Err(e) = sim.serve_blocking(master) {
+                        tracing::warn!(error = %e, "virtual rig: simulated gauge stopped");
+                    }
+                })
+                .map_err(VirtualRigError::GaugeThread)?;
+            (GaugeTask::Thread(Some(thread)), path, guard)
+        } else {
+            let (master, path, guard) =
+                pty.into_parts().map_err(|source| VirtualRigError::Pty {
+                    device: "gauge",
+                    source,
+                })?;
+            let task = tokio::spawn(async move {
+                if let Err(e) = sim.serve(master).await {
+                    tracing::warn!(error = %e, "virtual rig: simulated gauge stopped");
+                }
+            });
+            (GaugeTask::Task(task), path, guard)
+        };
         let endpoints = Endpoints {
             odisi: odisi.local_addr().to_string(),
             motor: motor_endpoint,
@@ -186,38 +275,77 @@ impl VirtualRig {
         Ok(Self {
             shared,
             endpoints,
+            params: config.params,
+            seed: config.seed,
             odisi,
             gauge_task,
             gauge_handle,
             _gauge_pty: guard,
+            force_offset,
             _motor_guard: motor_guard,
             servo: None,
+            goal_writes: GoalWriteLog::new(config.goal_write_capacity),
         })
     }
 
     /// Start the whole virtual rig: the interrogator, the gauge, and the simulated XM430 on a
-    /// pty whose motion drives the mechanics (its Present Current follows the tendon tension).
+    /// pty whose motion drives the mechanics (its Present Current follows the tendon tension),
+    /// its replies paced like its wire, and the wire tap on the servo's side of the pty.
     /// Needs a tokio runtime.
     pub async fn start(mut config: VirtualRigConfig) -> Result<Self, VirtualRigError> {
         config.current.lead_mm_per_rev = config.params.tendon.screw_lead_mm_per_rev;
-        let servo = actuator::sim::PtySim::start(
-            config.motor.clone(),
-            actuator::sim::ServeOptions::default(),
-        )
-        .map_err(|source| VirtualRigError::Pty {
+        let pty_error = |source| VirtualRigError::Pty {
             device: "motor",
             source,
-        })?;
-        let motor = crate::servo::ServoMotor::new(
-            servo.handle.clone(),
-            config.motor_direction,
-            config.current,
-        );
-        let path = servo.path.clone();
-        let handle = servo.handle.clone();
+        };
+        let (master, path, pty) = gauge::sim::Pty::open()
+            .and_then(gauge::sim::Pty::into_parts)
+            .map_err(pty_error)?;
+        let handle = actuator::sim::SimHandle::new(config.motor.clone());
+        let motor =
+            crate::servo::ServoMotor::new(handle.clone(), config.motor_direction, config.current);
+        let goal_writes = GoalWriteLog::new(config.goal_write_capacity);
+        let task = tokio::spawn(actuator::sim::serve(
+            WireTap::new(master, goal_writes.clone()),
+            handle.clone(),
+            actuator::sim::ServeOptions {
+                pacing: actuator::sim::Pacing::Wire,
+                capture: None,
+            },
+        ));
+        let servo = TappedServo { task, _pty: pty };
         let mut rig = Self::start_with_motor(config, motor, path, Some(Box::new(servo))).await?;
         rig.servo = Some(handle);
+        rig.goal_writes = goal_writes;
         Ok(rig)
+    }
+
+    /// Goal Position writes seen on the servo's wire since the last call, oldest first (none
+    /// when started with [`Self::start_with_motor`]).
+    pub fn take_goal_writes(&self) -> Vec<GoalWrite> {
+        self.goal_writes.take()
+    }
+
+    /// Goal Position writes the wire tap dropped because nobody took them.
+    pub fn goal_writes_dropped(&self) -> u64 {
+        self.goal_writes.dropped()
+    }
+
+    /// Add `offset_n` to the force the gauge measures (fault injection: someone pressing on
+    /// the probe, a load spike); 0 heals.
+    pub fn set_force_offset_n(&self, offset_n: f64) {
+        self.force_offset
+            .store(offset_n.to_bits(), Ordering::Relaxed);
+    }
+
+    /// The rig model's parameters (with the probe compliance the gauge set).
+    pub fn params(&self) -> &RigParams {
+        &self.params
+    }
+
+    /// The seed of every random stream.
+    pub fn seed(&self) -> u64 {
+        self.seed
     }
 
     /// The servo simulator's handle (snapshot, fault injection), when started with [`Self::start`].
@@ -281,7 +409,14 @@ impl Drop for VirtualRig {
     fn drop(&mut self) {
         self.odisi.abort();
         self.gauge_handle.shutdown();
-        self.gauge_task.abort();
+        match &mut self.gauge_task {
+            GaugeTask::Task(t) => t.abort(),
+            GaugeTask::Thread(t) => {
+                if let Some(t) = t.take() {
+                    let _ = t.join();
+                }
+            }
+        }
     }
 }
 

@@ -10,6 +10,7 @@ pub mod rod;
 pub mod sensor;
 pub mod servo;
 pub mod virtual_rig;
+pub mod wire_tap;
 
 pub use batch::{BatchOptions, Frame, Phase, run_repetition, run_test};
 pub use error::SimError;

@@ -77,9 +77,22 @@ impl MotorSource for ServoMotor {
     }
 }
 
+/// The XM430's Baud Rate(8) code for `baud` bits per second (None: the XM430 cannot).
+pub fn xm430_baud_code(baud: u32) -> Option<u8> {
+    (0..=u8::MAX).find(|&c| actuator::control_table::baud_from_code(c) == Some(baud))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn baud_codes_round_trip_and_unknown_rates_have_none() {
+        assert_eq!(xm430_baud_code(57_600), Some(1));
+        assert_eq!(xm430_baud_code(1_000_000), Some(3));
+        assert_eq!(xm430_baud_code(4_500_000), Some(7));
+        assert_eq!(xm430_baud_code(250_000), None);
+    }
 
     #[test]
     fn tension_adds_current_through_the_screw_and_the_torque_constant() {

@@ -380,6 +380,7 @@ pub struct RigStrain {
     shared: SharedRig,
     layout: odisi::SensorLayout,
     handle: Arc<std::sync::OnceLock<odisi::SimHandle>>,
+    missed_frames: bool,
     strain: Vec<f64>,
     quality: Vec<f32>,
 }
@@ -402,9 +403,18 @@ impl RigStrain {
             shared,
             layout,
             handle: Arc::new(std::sync::OnceLock::new()),
+            missed_frames: true,
             strain: Vec::new(),
             quality: Vec::new(),
         }
+    }
+
+    /// Whether the rig's missed frames become skipped sequence numbers (default true; false
+    /// keeps the stream contiguous).
+    #[must_use]
+    pub fn with_missed_frames(mut self, on: bool) -> Self {
+        self.missed_frames = on;
+        self
     }
 
     /// Give the source the interrogator's handle (for skipped sequence numbers). Clones share it.
@@ -425,7 +435,10 @@ impl odisi::StrainSource for RigStrain {
         let (_, missed, _) = self
             .shared
             .strain(t_ns, &mut self.strain, &mut self.quality);
-        if missed && let Some(h) = self.handle.get() {
+        if missed
+            && self.missed_frames
+            && let Some(h) = self.handle.get()
+        {
             h.skip_sequence(1);
         }
         #[allow(clippy::cast_possible_truncation)] // µε fit f32

@@ -5,7 +5,8 @@
 //! # Where the devices come from
 //! - `rig.kind = "hardware"`: the configured endpoints, or `--odisi`, `--motor`, `--gauge`.
 //! - `rig.kind = "virtual"` and none of those flags: the virtual rig is started **in-process**
-//!   ([`crate::virtual_rig`]); the obstacle is moved by the recorder itself and `/sim/truth` and
+//!   ([`rig_sim::devices::VirtualRig`], configured by [`crate::commands::sim::virtual_rig_config`]);
+//!   the obstacle is moved by the recorder itself and `/sim/truth` and
 //!   `/mocap/markers` are logged from it.
 //! - `rig.kind = "virtual"` with the endpoints of a `clf-rig sim` started by hand: pass its
 //!   `--odisi`, `--motor`, `--gauge` and `--sim-control` (all four are in the line it prints); the
@@ -46,7 +47,9 @@ use crate::config::{Config, Direction, Polarity, RigKind};
 use crate::exit;
 use crate::protocol::{Action, Device, Input, Outcome, Phase, ProtocolEvent, Runner};
 use crate::sim_control;
-use crate::virtual_rig::{GoalWrite, VirtualRig, VirtualRigOptions, now_ns};
+use odisi::system_now_ns as now_ns;
+use rig_sim::devices::{VirtualRig, VirtualRigConfig};
+use rig_sim::wire_tap::GoalWrite;
 
 /// What to record, with everything the command line can set.
 pub struct RecordOptions {
@@ -63,8 +66,9 @@ pub struct RecordOptions {
     /// Called on every protocol event with the in-process virtual rig (if any); returning
     /// `true` is an operator stop. Tests inject simulator faults here.
     pub on_event: Option<EventHook>,
-    /// Options for the in-process virtual rig (seed and rate come from the configuration).
-    pub virtual_rig: Option<VirtualRigOptions>,
+    /// Options for the in-process virtual rig (default:
+    /// [`crate::commands::sim::virtual_rig_config`] of the configuration).
+    pub virtual_rig: Option<VirtualRigConfig>,
 }
 
 /// See [`RecordOptions::on_event`].
@@ -180,7 +184,7 @@ impl SimLink {
     async fn set_test(&mut self, test: TestId, repetition: u32) -> anyhow::Result<()> {
         match self {
             SimLink::None => Ok(()),
-            SimLink::InProcess(v) => Ok(v.rig.set_test(Some(test), repetition)?),
+            SimLink::InProcess(v) => Ok(v.set_test(Some(test), repetition)?),
             SimLink::Remote(c) => {
                 c.request(&sim_control::Request::SetTest {
                     test: test.to_string(),
@@ -308,31 +312,22 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
     let any_endpoint = opts.odisi.is_some() || opts.motor.is_some() || opts.gauge.is_some();
     let (sim, odisi_addr, motor_path, gauge_path) =
         if cfg.rig.kind == RigKind::Virtual && !any_endpoint {
-            let vo = opts
-                .virtual_rig
-                .clone()
-                .unwrap_or_else(|| VirtualRigOptions {
-                    seed: cfg.virtual_rig.seed,
-                    strain_rate_hz: cfg.virtual_rig.strain_rate_hz,
-                    motor_baud: cfg.motor.baud,
-                    lead_mm_per_rev: cfg.motor.lead_mm_per_rev,
-                    ..VirtualRigOptions::default()
-                });
-            let vr = VirtualRig::start(&vo)
+            let vo = match &opts.virtual_rig {
+                Some(vo) => vo.clone(),
+                None => crate::commands::sim::virtual_rig_config(cfg)?,
+            };
+            let vr = VirtualRig::start(vo)
                 .await
                 .context("starting the virtual rig")?;
+            let ep = vr.endpoints();
             tracing::info!(
                 "virtual rig in-process: odisi {}, motor {}, gauge {} (seed {})",
-                vr.odisi_addr,
-                vr.motor_path,
-                vr.gauge_path,
-                vr.seed
+                ep.odisi,
+                ep.motor,
+                ep.gauge,
+                vr.seed()
             );
-            let (a, m, g) = (
-                vr.odisi_addr.clone(),
-                vr.motor_path.clone(),
-                vr.gauge_path.clone(),
-            );
+            let (a, m, g) = (ep.odisi.clone(), ep.motor.clone(), ep.gauge.clone());
             (SimLink::InProcess(Box::new(vr)), a, m, g)
         } else {
             let a = opts
@@ -840,8 +835,8 @@ fn recording_info(opts: &RecordOptions, test: TestId, dev: &Devices) -> Recordin
     extra.insert("rig_name".into(), opts.config.rig.name.clone());
     let (sim_params_json, sim_seed) = match &dev.sim {
         SimLink::InProcess(v) => (
-            serde_json::to_string(&v.params).unwrap_or_default(),
-            Some(v.seed),
+            serde_json::to_string(v.params()).unwrap_or_default(),
+            Some(v.seed()),
         ),
         SimLink::Remote(_) => {
             extra.insert(
@@ -886,7 +881,7 @@ async fn run_test(
         while c.markers.try_recv().is_ok() {}
     }
     if let Some(v) = dev.sim.local() {
-        let _ = v.rig.drain_truth();
+        let _ = v.drain_truth();
         let _ = v.take_goal_writes();
     }
 
@@ -1110,7 +1105,6 @@ fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u64) {
         SimLink::None => {}
         SimLink::InProcess(v) => {
             truth = v
-                .rig
                 .drain_truth()
                 .iter()
                 .map(sim_control::TruthLine::from)
@@ -1119,7 +1113,7 @@ fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u64) {
             markers.push(sim_control::MarkerLine::new(
                 now,
                 *marker_frame,
-                v.rig.markers(now),
+                v.rig().markers(now),
             ));
         }
         SimLink::Remote(c) => {
