@@ -194,3 +194,91 @@ async fn run_prints_endpoints_applies_commands_and_logs_truth() {
     );
     assert_eq!(rig.rig().test().unwrap().to_string(), "cc4");
 }
+
+/// The wire tap on the servo's side of the pty sees the driver's Goal Position write, stamped
+/// between the call and its acknowledgement; the injected force offset reaches the gauge's
+/// readings and heals; the servo runs at the configured baud; the gauge runs on its own thread.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_wire_tap_times_goal_writes_and_the_force_offset_reaches_the_gauge() {
+    let mut config = VirtualRigConfig {
+        odisi_bind: "127.0.0.1:0".parse().unwrap(),
+        gauge_thread: true,
+        ..VirtualRigConfig::default()
+    };
+    assert!(matches!(
+        config.set_motor_baud(250_000),
+        Err(rig_sim::devices::VirtualRigError::UnsupportedBaud { baud: 250_000 })
+    ));
+    config.set_motor_baud(1_000_000).unwrap();
+    let rig = VirtualRig::start(config).await.unwrap();
+    assert_eq!(
+        rig.servo_handle().unwrap().with_core(|c| c.baud()),
+        1_000_000
+    );
+    let mut dxl = actuator::driver::Xm430::open(
+        &rig.endpoints().motor,
+        actuator::driver::DriverConfig {
+            baud: 1_000_000,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    dxl.bring_up().await.unwrap();
+    dxl.set_home_here().await.unwrap();
+    let _ = rig.take_goal_writes();
+    let before = odisi::system_now_ns();
+    let ticks = dxl.move_to_mm(0.2).await.unwrap();
+    let after = odisi::system_now_ns();
+    let writes = rig.take_goal_writes();
+    let w = writes
+        .iter()
+        .find(|w| w.ticks == ticks)
+        .unwrap_or_else(|| panic!("no goal write of {ticks} in {writes:?}"));
+    assert!(
+        (before..=after).contains(&w.wire_time_ns),
+        "{before} <= {} <= {after}",
+        w.wire_time_ns
+    );
+    assert!(rig.take_goal_writes().is_empty());
+    assert_eq!(rig.goal_writes_dropped(), 0);
+
+    // No obstacle: the gauge reads about zero until the offset is injected.
+    let port = gauge::open_serial(&rig.endpoints().gauge, 115_200).unwrap();
+    let clock: Arc<dyn gauge::Clock> = Arc::new(gauge::SystemClock);
+    let g = gauge::Gauge::connect(
+        port,
+        gauge::DriverConfig {
+            zero_on_connect: false,
+            ..Default::default()
+        },
+        clock,
+    )
+    .await
+    .unwrap();
+    let mut h = g.spawn();
+    let mut wait_for = async |pred: &dyn Fn(f64) -> bool| {
+        tokio::time::timeout(Duration::from_secs(20), async {
+            loop {
+                let r = h.readings.recv().await.unwrap();
+                if pred(r.force_n) {
+                    return r.force_n;
+                }
+            }
+        })
+        .await
+    };
+    let idle = wait_for(&|_| true).await.unwrap();
+    assert!(idle.abs() < 0.05, "idle reading {idle}");
+    rig.set_force_offset_n(0.5);
+    let pressed = wait_for(&|f| f > 0.4)
+        .await
+        .expect("the offset reaches the gauge");
+    assert!((pressed - 0.5).abs() < 0.05, "pressed reading {pressed}");
+    rig.set_force_offset_n(0.0);
+    wait_for(&|f| f.abs() < 0.05)
+        .await
+        .expect("the offset heals");
+    h.stop().await.unwrap();
+    dxl.shutdown().await.unwrap();
+    rig.shutdown();
+}
