@@ -40,6 +40,10 @@ pub enum Command {
     Recover(RecoverArgs),
     /// Build a fixed-rate dataset (CSV or Parquet) from recordings.
     Dataset(DatasetArgs),
+    /// Live contact estimates from the ODiSI stream: one JSON line per estimate on stdout.
+    Infer(crate::commands::infer::InferArgs),
+    /// Run the cascade over a recording as fast as it goes and print the paper's metrics.
+    Replay(crate::commands::replay::ReplayArgs),
 }
 
 #[derive(Debug, Args)]

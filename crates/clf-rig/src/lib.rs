@@ -31,6 +31,8 @@ pub fn run() -> ExitCode {
         cli::Command::Sim(a) => commands::sim::run(a),
         cli::Command::Recover(a) => commands::recover::run(a),
         cli::Command::Dataset(a) => commands::dataset::run(a),
+        cli::Command::Infer(a) => commands::infer::run(a),
+        cli::Command::Replay(a) => commands::replay::run(a),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,755 @@
+//! `clf-rig infer`: live contact estimates from the ODiSI stream.
+//!
+//! * **Strain**: an OMSP client on `--odisi HOST:PORT`, newest-only (one `watch` per channel):
+//!   the cascade always runs on the newest frame; frames the interrogator sent while the cascade
+//!   was busy are not queued but counted (`dropped`, from sequence-number gaps).
+//! * **Stream check**: the first frame's gauge count, and the gauge pitch of the channel in the
+//!   interrogator's metadata, are checked against the bundle (`Cascade::check_stream`) before
+//!   any estimate; a mismatch ends the run with exit 2 and says what differs. Frames that arrive
+//!   while the metadata is awaited (up to `--metadata-timeout`, the ODiSI repeats it every few
+//!   seconds) are skipped and counted; without metadata by then the pitch stays unchecked and a
+//!   warning says so. Later metadata is checked again.
+//! * **Motor position**, read-only: with `--motor PATH` a poll task reads Present Position
+//!   (the 10-byte read of 126..135) at `--motor-poll-hz`; the driver is never brought up, no
+//!   goal is written and torque is never enabled. Ticks become mm with `--lead` and
+//!   `--reverse` from `--home-ticks T` (the servo's Present Position at the rig's home) or
+//!   `--home-here` (the present position is 0 mm). On exit the handle is closed through the
+//!   driver's `shutdown`, whose one write is Torque Enable = 0 (its safe state). Each frame
+//!   takes the newest reading: `measured` when it is at most two poll periods old, otherwise
+//!   `last_known` with its age (used up to 100 ms, then `stale`: regressor skipped).
+//!   **Without a motor**: `--motor-mm MM` states a fixed position (estimates flagged
+//!   `assumed`); with neither, the classifier still runs on every frame and each line carries
+//!   the contact probability and contact only, flagged `motor: "missing"` and
+//!   `regressor_skipped: true` when the classifier said contact. No estimate ever uses an
+//!   invented position.
+//! * **Output**: one JSON line per estimate on stdout (`clf_infer::EstimateLine`), flushed per
+//!   line; `--mcap OUT.mcap` also records each strain frame used (`/odisi/strain`) and each
+//!   estimate with its force distribution (`/clf/estimate`).
+//! * **End**: `--duration`, Ctrl-C or SIGTERM (exit 130), or stdout closed; the summary (frames
+//!   seen, estimates, refused, dropped, rate-skipped, latency percentiles) goes to stderr.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use actuator::driver::{DriverConfig, Xm430};
+use actuator::units::{BallScrew, DEFAULT_LEAD_MM_PER_REV, Direction};
+use anyhow::{Context, anyhow, bail};
+use clap::Args;
+use clf_infer::metrics::LatencySummary;
+use clf_infer::{Cascade, EstimateLine, MotorInput, MotorStatus};
+use odisi::{Client, ClientConfig, Metadata, Received};
+use recording::{RecordingInfo, RecordingWriter, WriterOptions};
+use tokio::sync::watch;
+
+use crate::commands::replay::load_cascade;
+use crate::exit;
+
+#[derive(Debug, Args)]
+pub struct InferArgs {
+    /// Model bundle folder (bundle.json, gb.json, cnn_film.onnx, golden.json).
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// ODiSI (or `clf-rig sim`) endpoint, HOST:PORT (port 50000 if omitted).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub odisi: String,
+    /// ODiSI channel carrying the robot's fiber.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub channel: u8,
+    /// XM430 serial port (U2D2 or pty), read-only: position reads, never a command.
+    #[arg(long, value_name = "PATH", conflicts_with = "motor_mm")]
+    pub motor: Option<String>,
+    /// Bus baud rate of the servo.
+    #[arg(long, default_value_t = 57_600, value_name = "B")]
+    pub baud: u32,
+    /// Servo id.
+    #[arg(long, default_value_t = 1, value_name = "I")]
+    pub id: u8,
+    /// Ball-screw lead, mm of tendon travel per output revolution.
+    #[arg(long, default_value_t = DEFAULT_LEAD_MM_PER_REV, value_name = "MM")]
+    pub lead: f64,
+    /// Positive ticks release the tendon (reversed screw).
+    #[arg(long)]
+    pub reverse: bool,
+    /// Present Position (ticks) of the rig's home, i.e. 0 mm of tendon travel.
+    #[arg(
+        long,
+        value_name = "TICKS",
+        conflicts_with = "home_here",
+        requires = "motor"
+    )]
+    pub home_ticks: Option<i64>,
+    /// Take the servo's present position as 0 mm.
+    #[arg(long, requires = "motor")]
+    pub home_here: bool,
+    /// Motor position poll rate, Hz.
+    #[arg(long, default_value_t = 100.0, value_name = "HZ")]
+    pub motor_poll_hz: f64,
+    /// No motor: use this tendon position, mm, for every frame (estimates flagged `assumed`).
+    #[arg(long, value_name = "MM")]
+    pub motor_mm: Option<f64>,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
+    /// At most this many estimates per second (frames in between are skipped and counted).
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
+    /// Also record the strain frames used and the estimates to this MCAP file.
+    #[arg(long, value_name = "OUT.mcap")]
+    pub mcap: Option<PathBuf>,
+    /// Give up when no frame arrives on the channel within this many seconds.
+    #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
+    pub connect_timeout: f64,
+    /// Wait this long for metadata (gauge pitch) before estimating without the pitch check.
+    #[arg(long, default_value_t = 5.0, value_name = "SECONDS")]
+    pub metadata_timeout: f64,
+}
+
+fn seconds(name: &str, v: f64) -> anyhow::Result<Duration> {
+    Duration::try_from_secs_f64(v).map_err(|_| {
+        exit::usage(anyhow!(
+            "{name} must be a non-negative number of seconds, got {v}"
+        ))
+    })
+}
+
+fn positive(name: &str, v: f64) -> anyhow::Result<f64> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(exit::usage(anyhow!(
+            "{name} must be a positive number, got {v}"
+        )))
+    }
+}
+
+pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
+    if !(1..=8).contains(&args.channel) {
+        return Err(exit::usage(anyhow!(
+            "--channel must be 1..8, got {}",
+            args.channel
+        )));
+    }
+    if args.motor.is_some() && args.home_ticks.is_none() && !args.home_here {
+        return Err(exit::usage(anyhow!(
+            "--motor needs the home position: --home-ticks TICKS (Present Position at 0 mm) or --home-here"
+        )));
+    }
+    if let Some(mm) = args.motor_mm
+        && !mm.is_finite()
+    {
+        return Err(exit::usage(anyhow!("--motor-mm must be finite, got {mm}")));
+    }
+    let duration = args
+        .duration
+        .map(|d| seconds("--duration", d))
+        .transpose()?;
+    let min_period = args
+        .rate
+        .map(|r| positive("--rate", r).map(|r| Duration::from_secs_f64(1.0 / r)))
+        .transpose()?;
+    let connect_timeout = seconds("--connect-timeout", args.connect_timeout)?;
+    let metadata_timeout = seconds("--metadata-timeout", args.metadata_timeout)?;
+    positive("--motor-poll-hz", args.motor_poll_hz)?;
+    positive("--lead", args.lead)?;
+
+    let cascade = load_cascade(&args.model)?;
+    tracing::info!(
+        "model {} ({}): {} gauges from gauge {}, pitch {} mm",
+        args.model.display(),
+        cascade.manifest().name,
+        cascade.manifest().preprocessing.gauge_count,
+        cascade.manifest().preprocessing.first_gauge,
+        cascade.manifest().preprocessing.gauge_pitch_mm
+    );
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    let timing = Timing {
+        duration,
+        min_period,
+        connect_timeout,
+        metadata_timeout,
+    };
+    let summary = rt.block_on(live(args, cascade, timing))?;
+    eprint!("{}", summary.text());
+    Ok(exit::code(if summary.end == End::Operator {
+        exit::OPERATOR
+    } else {
+        exit::OK
+    }))
+}
+
+struct Timing {
+    duration: Option<Duration>,
+    min_period: Option<Duration>,
+    connect_timeout: Duration,
+    metadata_timeout: Duration,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum End {
+    Duration,
+    Operator,
+    StdoutClosed,
+    StreamEnded,
+}
+
+/// What the run did, printed on stderr at the end.
+#[derive(Debug)]
+struct Summary {
+    end: End,
+    elapsed: Duration,
+    frames_seen: u64,
+    estimates: u64,
+    refused: u64,
+    dropped: u64,
+    rate_skipped: u64,
+    awaiting_check: u64,
+    contact: u64,
+    motor: BTreeMap<&'static str, u64>,
+    latencies_ns: Vec<u64>,
+    motor_read_errors: u64,
+    mcap: Option<(PathBuf, u64)>,
+    client: odisi::ClientStats,
+}
+
+impl Summary {
+    fn text(&self) -> String {
+        let mut s = format!(
+            "clf-rig infer: ended by {} after {:.1} s\n",
+            match self.end {
+                End::Duration => "--duration",
+                End::Operator => "the operator",
+                End::StdoutClosed => "stdout closing",
+                End::StreamEnded => "the client ending",
+            },
+            self.elapsed.as_secs_f64()
+        );
+        s.push_str(&format!(
+            "  frames seen {}, estimates {} ({} contact), refused {}, dropped (newest-only, sequence gaps) {}, skipped by --rate {}, skipped before the stream check {}\n",
+            self.frames_seen,
+            self.estimates,
+            self.contact,
+            self.refused,
+            self.dropped,
+            self.rate_skipped,
+            self.awaiting_check
+        ));
+        let motor: Vec<String> = self.motor.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        s.push_str(&format!(
+            "  motor: {}{}\n",
+            if motor.is_empty() {
+                "-".into()
+            } else {
+                motor.join(", ")
+            },
+            if self.motor_read_errors > 0 {
+                format!(" ({} failed reads)", self.motor_read_errors)
+            } else {
+                String::new()
+            }
+        ));
+        match LatencySummary::from_ns(&self.latencies_ns) {
+            Some(l) => s.push_str(&format!(
+                "  cascade latency µs: p50 {:.1}, p90 {:.1}, p99 {:.1}, p99.9 {:.1}, max {:.1} (mean {:.1}, n {})\n",
+                l.p50_us, l.p90_us, l.p99_us, l.p999_us, l.max_us, l.mean_us, l.count
+            )),
+            None => s.push_str("  cascade latency: no estimate\n"),
+        }
+        let d = &self.client;
+        s.push_str(&format!(
+            "  client: connections {}, failed connects {}, stalls {}, decoder {:?}\n",
+            d.connections, d.connect_failures, d.stalls, d.decoder
+        ));
+        if let Some((p, n)) = &self.mcap {
+            s.push_str(&format!("  recorded {n} messages to {}\n", p.display()));
+        }
+        s
+    }
+}
+
+/// The newest motor reading: host time ns, tendon mm.
+type MotorReading = Option<(u64, f64)>;
+
+struct Motor {
+    driver: Arc<Xm430>,
+    readings: watch::Receiver<MotorReading>,
+    errors: watch::Receiver<u64>,
+    task: tokio::task::JoinHandle<()>,
+    poll_period_ns: u64,
+}
+
+async fn open_motor(args: &InferArgs, path: &str) -> anyhow::Result<Motor> {
+    let screw = BallScrew {
+        lead_mm_per_rev: args.lead,
+        direction: if args.reverse {
+            Direction::Reversed
+        } else {
+            Direction::Normal
+        },
+    };
+    let cfg = DriverConfig {
+        id: args.id,
+        baud: args.baud,
+        screw,
+        ..DriverConfig::default()
+    };
+    let driver = Xm430::open(path, cfg).with_context(|| format!("opening the servo on {path}"))?;
+    let ping = driver
+        .ping()
+        .await
+        .with_context(|| format!("servo id {} on {path} at {} baud", args.id, args.baud))?;
+    let home = match args.home_ticks {
+        Some(t) => t,
+        None => i64::from(
+            driver
+                .poll()
+                .await
+                .context("reading the home position")?
+                .ticks,
+        ),
+    };
+    tracing::info!(
+        "servo id {} (model {}, firmware {}) on {path}: read-only, home at {home} ticks",
+        args.id,
+        ping.model_number,
+        ping.firmware
+    );
+    let driver = Arc::new(driver);
+    let (tx, readings) = watch::channel(None);
+    let (err_tx, errors) = watch::channel(0u64);
+    let period = Duration::from_secs_f64(1.0 / args.motor_poll_hz);
+    let poller = driver.clone();
+    let task = tokio::spawn(async move {
+        let mut tick = tokio::time::interval(period);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut failed = 0u64;
+        loop {
+            tick.tick().await;
+            match poller.poll().await {
+                Ok(s) => {
+                    let mm = screw.ticks_to_mm(i64::from(s.ticks) - home);
+                    let _ = tx.send(Some((s.host_time_ns, mm)));
+                }
+                Err(e) => {
+                    failed += 1;
+                    let _ = err_tx.send(failed);
+                    if failed <= 5 || failed.is_power_of_two() {
+                        tracing::warn!("motor read {failed} failed: {e}");
+                    }
+                }
+            }
+        }
+    });
+    Ok(Motor {
+        driver,
+        readings,
+        errors,
+        task,
+        poll_period_ns: u64::try_from(period.as_nanos()).unwrap_or(u64::MAX),
+    })
+}
+
+impl Motor {
+    fn input(&self, now_ns: u64) -> MotorInput {
+        match *self.readings.borrow() {
+            None => MotorInput::Missing,
+            Some((t, mm)) => {
+                let age_ns = now_ns.saturating_sub(t);
+                if age_ns <= 2 * self.poll_period_ns {
+                    MotorInput::Measured(mm)
+                } else {
+                    MotorInput::LastKnown {
+                        position_mm: mm,
+                        age_ns,
+                    }
+                }
+            }
+        }
+    }
+
+    async fn close(self) -> u64 {
+        self.task.abort();
+        let _ = self.task.await;
+        let errors = *self.errors.borrow();
+        match Arc::try_unwrap(self.driver) {
+            Ok(d) => {
+                if let Err(e) = d.shutdown().await {
+                    tracing::warn!("closing the servo: {e}");
+                }
+            }
+            Err(_) => tracing::warn!("servo handle still shared at exit; closed on drop"),
+        }
+        errors
+    }
+}
+
+fn status_name(s: MotorStatus) -> &'static str {
+    match s {
+        MotorStatus::Measured => "measured",
+        MotorStatus::LastKnown => "last_known",
+        MotorStatus::Assumed => "assumed",
+        MotorStatus::Stale => "stale",
+        MotorStatus::Missing => "missing",
+    }
+}
+
+/// Check the channel's metadata against the bundle; `Ok(true)` when the pitch was checked.
+fn check_metadata(
+    cascade: &Cascade,
+    md: &Metadata,
+    channel: u8,
+    gauges: usize,
+) -> anyhow::Result<bool> {
+    let Some(sensor) = md.sensor(channel) else {
+        return Ok(false);
+    };
+    let Some(pitch) = sensor.gauge_pitch_mm else {
+        return Ok(false);
+    };
+    cascade.check_stream(gauges, Some(pitch)).map_err(|e| {
+        exit::usage(anyhow!(
+            "the model bundle does not fit channel {channel}: {e}"
+        ))
+    })?;
+    Ok(true)
+}
+
+fn strain_message(r: &Received, md: Option<&Metadata>) -> recording::StrainFrame {
+    let m = &r.measurement;
+    let sensor = md.and_then(|md| md.sensor(m.channel));
+    let first = md
+        .and_then(|md| md.gauge_positions_mm(m.channel))
+        .and_then(|p| p.first().copied())
+        .unwrap_or(0.0);
+    let d = &m.device_time;
+    // f64 mm to the message's f32 fields: gauge positions are far inside f32's exact range.
+    #[allow(clippy::cast_possible_truncation)]
+    recording::StrainFrame {
+        host_time_ns: r.host_time_ns,
+        sequence: m.sequence,
+        channel: m.channel,
+        device_time: recording::DeviceTime {
+            year: u16::try_from(d.year).unwrap_or(0),
+            month: d.month,
+            day: d.day,
+            hour: d.hours,
+            minute: d.minutes,
+            second: d.seconds,
+            millisecond: d.milliseconds,
+            time_zone: d.time_zone.clone(),
+        },
+        gauge_pitch_mm: sensor.and_then(|s| s.gauge_pitch_mm).unwrap_or(0.0) as f32,
+        first_gauge_location_mm: first as f32,
+        strain: m.data.clone(),
+        quality: m
+            .quality
+            .iter()
+            .map(|&q| recording::quantise_quality(q))
+            .collect(),
+    }
+}
+
+async fn first_frame(
+    newest: &mut watch::Receiver<Option<Arc<Received>>>,
+    timeout: Duration,
+    addr: &str,
+    channel: u8,
+) -> anyhow::Result<Arc<Received>> {
+    let wait = async {
+        loop {
+            if let Some(r) = newest.borrow_and_update().clone() {
+                return Ok(r);
+            }
+            if newest.changed().await.is_err() {
+                bail!("the OMSP client ended before a frame arrived");
+            }
+        }
+    };
+    match tokio::time::timeout(timeout, wait).await {
+        Ok(r) => r,
+        Err(_) => bail!(
+            "no measurement on channel {channel} from {addr} within {:.1} s (is the interrogator streaming, and is it the right channel?)",
+            timeout.as_secs_f64()
+        ),
+    }
+}
+
+async fn stop_signal() -> End {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        if let Ok(mut term) = signal(SignalKind::terminate()) {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+            return End::Operator;
+        }
+    }
+    let _ = tokio::signal::ctrl_c().await;
+    End::Operator
+}
+
+async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::Result<Summary> {
+    let started = Instant::now();
+    let deadline = timing.duration.map(|d| tokio::time::Instant::now() + d);
+    let motor = match &args.motor {
+        Some(path) => Some(open_motor(&args, path).await?),
+        None => None,
+    };
+    let fixed_motor = args.motor_mm.map(MotorInput::Assumed);
+    if motor.is_none() && fixed_motor.is_none() {
+        tracing::warn!(
+            "no --motor and no --motor-mm: classifier only; contact estimates carry no force or location (flagged regressor_skipped)"
+        );
+    }
+
+    let client = Client::connect(&args.odisi, ClientConfig::default());
+    let mut newest = client
+        .newest(args.channel)
+        .ok_or_else(|| exit::usage(anyhow!("--channel must be 1..8")))?;
+    let mut metadata = client.metadata();
+
+    let stop = stop_signal();
+    tokio::pin!(stop);
+    let sleep_until = async {
+        match deadline {
+            Some(d) => tokio::time::sleep_until(d).await,
+            None => std::future::pending().await,
+        }
+    };
+    tokio::pin!(sleep_until);
+
+    let first = tokio::select! {
+        r = first_frame(&mut newest, timing.connect_timeout, &args.odisi, args.channel) => r?,
+        end = &mut stop => {
+            return Ok(empty_summary(end, started, &client));
+        }
+        () = &mut sleep_until => {
+            return Ok(empty_summary(End::Duration, started, &client));
+        }
+    };
+    let gauges = first.measurement.data.len();
+    cascade.check_stream(gauges, None).map_err(|e| {
+        exit::usage(anyhow!(
+            "the model bundle {} does not fit channel {} of {}: {e}",
+            args.model.display(),
+            args.channel,
+            args.odisi
+        ))
+    })?;
+    tracing::info!(
+        "{}: channel {} streams {gauges} gauges; gauge count fits the bundle",
+        args.odisi,
+        args.channel
+    );
+    let md_now = metadata.borrow_and_update().clone();
+    let mut pitch_checked = match md_now.as_deref() {
+        Some(md) => check_metadata(&cascade, md, args.channel, gauges)?,
+        None => false,
+    };
+    let md_deadline = tokio::time::Instant::now() + timing.metadata_timeout;
+    let mut md_timed_out = pitch_checked;
+    let mut last_md = md_now;
+
+    let mut writer = match &args.mcap {
+        Some(path) => {
+            let info = RecordingInfo {
+                virtual_rig: false,
+                test_id: String::new(),
+                software_version: env!("CARGO_PKG_VERSION").to_string(),
+                extra: BTreeMap::from([
+                    ("source".to_string(), "clf-rig infer".to_string()),
+                    ("odisi".to_string(), args.odisi.clone()),
+                    ("model".to_string(), args.model.display().to_string()),
+                    ("model_name".to_string(), cascade.manifest().name.clone()),
+                ]),
+                ..RecordingInfo::default()
+            };
+            Some(
+                RecordingWriter::create(path, &info, WriterOptions::default())
+                    .with_context(|| format!("creating {}", path.display()))?,
+            )
+        }
+        None => None,
+    };
+
+    let mut s = Summary {
+        end: End::Duration,
+        elapsed: Duration::ZERO,
+        frames_seen: 0,
+        estimates: 0,
+        refused: 0,
+        dropped: 0,
+        rate_skipped: 0,
+        awaiting_check: 0,
+        contact: 0,
+        motor: BTreeMap::new(),
+        latencies_ns: Vec::new(),
+        motor_read_errors: 0,
+        mcap: None,
+        client: odisi::ClientStats::default(),
+    };
+    let mut stdout = std::io::stdout().lock();
+    let mut last_seq: Option<u32> = None;
+    let mut last_estimate_ns: Option<u64> = None;
+    let mut refusals_logged = 0u32;
+    let min_period_ns = timing
+        .min_period
+        .map(|p| u64::try_from(p.as_nanos()).unwrap_or(u64::MAX));
+    let mut pending = Some(first);
+
+    let end = loop {
+        let frame = match pending.take() {
+            Some(f) => f,
+            None => {
+                tokio::select! {
+                    biased;
+                    end = &mut stop => break end,
+                    () = &mut sleep_until => break End::Duration,
+                    r = metadata.changed() => {
+                        if r.is_ok() {
+                            let md = metadata.borrow_and_update().clone();
+                            if let Some(m) = md.as_deref() {
+                                pitch_checked |= check_metadata(&cascade, m, args.channel, gauges)?;
+                            }
+                            last_md = md;
+                        }
+                        continue;
+                    }
+                    () = tokio::time::sleep_until(md_deadline), if !md_timed_out => {
+                        md_timed_out = true;
+                        if !pitch_checked {
+                            tracing::warn!(
+                                "no gauge pitch in the metadata of channel {} after {:.1} s: estimating with the gauge count checked, the pitch unchecked",
+                                args.channel,
+                                timing.metadata_timeout.as_secs_f64()
+                            );
+                        }
+                        continue;
+                    }
+                    r = newest.changed() => {
+                        if r.is_err() {
+                            break End::StreamEnded;
+                        }
+                        match newest.borrow_and_update().clone() {
+                            Some(f) => f,
+                            None => continue,
+                        }
+                    }
+                }
+            }
+        };
+        let m = &frame.measurement;
+        s.frames_seen += 1;
+        if let Some(prev) = last_seq {
+            let gap = m.sequence.wrapping_sub(prev).wrapping_sub(1);
+            // A backward jump (interrogator restart) is not a drop.
+            if gap < (1 << 31) {
+                s.dropped += u64::from(gap);
+            }
+        }
+        last_seq = Some(m.sequence);
+        if !pitch_checked && !md_timed_out {
+            s.awaiting_check += 1;
+            continue;
+        }
+        if let (Some(p), Some(last)) = (min_period_ns, last_estimate_ns)
+            && frame.host_time_ns.saturating_sub(last) < p
+        {
+            s.rate_skipped += 1;
+            continue;
+        }
+        let motor_in = match (&motor, fixed_motor) {
+            (Some(mo), _) => mo.input(odisi::system_now_ns()),
+            (None, Some(f)) => f,
+            (None, None) => MotorInput::Missing,
+        };
+        let t0 = Instant::now();
+        let result = cascade.estimate(&m.data, motor_in);
+        let latency_ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        let est = match result {
+            Ok(e) => e,
+            Err(e) => {
+                s.refused += 1;
+                if refusals_logged < 5 || s.refused.is_power_of_two() {
+                    tracing::warn!("frame {} refused ({} so far): {e}", m.sequence, s.refused);
+                    refusals_logged += 1;
+                }
+                continue;
+            }
+        };
+        last_estimate_ns = Some(frame.host_time_ns);
+        s.estimates += 1;
+        s.contact += u64::from(est.contact);
+        *s.motor.entry(status_name(est.flags.motor)).or_default() += 1;
+        s.latencies_ns.push(latency_ns);
+        let line = EstimateLine::new(frame.host_time_ns, m.sequence, latency_ns, &est);
+        let written = serde_json::to_writer(&mut stdout, &line)
+            .map_err(std::io::Error::from)
+            .and_then(|()| writeln!(stdout))
+            .and_then(|()| stdout.flush());
+        if let Err(e) = written {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                break End::StdoutClosed;
+            }
+            return Err(anyhow!(e).context("writing to stdout"));
+        }
+        if let Some(w) = writer.as_mut() {
+            let now = odisi::system_now_ns();
+            w.write_strain(&strain_message(&frame, last_md.as_deref()))?;
+            w.write(&recording::ContactEstimate {
+                host_time_ns: now.max(frame.host_time_ns),
+                frame_host_time_ns: frame.host_time_ns,
+                contact_probability: est.contact_probability,
+                contact: est.contact,
+                location_mm: est.location_mm.unwrap_or(f64::NAN),
+                refined_location_mm: est.refined_location_mm.unwrap_or(f64::NAN),
+                force_n: est.force_n.unwrap_or(f64::NAN),
+                force_distribution: est.tau.clone().unwrap_or_default(),
+            })?;
+            w.poll(now)?;
+        }
+    };
+    s.end = end;
+    s.elapsed = started.elapsed();
+    s.client = client.stats();
+    client.shutdown();
+    if let Some(mo) = motor {
+        s.motor_read_errors = mo.close().await;
+    }
+    if let Some(w) = writer {
+        let path = w.path().to_path_buf();
+        let summary = w
+            .finish()
+            .with_context(|| format!("finishing {}", path.display()))?;
+        s.mcap = Some((path, summary.messages));
+    }
+    Ok(s)
+}
+
+fn empty_summary(end: End, started: Instant, client: &Client) -> Summary {
+    Summary {
+        end,
+        elapsed: started.elapsed(),
+        frames_seen: 0,
+        estimates: 0,
+        refused: 0,
+        dropped: 0,
+        rate_skipped: 0,
+        awaiting_check: 0,
+        contact: 0,
+        motor: BTreeMap::new(),
+        latencies_ns: Vec::new(),
+        motor_read_errors: 0,
+        mcap: None,
+        client: client.stats(),
+    }
+}

@@ -1,0 +1,733 @@
+//! `clf-rig replay` on recordings made here with the recording crate's writer from the clf-infer
+//! test bundle's golden inputs, `clf-rig infer` against odisi's simulated interrogator, and the
+//! bad inputs of both (each a clear message and a non-zero exit code).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::Duration;
+
+use clf_infer::{Cascade, CascadeConfig, MotorInput, ReplayAccumulator, Truth};
+use recording::{
+    ActuatorState, ContactTruth, Force, RecordingInfo, RecordingWriter, StrainFrame, WriterOptions,
+};
+use serde_json::Value;
+
+fn bundle_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../clf-infer/tests/fixtures/bundle")
+}
+
+fn clf_rig(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_clf-rig"))
+        .args(args)
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("run clf-rig")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// One golden case of the fixture bundle: strain (null = NaN), motor mm, and the label the
+/// recording gets (the `contact-*` cases are pressed at 0.05 N, the `free-*` ones are free).
+struct Case {
+    strain: Vec<f32>,
+    motor_mm: f64,
+    contact: bool,
+    location_mm: f64,
+}
+
+fn golden_cases() -> Vec<Case> {
+    let text = std::fs::read_to_string(bundle_dir().join("golden.json")).unwrap();
+    let g: Value = serde_json::from_str(&text).unwrap();
+    g["cases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| Case {
+            strain: c["strain"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().map_or(f32::NAN, |x| x as f32))
+                .collect(),
+            motor_mm: c["motor_mm"].as_f64().unwrap(),
+            contact: c["name"].as_str().unwrap().starts_with("contact"),
+            location_mm: c["expected"]["location_mm"].as_f64().unwrap() + 3.0,
+        })
+        .collect()
+}
+
+const T0: u64 = 1_800_000_000_000_000_000;
+const PERIOD: u64 = 10_000_000; // 100 Hz
+
+struct Spec {
+    frames: usize,
+    gauges: Option<usize>,
+    strain: bool,
+    truth: bool,
+}
+
+impl Default for Spec {
+    fn default() -> Self {
+        Self {
+            frames: 200,
+            gauges: None,
+            strain: true,
+            truth: true,
+        }
+    }
+}
+
+/// A recording cycling through the golden cases: per frame an actuator state, a gauge force and
+/// a truth sample 1 ms before the strain frame.
+fn make_recording(path: &Path, spec: &Spec) -> Vec<(Vec<f32>, f64, Truth)> {
+    let cases = golden_cases();
+    let info = RecordingInfo {
+        virtual_rig: true,
+        test_id: "cv4".into(),
+        software_version: "test".into(),
+        ..RecordingInfo::default()
+    };
+    let mut w = RecordingWriter::create(path, &info, WriterOptions::default()).unwrap();
+    let mut frames = Vec::new();
+    for k in 0..spec.frames {
+        let c = &cases[k % cases.len()];
+        let t = T0 + k as u64 * PERIOD;
+        let force_n = if c.contact { 0.05 } else { 0.001 };
+        w.write(&ActuatorState {
+            host_time_ns: t - 1_000_000,
+            position_mm: c.motor_mm,
+            ticks: (c.motor_mm * 1024.0) as i32,
+            ..ActuatorState::default()
+        })
+        .unwrap();
+        w.write(&Force {
+            host_time_ns: t - 1_000_000,
+            force_n,
+            unit: "N".into(),
+            raw: format!("{force_n:.3}N"),
+        })
+        .unwrap();
+        if spec.truth {
+            w.write(&ContactTruth {
+                host_time_ns: t - 1_000_000,
+                contact: c.contact,
+                location_mm: if c.contact { c.location_mm } else { f64::NAN },
+                force_n: if c.contact { 0.05 } else { 0.0 },
+            })
+            .unwrap();
+        }
+        let mut strain = c.strain.clone();
+        if let Some(n) = spec.gauges {
+            strain.resize(n, 0.0);
+        }
+        if spec.strain {
+            w.write_strain(&StrainFrame {
+                host_time_ns: t,
+                sequence: k as u32,
+                channel: 1,
+                gauge_pitch_mm: 0.65,
+                strain: strain.clone(),
+                ..StrainFrame::default()
+            })
+            .unwrap();
+        }
+        frames.push((
+            strain,
+            c.motor_mm,
+            Truth {
+                contact: c.contact,
+                force_n,
+                location_mm: if c.contact && spec.truth {
+                    c.location_mm
+                } else {
+                    f64::NAN
+                },
+            },
+        ));
+    }
+    w.finish().unwrap();
+    frames
+}
+
+#[test]
+fn replay_json_equals_the_cascade_run_directly() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("golden.mcap");
+    let frames = make_recording(&rec, &Spec::default());
+
+    // The same frames through clf-infer directly.
+    let mut cascade = Cascade::load(bundle_dir(), CascadeConfig::default()).unwrap();
+    let mut acc = ReplayAccumulator::new();
+    for (strain, mm, truth) in &frames {
+        let motor = MotorInput::LastKnown {
+            position_mm: *mm,
+            age_ns: 1_000_000,
+        };
+        match cascade.estimate_with(strain, motor, truth.contact) {
+            Ok(e) => acc.push(truth, &e),
+            Err(_) => acc.push_refused(truth),
+        }
+    }
+    let want = acc.finish();
+
+    let out = clf_rig(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--model",
+        bundle_dir().to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(text.lines().count(), 1, "one JSON object: {text}");
+    let got: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(got["frames"], 200);
+    assert_eq!(got["strain_frames"], 200);
+    assert_eq!(got["unlabelled"], 0);
+    assert_eq!(got["labels"], "gauge");
+    assert_eq!(got["contact_frames"], want.contact_frames);
+    assert_eq!(got["contact_frames"], 120);
+    assert_eq!(got["refused"], want.refused);
+    for k in ["tp", "fp", "tn", "fn"] {
+        assert_eq!(
+            got["confusion"][k],
+            serde_json::to_value(want.confusion).unwrap()[k],
+            "{k}"
+        );
+    }
+    let close = |key: &str, w: Option<f64>| {
+        let g = got[key].as_f64();
+        match (g, w) {
+            (Some(g), Some(w)) => assert!(
+                (g - w).abs() <= 1e-9 * w.abs().max(1.0),
+                "{key}: {g} vs {w}"
+            ),
+            (g, w) => assert_eq!(g, w, "{key}"),
+        }
+    };
+    close("roc_auc", want.roc_auc);
+    close("precision", Some(want.precision));
+    close("recall", Some(want.recall));
+    close("force_mae_n", want.force_mae_n);
+    close("loc_mae_mm", want.loc_mae_mm);
+    close("refined_loc_mae_mm", want.refined_loc_mae_mm);
+    assert!(want.loc_mae_mm.is_some() && want.force_mae_n.is_some());
+    assert!(got["frames_per_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(got["latency"]["count"], 200);
+    assert!(
+        got["latency"]["p99_us"].as_f64().unwrap() >= got["latency"]["p50_us"].as_f64().unwrap()
+    );
+
+    // The table says the same in words.
+    let out = clf_rig(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--model",
+        bundle_dir().to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let table = String::from_utf8(out.stdout).unwrap();
+    for row in [
+        "ROC-AUC",
+        "precision",
+        "recall",
+        "force MAE",
+        "localisation MAE",
+        "frames/s",
+        "latency",
+    ] {
+        assert!(table.contains(row), "{row} missing:\n{table}");
+    }
+    assert!(table.contains(&format!("{:.4}", want.recall)), "{table}");
+}
+
+#[test]
+fn replay_with_truth_labels_and_without_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("a.mcap");
+    make_recording(&rec, &Spec::default());
+    let out = clf_rig(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--model",
+        bundle_dir().to_str().unwrap(),
+        "--json",
+        "--labels",
+        "truth",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let got: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(got["labels"], "truth");
+    assert_eq!(got["contact_frames"], 120);
+
+    // No /sim/truth: gauge labels still work, the location MAE is null; truth labels refuse.
+    let rec = dir.path().join("hw.mcap");
+    make_recording(
+        &rec,
+        &Spec {
+            truth: false,
+            ..Spec::default()
+        },
+    );
+    let out = clf_rig(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--model",
+        bundle_dir().to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let got: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(got["loc_mae_mm"].is_null());
+    assert!(got["force_mae_n"].is_f64());
+    assert!(stderr(&out).contains("no /sim/truth"), "{}", stderr(&out));
+    let out = clf_rig(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--model",
+        bundle_dir().to_str().unwrap(),
+        "--labels",
+        "truth",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("no /sim/truth"), "{}", stderr(&out));
+}
+
+/// Copy the fixture bundle and let `edit` change bundle.json (as a JSON value).
+fn edited_bundle(dir: &Path, edit: impl FnOnce(&mut Value, &Path)) -> PathBuf {
+    let out = dir.join("bundle");
+    std::fs::create_dir_all(&out).unwrap();
+    for f in ["bundle.json", "gb.json", "cnn_film.onnx", "golden.json"] {
+        std::fs::copy(bundle_dir().join(f), out.join(f)).unwrap();
+    }
+    let mut v: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("bundle.json")).unwrap()).unwrap();
+    edit(&mut v, &out);
+    std::fs::write(
+        out.join("bundle.json"),
+        serde_json::to_string_pretty(&v).unwrap(),
+    )
+    .unwrap();
+    out
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    clf_infer::bundle::sha256_hex(bytes)
+}
+
+#[test]
+fn replay_refuses_bad_bundles_and_recordings() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("a.mcap");
+    make_recording(
+        &rec,
+        &Spec {
+            frames: 20,
+            ..Spec::default()
+        },
+    );
+    let rec = rec.to_str().unwrap();
+
+    // A bundle made for another configuration: 263 gauges after 10 leading ones.
+    let other = tempfile::tempdir().unwrap();
+    let b = edited_bundle(other.path(), |v, _| {
+        v["preprocessing"]["first_gauge"] = 10.into();
+    });
+    let out = clf_rig(&["replay", rec, "--model", b.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let e = stderr(&out);
+    assert!(
+        e.contains("stream has 263 gauges") && e.contains("273"),
+        "{e}"
+    );
+    assert!(out.stdout.is_empty());
+
+    // Another gauge pitch.
+    let other = tempfile::tempdir().unwrap();
+    let b = edited_bundle(other.path(), |v, _| {
+        v["preprocessing"]["gauge_pitch_mm"] = 1.3.into();
+    });
+    let out = clf_rig(&["replay", rec, "--model", b.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("pitch"), "{}", stderr(&out));
+
+    // A corrupt ONNX file whose hash bundle.json matches (so the ONNX parser sees it).
+    let other = tempfile::tempdir().unwrap();
+    let b = edited_bundle(other.path(), |v, dir| {
+        let junk = b"\x08\x07\x12\x04not an onnx model at all".repeat(20);
+        std::fs::write(dir.join("cnn_film.onnx"), &junk).unwrap();
+        v["regressor"]["sha256"] = sha256_hex(&junk).into();
+    });
+    let out = clf_rig(&["replay", rec, "--model", b.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let e = stderr(&out);
+    assert!(
+        e.contains("refused") && e.to_lowercase().contains("onnx"),
+        "{e}"
+    );
+
+    // The same corruption without the hash updated: the hash check names the file.
+    let other = tempfile::tempdir().unwrap();
+    let b = edited_bundle(other.path(), |_, dir| {
+        std::fs::write(dir.join("cnn_film.onnx"), b"garbage").unwrap();
+    });
+    let out = clf_rig(&["replay", rec, "--model", b.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("cnn_film.onnx: SHA-256"),
+        "{}",
+        stderr(&out)
+    );
+
+    // A missing model folder.
+    let out = clf_rig(&["replay", rec, "--model", "/nonexistent/model"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("/nonexistent/model: no such folder"),
+        "{}",
+        stderr(&out)
+    );
+
+    // A recording without strain.
+    let nostrain = dir.path().join("nostrain.mcap");
+    make_recording(
+        &nostrain,
+        &Spec {
+            frames: 5,
+            strain: false,
+            ..Spec::default()
+        },
+    );
+    let out = clf_rig(&[
+        "replay",
+        nostrain.to_str().unwrap(),
+        "--model",
+        bundle_dir().to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("no /odisi/strain frames"),
+        "{}",
+        stderr(&out)
+    );
+
+    // Too few gauges in the recording.
+    let short = dir.path().join("short.mcap");
+    make_recording(
+        &short,
+        &Spec {
+            frames: 5,
+            gauges: Some(200),
+            ..Spec::default()
+        },
+    );
+    let out = clf_rig(&[
+        "replay",
+        short.to_str().unwrap(),
+        "--model",
+        bundle_dir().to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("stream has 200 gauges"),
+        "{}",
+        stderr(&out)
+    );
+
+    // Not a recording at all, and a missing file.
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"hello").unwrap();
+    let out = clf_rig(&[
+        "replay",
+        junk.to_str().unwrap(),
+        "--model",
+        bundle_dir().to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("junk.mcap"), "{}", stderr(&out));
+    let out = clf_rig(&[
+        "replay",
+        "/nonexistent/r.mcap",
+        "--model",
+        bundle_dir().to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("/nonexistent/r.mcap"),
+        "{}",
+        stderr(&out)
+    );
+
+    // Usage errors.
+    let out = clf_rig(&["replay", rec]);
+    assert_eq!(out.status.code(), Some(2));
+    let out = clf_rig(&[
+        "replay",
+        rec,
+        "--model",
+        bundle_dir().to_str().unwrap(),
+        "--labels",
+        "x",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+// ---- infer against the simulated interrogator ----
+
+async fn sim(layout: odisi::SensorLayout, rate_hz: f64) -> odisi::SimServer {
+    let config = odisi::SimConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        rate_hz,
+        metadata_period: Duration::from_millis(200),
+        ..odisi::SimConfig::default()
+    };
+    let source = odisi::ProfileSource::new(
+        layout,
+        odisi::Profile::Sine {
+            amplitude: 150.0,
+            frequency_hz: 0.5,
+            wavelength_mm: 60.0,
+            offset: 300.0,
+        },
+    );
+    odisi::SimServer::spawn(config, source).await.unwrap()
+}
+
+async fn clf_rig_async(args: Vec<String>) -> Output {
+    tokio::task::spawn_blocking(move || {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        clf_rig(&a)
+    })
+    .await
+    .unwrap()
+}
+
+fn infer_args(addr: &str, extra: &[&str]) -> Vec<String> {
+    let mut v: Vec<String> = [
+        "infer",
+        "--model",
+        bundle_dir().to_str().unwrap(),
+        "--odisi",
+        addr,
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    v.extend(extra.iter().map(|s| s.to_string()));
+    v
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn infer_streams_json_lines_and_records_them() {
+    let server = sim(odisi::SensorLayout::robot(), 100.0).await;
+    let addr = server.local_addr().to_string();
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("live.mcap");
+    let out = clf_rig_async(infer_args(
+        &addr,
+        &[
+            "--duration",
+            "1.5",
+            "--motor-mm",
+            "3.0",
+            "--mcap",
+            mcap.to_str().unwrap(),
+        ],
+    ))
+    .await;
+    server.abort();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    assert!(
+        lines.len() >= 10,
+        "{} lines at 100 Hz for 1.5 s\n{err}",
+        lines.len()
+    );
+    let mut last_seq = None;
+    for l in &lines {
+        let p = l["contact_probability"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&p));
+        let contact = l["contact"].as_bool().unwrap();
+        assert!(l["time_ns"].as_u64().unwrap() > 1_600_000_000_000_000_000);
+        assert!(l["latency_us"].as_f64().unwrap() > 0.0);
+        assert_eq!(l["motor"], "assumed");
+        assert_eq!(l["nan_gauges"], 0);
+        assert_eq!(l["regressor_skipped"], false);
+        for k in ["location_mm", "refined_location_mm", "force_n"] {
+            // Regressor output exactly on contact (the motor position is stated).
+            assert_eq!(l[k].is_f64(), contact, "{k} in {l}");
+        }
+        let seq = l["sequence"].as_u64().unwrap();
+        if let Some(prev) = last_seq {
+            assert!(seq > prev, "sequence {seq} after {prev}");
+        }
+        last_seq = Some(seq);
+    }
+    for s in [
+        "frames seen",
+        "estimates",
+        "dropped",
+        "p50",
+        "p99",
+        "--duration",
+    ] {
+        assert!(err.contains(s), "{s} missing from the summary:\n{err}");
+    }
+
+    // The MCAP holds each estimate and the strain frame it used.
+    let strain: Vec<StrainFrame> = recording::read_topic(&mcap, true)
+        .unwrap()
+        .into_result()
+        .unwrap();
+    let est: Vec<recording::ContactEstimate> = recording::read_topic(&mcap, true)
+        .unwrap()
+        .into_result()
+        .unwrap();
+    assert_eq!(strain.len(), lines.len());
+    assert_eq!(est.len(), lines.len());
+    for ((f, e), l) in strain.iter().zip(&est).zip(&lines) {
+        assert_eq!(f.strain.len(), 263);
+        assert!((f.gauge_pitch_mm - 0.65).abs() < 1e-6);
+        assert_eq!(u64::from(f.sequence), l["sequence"].as_u64().unwrap());
+        assert_eq!(e.frame_host_time_ns, f.host_time_ns);
+        assert_eq!(e.contact, l["contact"].as_bool().unwrap());
+        assert_eq!(e.force_distribution.len(), if e.contact { 64 } else { 0 });
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn infer_without_a_motor_flags_every_estimate_and_caps_the_rate() {
+    let server = sim(odisi::SensorLayout::robot(), 200.0).await;
+    let addr = server.local_addr().to_string();
+    let out = clf_rig_async(infer_args(&addr, &["--duration", "1.5", "--rate", "10"])).await;
+    server.abort();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let lines: Vec<Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // At most one estimate per 100 ms of frame time over 1.5 s.
+    assert!(
+        !lines.is_empty() && lines.len() <= 16,
+        "{} lines\n{err}",
+        lines.len()
+    );
+    for w in lines.windows(2) {
+        let dt = w[1]["time_ns"].as_u64().unwrap() - w[0]["time_ns"].as_u64().unwrap();
+        assert!(dt >= 100_000_000, "{dt} ns between estimates");
+    }
+    for l in &lines {
+        assert_eq!(l["motor"], "missing");
+        assert!(l["force_n"].is_null() && l["location_mm"].is_null());
+        assert_eq!(l["regressor_skipped"], l["contact"]);
+    }
+    assert!(!err.contains("skipped by --rate 0,"), "{err}");
+    assert!(err.contains("classifier only"), "{err}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn infer_refuses_a_stream_the_bundle_does_not_fit() {
+    let server = sim(odisi::SensorLayout::uniform(1, 200, 0.65), 100.0).await;
+    let addr = server.local_addr().to_string();
+    let out = clf_rig_async(infer_args(&addr, &["--duration", "5"])).await;
+    server.abort();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("stream has 200 gauges"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(out.stdout.is_empty());
+
+    let server = sim(odisi::SensorLayout::uniform(1, 263, 1.3), 100.0).await;
+    let addr = server.local_addr().to_string();
+    let out = clf_rig_async(infer_args(&addr, &["--duration", "5"])).await;
+    server.abort();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("pitch is 1.3 mm"), "{}", stderr(&out));
+    assert!(out.stdout.is_empty(), "no estimate before the pitch check");
+}
+
+#[test]
+fn infer_exit_codes_for_bad_inputs() {
+    // Nobody listening: exit 1 after the connect timeout, naming the endpoint.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let addr = format!("127.0.0.1:{port}");
+    let args = infer_args(&addr, &["--connect-timeout", "0.5"]);
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = clf_rig(&a);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(stderr(&out).contains(&addr), "{}", stderr(&out));
+
+    // A missing model folder is refused before connecting.
+    let out = clf_rig(&["infer", "--model", "/nonexistent/m", "--odisi", &addr]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("no such folder"));
+
+    // Usage: --motor needs a home, --motor and --motor-mm conflict, bad numbers.
+    let m = bundle_dir();
+    let m = m.to_str().unwrap();
+    for bad in [
+        vec!["--motor", "/dev/null"],
+        vec!["--motor", "/dev/null", "--motor-mm", "2"],
+        vec!["--rate", "0"],
+        vec!["--duration", "-1"],
+        vec!["--channel", "9"],
+        vec!["--home-here"],
+    ] {
+        let mut a = vec!["infer", "--model", m, "--odisi", &addr];
+        a.extend(&bad);
+        let out = clf_rig(&a);
+        assert_eq!(out.status.code(), Some(2), "{bad:?}: {}", stderr(&out));
+    }
+    // A motor port that does not exist: exit 1 naming it.
+    let out = clf_rig(&[
+        "infer",
+        "--model",
+        m,
+        "--odisi",
+        &addr,
+        "--motor",
+        "/nonexistent/tty",
+        "--home-here",
+    ]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("/nonexistent/tty"),
+        "{}",
+        stderr(&out)
+    );
+
+    let out = clf_rig(&["infer", "--help"]);
+    assert_eq!(out.status.code(), Some(0));
+    let help = String::from_utf8_lossy(&out.stdout);
+    for f in [
+        "--model",
+        "--odisi",
+        "--channel",
+        "--motor",
+        "--baud",
+        "--id",
+        "--lead",
+        "--duration",
+        "--rate",
+        "--mcap",
+        "--motor-mm",
+    ] {
+        assert!(help.contains(f), "{f} missing from help");
+    }
+}
