@@ -194,6 +194,18 @@ fn downsample_dimension_must_match_the_trees() {
 }
 
 #[test]
+fn absurd_window_is_refused() {
+    let d = copy();
+    edit_manifest(d.path(), |v| {
+        v["preprocessing"]["first_gauge"] = Value::from(u64::MAX)
+    });
+    assert!(matches!(
+        err(d.path()),
+        BundleError::Field { field, .. } if field == "preprocessing.first_gauge + gauge_count"
+    ));
+}
+
+#[test]
 fn bad_statistics_are_refused() {
     let d = copy();
     edit_manifest(d.path(), |v| {
@@ -240,4 +252,36 @@ fn corrupt_trees_are_refused() {
     std::fs::write(&p, text).unwrap();
     rehash(d.path(), "classifier");
     assert!(matches!(err(d.path()), BundleError::Trees { .. }));
+}
+
+#[test]
+fn a_bundle_with_a_hist_gradient_boosting_classifier_loads_and_runs() {
+    let d = copy();
+    let hgb = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/trees/hgb.json");
+    std::fs::copy(hgb, d.path().join("gb.json")).unwrap();
+    rehash(d.path(), "classifier");
+    let b = Bundle::load(d.path()).unwrap();
+    assert_eq!(
+        b.classifier.source(),
+        "sklearn.ensemble.HistGradientBoostingClassifier"
+    );
+    let golden = clf_infer::Golden::from_json(&b.golden_json).unwrap();
+    let mut cascade = clf_infer::Cascade::new(b, clf_infer::CascadeConfig::default());
+    for case in &golden.cases {
+        let e = cascade
+            .estimate(
+                &case.frame(),
+                clf_infer::MotorInput::Measured(case.motor_mm),
+            )
+            .unwrap();
+        assert!((0.0..=1.0).contains(&e.contact_probability));
+    }
+    // the golden probabilities are the GradientBoostingClassifier's: verification must say so
+    let report = golden.verify(&mut cascade).unwrap();
+    assert!(!report.passed());
+    assert!(
+        report.failures.iter().any(|f| f.contains("probability")),
+        "{:?}",
+        report.failures
+    );
 }
