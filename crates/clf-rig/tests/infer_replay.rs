@@ -209,8 +209,8 @@ fn replay_json_equals_the_cascade_run_directly() {
         }
     };
     close("roc_auc", want.roc_auc);
-    close("precision", Some(want.precision));
-    close("recall", Some(want.recall));
+    close("precision", want.precision);
+    close("recall", want.recall);
     close("force_mae_n", want.force_mae_n);
     close("loc_mae_mm", want.loc_mae_mm);
     close("refined_loc_mae_mm", want.refined_loc_mae_mm);
@@ -241,7 +241,10 @@ fn replay_json_equals_the_cascade_run_directly() {
     ] {
         assert!(table.contains(row), "{row} missing:\n{table}");
     }
-    assert!(table.contains(&format!("{:.4}", want.recall)), "{table}");
+    assert!(
+        table.contains(&format!("{:.4}", want.recall.unwrap())),
+        "{table}"
+    );
 }
 
 #[test]
@@ -730,4 +733,78 @@ fn infer_exit_codes_for_bad_inputs() {
     ] {
         assert!(help.contains(f), "{f} missing from help");
     }
+}
+
+/// The recorded fixture (`tests/fixtures/recordings/cv3.mcap`, made by `clf-rig record` on the
+/// virtual rig): labels paired as documented, and the mocap location agrees with the truth.
+#[test]
+fn replay_the_recorded_fixture_with_truth_and_mocap_locations() {
+    let rec =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/recordings/cv3.mcap");
+    let n = 500usize;
+    // Independent count: strain frames whose latest gauge force at or before is >= 0.01 N.
+    let strain: Vec<StrainFrame> = recording::read_topic(&rec, true)
+        .unwrap()
+        .into_result()
+        .unwrap();
+    let force: Vec<Force> = recording::read_topic(&rec, true)
+        .unwrap()
+        .into_result()
+        .unwrap();
+    let want_contact = strain
+        .iter()
+        .take(n)
+        .filter(|f| {
+            force
+                .iter()
+                .rev()
+                .find(|g| g.host_time_ns <= f.host_time_ns)
+                .is_some_and(|g| {
+                    g.force_n >= 0.01 && f.host_time_ns - g.host_time_ns <= 250_000_000
+                })
+        })
+        .count();
+    assert!(
+        want_contact > 50,
+        "the first {n} frames hold contact: {want_contact}"
+    );
+
+    let run = |location: &str| -> Value {
+        let out = clf_rig(&[
+            "replay",
+            rec.to_str().unwrap(),
+            "--model",
+            bundle_dir().to_str().unwrap(),
+            "--json",
+            "--max-frames",
+            &n.to_string(),
+            "--location",
+            location,
+        ]);
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let truth = run("truth");
+    assert_eq!(truth["strain_frames"], n);
+    assert_eq!(truth["frames"], n);
+    assert_eq!(truth["location"], "truth");
+    assert_eq!(truth["contact_frames"], want_contact);
+    assert_eq!(truth["motor_missing"], 0);
+    let mocap = run("mocap");
+    assert_eq!(mocap["location"], "mocap");
+    assert_eq!(mocap["contact_frames"], want_contact);
+    // Same estimates, same force labels: the force MAE is identical; the location labels from
+    // the markers differ from the truth by the mocap reconstruction error only.
+    assert_eq!(truth["force_mae_n"], mocap["force_mae_n"]);
+    let (lt, lm) = (
+        truth["loc_mae_mm"].as_f64().unwrap(),
+        mocap["loc_mae_mm"].as_f64().unwrap(),
+    );
+    assert!((lt - lm).abs() < 2.0, "truth {lt} mm vs mocap {lm} mm");
+    assert!(
+        mocap["loc_samples"].as_u64().unwrap() * 10 >= truth["loc_samples"].as_u64().unwrap() * 8,
+        "the labeller refuses or flags only a few contact frames: {} of {}",
+        mocap["loc_samples"],
+        truth["loc_samples"]
+    );
 }

@@ -36,7 +36,10 @@ use std::time::Instant;
 use anyhow::{Context, anyhow, bail};
 use clap::{Args, ValueEnum};
 use clf_infer::{Cascade, CascadeConfig, MotorInput, ReplayAccumulator, ReplayMetrics, Truth};
-use recording::{AnyMessage, ReadFilter, RecordingReader, Topic};
+use recording::{
+    ActuatorState, ContactTruth, Force, LocationSource, MocapLocation, RecordingError,
+    RecordingReader, RosMessage, StrainFrame, Topic, TruthLocation,
+};
 use serde::Serialize;
 
 use crate::exit;
@@ -49,6 +52,26 @@ pub enum Labels {
     Gauge,
     /// Contact, force and location from the virtual rig's `/sim/truth`.
     Truth,
+}
+
+/// Where the contact location label of `--labels gauge` comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Location {
+    /// `/sim/truth` `location_mm` (virtual rig).
+    Truth,
+    /// Backbone reconstruction from `/mocap/markers` (mocap crate, default rig geometry and
+    /// probe calibration, as `clf-rig dataset --labels mocap`).
+    Mocap,
+}
+
+impl Location {
+    fn topic(self) -> &'static str {
+        match self {
+            Location::Truth => "/sim/truth",
+            Location::Mocap => "/mocap/markers",
+        }
+    }
 }
 
 #[derive(Debug, Args)]
@@ -65,6 +88,13 @@ pub struct ReplayArgs {
     /// Label source.
     #[arg(long, value_enum, default_value_t = Labels::Gauge)]
     pub labels: Labels,
+    /// Location label source for `--labels gauge` (default: /sim/truth when the file has it,
+    /// else the motion-capture markers).
+    #[arg(long, value_enum)]
+    pub location: Option<Location>,
+    /// Replay only the first N strain frames (a quick check of a long recording).
+    #[arg(long, value_name = "N")]
+    pub max_frames: Option<usize>,
     /// ODiSI channel to replay (default: the only channel in the file, else 1).
     #[arg(long, value_name = "N")]
     pub channel: Option<u8>,
@@ -82,6 +112,8 @@ pub struct ReplayReport {
     pub file: String,
     pub model: String,
     pub labels: Labels,
+    /// Location label source (`--labels gauge`); `null` with `--labels truth`.
+    pub location: Option<Location>,
     pub channel: u8,
     /// Strain frames of the channel in the file.
     pub strain_frames: u64,
@@ -131,6 +163,40 @@ impl<T> Track<T> {
     }
 }
 
+/// Latest raw message at or before a time, labelled by a [`LocationSource`] at most once.
+struct RawTrack {
+    track: Track<Vec<u8>>,
+    cache: Option<(usize, f64)>,
+}
+
+impl RawTrack {
+    /// `(message time, location mm)` of the latest message at or before `t`.
+    fn at(
+        &mut self,
+        t: u64,
+        source: &mut dyn LocationSource,
+    ) -> Result<Option<(u64, f64)>, recording::CdrError> {
+        let Some(&(lt, _)) = self.track.at(t) else {
+            return Ok(None);
+        };
+        let idx = self.track.next - 1;
+        if let Some((i, v)) = self.cache
+            && i == idx
+        {
+            return Ok(Some((lt, v)));
+        }
+        let data = self
+            .track
+            .items
+            .get(idx)
+            .map(|(_, d)| d.as_slice())
+            .unwrap_or_default();
+        let v = source.location_mm(lt, data)?;
+        self.cache = Some((idx, v));
+        Ok(Some((lt, v)))
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct TruthSample {
     contact: bool,
@@ -161,54 +227,89 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
     let read_start = Instant::now();
     let mut reader = RecordingReader::open(&args.file)
         .with_context(|| format!("opening recording {}", args.file.display()))?;
-    let filter = ReadFilter {
-        sort_by_time: true,
-        ..ReadFilter::topics(&[
-            Topic::Strain,
-            Topic::ActuatorState,
-            Topic::Force,
-            Topic::ContactTruth,
-        ])
-    };
-    let partial = reader.read_messages(&filter);
-    if let Some(damage) = &partial.damage {
-        tracing::warn!(
-            "{}: {damage}; replaying the {} messages before the damage (`clf-rig recover` repairs the file)",
-            args.file.display(),
-            partial.value.len()
-        );
-    }
     let mut strain = Vec::new();
     let mut motor = Vec::new();
     let mut force = Vec::new();
     let mut truth = Vec::new();
+    // Raw payloads of the location topics, labelled lazily (a backbone fit per used frame).
+    let mut truth_raw: Vec<(u64, Vec<u8>)> = Vec::new();
+    let mut markers_raw: Vec<(u64, Vec<u8>)> = Vec::new();
     let mut channels = std::collections::BTreeSet::new();
-    for m in partial.value {
-        match m.message {
-            AnyMessage::Strain(f) => {
+    let path = args.file.clone();
+    let read = reader.for_each_message(|m| {
+        let Some(topic) = m.channel.checked_topic(&path)? else {
+            return Ok(());
+        };
+        let t = m.log_time_ns;
+        let decode_err = |source| RecordingError::Decode {
+            path: path.clone(),
+            topic: m.channel.topic_name.clone(),
+            sequence: m.sequence,
+            log_time_ns: t,
+            source,
+        };
+        match topic {
+            Topic::Strain => {
+                let f = StrainFrame::from_cdr(m.data, t).map_err(decode_err)?;
                 channels.insert(f.channel);
-                strain.push(f);
+                if args.channel.is_none_or(|c| c == f.channel) {
+                    strain.push(f);
+                }
             }
-            AnyMessage::ActuatorState(s) => motor.push((m.log_time_ns, s.position_mm)),
-            AnyMessage::Force(f) => force.push((m.log_time_ns, f.force_n)),
-            AnyMessage::ContactTruth(t) => truth.push((
-                m.log_time_ns,
-                TruthSample {
-                    contact: t.contact,
-                    force_n: t.force_n,
-                    location_mm: t.location_mm,
-                },
-            )),
+            Topic::ActuatorState => {
+                let s = ActuatorState::from_cdr(m.data, t).map_err(decode_err)?;
+                motor.push((t, s.position_mm));
+            }
+            Topic::Force => {
+                let f = Force::from_cdr(m.data, t).map_err(decode_err)?;
+                force.push((t, f.force_n));
+            }
+            Topic::ContactTruth => {
+                let c = ContactTruth::from_cdr(m.data, t).map_err(decode_err)?;
+                truth.push((
+                    t,
+                    TruthSample {
+                        contact: c.contact,
+                        force_n: c.force_n,
+                        location_mm: c.location_mm,
+                    },
+                ));
+                truth_raw.push((t, m.data.to_vec()));
+            }
+            Topic::Markers => markers_raw.push((t, m.data.to_vec())),
             _ => {}
         }
-    }
+        Ok(())
+    });
     let file = args.file.display();
-    let channel = match (args.channel, channels.len()) {
-        (Some(c), _) => c,
-        (None, 1) => channels.first().copied().unwrap_or(1),
-        (None, _) => 1,
+    match read {
+        Ok(_) => {}
+        // Damage after some messages: replay what came before, as the reader intends.
+        Err(e @ RecordingError::Damaged { .. }) => tracing::warn!(
+            "{e}; replaying the {} strain frames before the damage (`clf-rig recover` repairs the file)",
+            strain.len()
+        ),
+        Err(e) => return Err(anyhow!(e).context(format!("reading {file}"))),
+    }
+    // Time order (file order is chunk order; topics may interleave slightly out of order).
+    strain.sort_by_key(|f| f.host_time_ns);
+    motor.sort_by_key(|(t, _)| *t);
+    force.sort_by_key(|(t, _)| *t);
+    truth.sort_by_key(|(t, _)| *t);
+    truth_raw.sort_by_key(|(t, _)| *t);
+    markers_raw.sort_by_key(|(t, _)| *t);
+    let channel = match args.channel {
+        Some(c) => c,
+        None if channels.len() <= 1 => channels.first().copied().unwrap_or(1),
+        None => {
+            let first = channels.first().copied().unwrap_or(1);
+            strain.retain(|f| f.channel == first);
+            tracing::warn!(
+                "{file}: strain on channels {channels:?}; replaying channel {first} (choose with --channel)"
+            );
+            first
+        }
     };
-    strain.retain(|f| f.channel == channel);
     if strain.is_empty() {
         bail!(
             "{file}: no /odisi/strain frames on channel {channel} (channels with strain: {channels:?}); nothing to replay"
@@ -228,8 +329,22 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
         ),
         _ => {}
     }
-    if args.labels == Labels::Gauge && truth.is_empty() {
-        tracing::warn!("{file}: no /sim/truth: no location labels; localisation MAE will be null");
+    // Location labels for `--labels gauge`.
+    let location_from = match args.location {
+        Some(l) => l,
+        None if !truth_raw.is_empty() => Location::Truth,
+        None if !markers_raw.is_empty() => Location::Mocap,
+        None => Location::Truth,
+    };
+    let (mut location_source, location_raw): (Box<dyn LocationSource>, _) = match location_from {
+        Location::Truth => (Box::new(TruthLocation), truth_raw),
+        Location::Mocap => (Box::new(MocapLocation::default()), markers_raw),
+    };
+    if args.labels == Labels::Gauge && location_raw.is_empty() {
+        tracing::warn!(
+            "{file}: no {} messages: no location labels; localisation MAE will be null",
+            location_from.topic()
+        );
     }
     let read_s = read_start.elapsed().as_secs_f64();
 
@@ -249,6 +364,13 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
     let mut motor = Track::new(motor);
     let mut force = Track::new(force);
     let mut truth = Track::new(truth);
+    let mut location = RawTrack {
+        track: Track::new(location_raw),
+        cache: None,
+    };
+    if let Some(n) = args.max_frames {
+        strain.truncate(n);
+    }
     let mut acc = ReplayAccumulator::new();
     let mut unlabelled = 0u64;
     let mut motor_missing = 0u64;
@@ -267,9 +389,17 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
                 .filter(|(lt, _)| fresh(*lt))
                 .map(|(_, f)| {
                     let contact = f >= args.contact_threshold;
-                    let location_mm = match truth_now {
-                        Some((_, s)) if contact && s.contact => s.location_mm,
-                        _ => f64::NAN,
+                    let location_mm = if contact {
+                        match location.at(t, location_source.as_mut()) {
+                            Ok(Some((lt, v))) if fresh(lt) => v,
+                            Ok(_) => f64::NAN,
+                            Err(e) => {
+                                tracing::warn!("{} at {t} ns: {e}", location_from.topic());
+                                f64::NAN
+                            }
+                        }
+                    } else {
+                        f64::NAN
                     };
                     Truth {
                         contact,
@@ -333,6 +463,7 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
         file: args.file.display().to_string(),
         model: args.model.display().to_string(),
         labels: args.labels,
+        location: (args.labels == Labels::Gauge).then_some(location_from),
         channel,
         strain_frames,
         unlabelled,
@@ -377,7 +508,13 @@ pub fn table(r: &ReplayReport) -> String {
     let mut rows: Vec<(&str, String)> = vec![
         ("recording", r.file.clone()),
         ("model", r.model.clone()),
-        ("labels", format!("{:?}", r.labels).to_lowercase()),
+        (
+            "labels",
+            match r.location {
+                Some(l) => format!("gauge force, location from {}", l.topic()),
+                None => "/sim/truth".into(),
+            },
+        ),
         (
             "frames",
             format!(
@@ -387,8 +524,8 @@ pub fn table(r: &ReplayReport) -> String {
         ),
         ("contact frames", m.contact_frames.to_string()),
         ("ROC-AUC", opt(m.roc_auc, 4, "")),
-        ("precision", format!("{:.4}", m.precision)),
-        ("recall", format!("{:.4}", m.recall)),
+        ("precision", opt(m.precision, 4, "")),
+        ("recall", opt(m.recall, 4, "")),
         (
             "confusion",
             format!("tp {} fp {} tn {} fn {}", c.tp, c.fp, c.tn, c.fn_),
