@@ -808,3 +808,96 @@ fn replay_the_recorded_fixture_with_truth_and_mocap_locations() {
         truth["loc_samples"]
     );
 }
+
+/// Instructions (and, for writes, address and data) of every Dynamixel 2.0 packet in `bytes`.
+fn instructions(bytes: &[u8]) -> Vec<(u8, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i + 8 <= bytes.len() {
+        if bytes[i..i + 4] == [0xFF, 0xFF, 0xFD, 0x00] {
+            let len = usize::from(u16::from_le_bytes([bytes[i + 5], bytes[i + 6]]));
+            let inst = bytes[i + 7];
+            // params between the instruction and the 2-byte CRC
+            let end = (i + 7 + len).min(bytes.len());
+            let params = bytes
+                .get(i + 8..end.saturating_sub(2))
+                .unwrap_or_default()
+                .to_vec();
+            out.push((inst, params));
+            i += 7 + len;
+        } else {
+            i += 1;
+        }
+    }
+    out
+}
+
+/// `infer --motor` against a simulated XM430 on a pty: positions are read and used, and the only
+/// write the servo ever sees is the driver's closing Torque Enable = 0.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn infer_reads_the_motor_and_never_commands_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let capture = dir.path().join("to_servo.bin");
+    let servo = actuator::sim::PtySim::start(
+        actuator::sim::SimConfig::default(),
+        actuator::sim::ServeOptions {
+            capture: Some(std::fs::File::create(&capture).unwrap()),
+            ..actuator::sim::ServeOptions::default()
+        },
+    )
+    .unwrap();
+    let before = servo.handle.snapshot();
+    let server = sim(odisi::SensorLayout::robot(), 100.0).await;
+    let addr = server.local_addr().to_string();
+    let home = (before.present_position_ticks - 2048).to_string(); // 0.5 rev: 2 mm at 4 mm/rev
+    let out = clf_rig_async(infer_args(
+        &addr,
+        &[
+            "--duration",
+            "1.5",
+            "--motor",
+            &servo.path,
+            "--home-ticks",
+            &home,
+            "--motor-poll-hz",
+            "50",
+        ],
+    ))
+    .await;
+    server.abort();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let lines: Vec<Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(lines.len() >= 10, "{err}");
+    let measured = lines
+        .iter()
+        .filter(|l| l["motor"] == "measured" || l["motor"] == "last_known")
+        .count();
+    assert!(
+        measured * 2 > lines.len(),
+        "most estimates use a reading: {measured} of {}",
+        lines.len()
+    );
+    assert!(err.contains("read-only"), "{err}");
+
+    let after = servo.handle.snapshot();
+    assert!(!after.torque_enabled);
+    assert_eq!(after.goal_position_ticks, before.goal_position_ticks);
+    assert_eq!(after.present_position_ticks, before.present_position_ticks);
+    assert_eq!(after.operating_mode, before.operating_mode);
+    drop(servo);
+    let sent = instructions(&std::fs::read(&capture).unwrap());
+    assert!(sent.len() > 10, "{} packets", sent.len());
+    for (inst, params) in &sent {
+        match inst {
+            0x01 | 0x02 => {} // ping, read
+            // write: only Torque Enable (64) = 0
+            0x03 => assert_eq!(params, &[64, 0, 0], "write {params:?}"),
+            other => panic!("instruction {other:#04x} sent to the servo ({params:?})"),
+        }
+    }
+}

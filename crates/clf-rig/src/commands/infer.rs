@@ -79,7 +79,8 @@ pub struct InferArgs {
         long,
         value_name = "TICKS",
         conflicts_with = "home_here",
-        requires = "motor"
+        requires = "motor",
+        allow_negative_numbers = true
     )]
     pub home_ticks: Option<i64>,
     /// Take the servo's present position as 0 mm.
@@ -89,7 +90,7 @@ pub struct InferArgs {
     #[arg(long, default_value_t = 100.0, value_name = "HZ")]
     pub motor_poll_hz: f64,
     /// No motor: use this tendon position, mm, for every frame (estimates flagged `assumed`).
-    #[arg(long, value_name = "MM")]
+    #[arg(long, value_name = "MM", allow_negative_numbers = true)]
     pub motor_mm: Option<f64>,
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long, value_name = "SECONDS")]
@@ -263,9 +264,30 @@ impl Summary {
             None => s.push_str("  cascade latency: no estimate\n"),
         }
         let d = &self.client;
+        let k = &d.decoder;
+        let defects: Vec<String> = [
+            ("checksum mismatches", k.checksum_mismatch),
+            ("garbage", k.garbage),
+            ("truncated", k.truncated),
+            ("too long", k.too_long),
+            ("bad trailers", k.bad_trailer),
+            ("invalid JSON", k.invalid_json),
+            ("gauge-count mismatches", k.gauge_count_mismatch),
+            ("empty frames", k.empty_data),
+            ("sequence gaps on the wire", k.sequence_gaps),
+            ("sequence jumps back", k.sequence_backwards),
+        ]
+        .iter()
+        .filter(|(_, n)| *n > 0)
+        .map(|(what, n)| format!("{what} {n}"))
+        .collect();
         s.push_str(&format!(
-            "  client: connections {}, failed connects {}, stalls {}, decoder {:?}\n",
-            d.connections, d.connect_failures, d.stalls, d.decoder
+            "  client: connections {}, failed connects {}, stalls {}, measurements {}, defects: {}\n",
+            d.connections,
+            d.connect_failures,
+            d.stalls,
+            k.measurements,
+            if defects.is_empty() { "none".into() } else { defects.join(", ") }
         ));
         if let Some((p, n)) = &self.mcap {
             s.push_str(&format!("  recorded {n} messages to {}\n", p.display()));
@@ -528,12 +550,25 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
     tokio::pin!(sleep_until);
 
     let first = tokio::select! {
-        r = first_frame(&mut newest, timing.connect_timeout, &args.odisi, args.channel) => r?,
-        end = &mut stop => {
-            return Ok(empty_summary(end, started, &client));
+        r = first_frame(&mut newest, timing.connect_timeout, &args.odisi, args.channel) => Ok(r),
+        end = &mut stop => Err(end),
+        () = &mut sleep_until => Err(End::Duration),
+    };
+    let first = match first {
+        Ok(Ok(f)) => f,
+        // No frame (error, Ctrl-C or --duration before the first one): close the servo first.
+        Ok(Err(e)) => {
+            if let Some(mo) = motor {
+                mo.close().await;
+            }
+            return Err(e);
         }
-        () = &mut sleep_until => {
-            return Ok(empty_summary(End::Duration, started, &client));
+        Err(end) => {
+            let mut s = empty_summary(end, started, &client);
+            if let Some(mo) = motor {
+                s.motor_read_errors = mo.close().await;
+            }
+            return Ok(s);
         }
     };
     let gauges = first.measurement.data.len();
@@ -555,6 +590,9 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
         Some(md) => check_metadata(&cascade, md, args.channel, gauges)?,
         None => false,
     };
+    if pitch_checked {
+        tracing::info!("gauge pitch of channel {} fits the bundle", args.channel);
+    }
     let md_deadline = tokio::time::Instant::now() + timing.metadata_timeout;
     let mut md_timed_out = pitch_checked;
     let mut last_md = md_now;
@@ -618,7 +656,11 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
                         if r.is_ok() {
                             let md = metadata.borrow_and_update().clone();
                             if let Some(m) = md.as_deref() {
-                                pitch_checked |= check_metadata(&cascade, m, args.channel, gauges)?;
+                                let checked = check_metadata(&cascade, m, args.channel, gauges)?;
+                                if checked && !pitch_checked {
+                                    tracing::info!("gauge pitch of channel {} fits the bundle", args.channel);
+                                }
+                                pitch_checked |= checked;
                             }
                             last_md = md;
                         }
