@@ -11,11 +11,13 @@
 //!   regressor is not run for that frame (the classifier still is), exactly as live.
 //! * the label (see [`Labels`]):
 //!   - `gauge` (default, the paper's labels): contact = `/gauge/force` `force_n ≥
-//!     --contact-threshold` (0.01 N), force label = that gauge force; location label =
-//!     `/sim/truth` `location_mm` while the truth says contact (virtual-rig recordings). A
-//!     recording without `/sim/truth` has no location label here and the localisation MAE is
-//!     reported as `null` (a hardware recording's location comes from the motion-capture
-//!     markers: build it with `clf-rig dataset --labels mocap`).
+//!     --contact-threshold` (0.01 N), force label = that gauge force; location label, only on
+//!     contact frames, from `--location`: `truth` = `/sim/truth` `location_mm` while the truth
+//!     says contact (virtual rig), `mocap` = the mocap crate's backbone reconstruction of the
+//!     latest `/mocap/markers` frame (`recording::MocapLocation`, the dataset builder's source,
+//!     default rig geometry and probe calibration; frames it refuses or flags invalid give no
+//!     location). Default: `truth` when the file has `/sim/truth`, else `mocap`. Without either
+//!     topic the localisation MAE is `null`.
 //!   - `truth`: contact, force and location all from `/sim/truth` (virtual rig only).
 //!
 //! A frame whose label is missing or older than `--max-label-age-ms` (250 ms, as the dataset
@@ -48,7 +50,7 @@ use crate::exit;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Labels {
-    /// Contact and force from `/gauge/force` (force ≥ threshold), location from `/sim/truth`.
+    /// Contact and force from `/gauge/force` (force ≥ threshold), location from `--location`.
     Gauge,
     /// Contact, force and location from the virtual rig's `/sim/truth`.
     Truth,
