@@ -901,3 +901,47 @@ async fn infer_reads_the_motor_and_never_commands_it() {
         }
     }
 }
+
+/// Ctrl-C (SIGINT) ends a run without `--duration`: summary on stderr, exit 130.
+#[cfg(unix)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn infer_ends_on_sigint_with_exit_130() {
+    use std::io::BufRead;
+    let server = sim(odisi::SensorLayout::robot(), 100.0).await;
+    let addr = server.local_addr().to_string();
+    let args = infer_args(&addr, &["--motor-mm", "1.0"]);
+    let out = tokio::task::spawn_blocking(move || {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_clf-rig"))
+            .args(&args)
+            .env_remove("RUST_LOG")
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Wait for the first estimate, then interrupt.
+        let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+        let mut first = String::new();
+        stdout.read_line(&mut first).unwrap();
+        let status = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let mut rest = String::new();
+        std::io::Read::read_to_string(&mut stdout, &mut rest).unwrap();
+        let out = child.wait_with_output().unwrap();
+        (first, rest, out)
+    })
+    .await
+    .unwrap();
+    server.abort();
+    let (first, rest, out) = out;
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    let v: Value = serde_json::from_str(&first).unwrap();
+    assert!(v["contact_probability"].is_f64());
+    for l in rest.lines() {
+        serde_json::from_str::<Value>(l).unwrap();
+    }
+    assert!(err.contains("ended by the operator"), "{err}");
+}
