@@ -8,7 +8,8 @@
 //!   any estimate; a mismatch ends the run with exit 2 and says what differs. Frames that arrive
 //!   while the metadata is awaited (up to `--metadata-timeout`, the ODiSI repeats it every few
 //!   seconds) are skipped and counted; without metadata by then the pitch stays unchecked and a
-//!   warning says so. Later metadata is checked again.
+//!   warning says so. Later metadata is checked again (a mismatch then ends the run), and a
+//!   frame whose gauge count differs from the checked one is refused and counted.
 //! * **Motor position**, read-only: with `--motor PATH` a poll task reads Present Position
 //!   (the 10-byte read of 126..135) at `--motor-poll-hz`; the driver is never brought up, no
 //!   goal is written and torque is never enabled. Ticks become mm with `--lead` and
@@ -707,6 +708,20 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
             && frame.host_time_ns.saturating_sub(last) < p
         {
             s.rate_skipped += 1;
+            continue;
+        }
+        if m.data.len() != gauges {
+            // The layout changed under us: the bundle was checked for `gauges` values per frame.
+            s.refused += 1;
+            if refusals_logged < 5 || s.refused.is_power_of_two() {
+                tracing::warn!(
+                    "frame {} has {} gauges, the stream was checked with {gauges}: refused ({} so far); restart infer after a layout change",
+                    m.sequence,
+                    m.data.len(),
+                    s.refused
+                );
+                refusals_logged += 1;
+            }
             continue;
         }
         let motor_in = match (&motor, fixed_motor) {
