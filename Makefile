@@ -1,17 +1,54 @@
 # clf-rig: the commands a user and CI run. `make test` is the one command for all tests.
 SHELL := /bin/bash
 CARGO ?= cargo
+PYTHON3 ?= python3
 
-.PHONY: test test-rust lint fmt
+# The Python environment for tests, training and benches. It lives outside the clone so a second
+# clone on the same machine reuses it; `make clean-venv` removes it.
+VENV ?= $(HOME)/.cache/clf-rig/venv
+PY := $(VENV)/bin/python
+REQ_HASH := $(shell sha256sum requirements-dev.txt | cut -c1-16)
+VENV_STAMP := $(VENV)/.clf-rig-requirements-$(REQ_HASH)
+# Python files ruff checks (the package, the vendor cross-checks, scripts beside the crates).
+PY_SOURCES = $(shell git ls-files '*.py' '*.pyi')
 
-test: test-rust
+.PHONY: test test-rust test-python lint fmt venv python-ext clean-venv
+
+test: test-rust test-python
 
 test-rust:
 	$(CARGO) test --workspace --locked
 
-lint:
+# Python tests: the vendors' own readers and SDKs against our simulators and files
+# (tests/python), then the clf_rig package (py/tests, under its own pytest configuration, which
+# turns warnings into errors; the vendors' SDKs leave files open, which is not ours to fix). The extension is built in the dev
+# profile into the workspace's target/, sharing the artifacts `cargo test` just built.
+test-python: python-ext
+	$(CARGO) build --locked -p actuator -p gauge -p odisi -p recording --examples
+	$(PY) -m pytest -q tests/python
+	cd py && $(PY) -m pytest -q tests
+
+python-ext: venv
+	VIRTUAL_ENV=$(VENV) PATH="$(VENV)/bin:$$PATH" $(VENV)/bin/maturin develop --quiet -m py/Cargo.toml
+
+venv: $(VENV_STAMP)
+
+$(VENV_STAMP): requirements-dev.txt
+	test -x $(PY) || $(PYTHON3) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements-dev.txt
+	rm -f $(VENV)/.clf-rig-requirements-*
+	touch $@
+
+clean-venv:
+	rm -rf $(VENV)
+
+lint: venv
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets --locked -- -D warnings
+	$(PY) -m ruff check $(PY_SOURCES)
+	$(PY) -m ruff format --check $(PY_SOURCES)
 
-fmt:
+fmt: venv
 	$(CARGO) fmt --all
+	$(PY) -m ruff format $(PY_SOURCES)
