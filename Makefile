@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 CARGO ?= cargo
 
-.PHONY: test test-rust lint fmt
+.PHONY: test test-rust lint fmt demo
 
 test: test-rust
 
@@ -15,3 +15,8 @@ lint:
 
 fmt:
 	$(CARGO) fmt --all
+
+# The whole system on the virtual rig: release build, `clf-rig sim`, `clf-rig record` of one
+# test id, `clf-rig infer` live with models/default next to the rig's truth, then a summary.
+demo:
+	CARGO=$(CARGO) scripts/demo.sh

@@ -945,3 +945,138 @@ async fn infer_ends_on_sigint_with_exit_130() {
     }
     assert!(err.contains("ended by the operator"), "{err}");
 }
+
+/// A stand-in for the virtual rig's control channel: streams `{"truth":{...}}` lines (the
+/// crate's own `ServerLine`) every millisecond, in contact at 100 mm with 0.05 N and the tendon
+/// at 2.5 mm, stamped `offset_ns` after the host time they are sent at.
+async fn truth_server(offset_ns: u64) -> (String, tokio::task::JoinHandle<()>) {
+    use tokio::io::AsyncWriteExt;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    let task = tokio::spawn(async move {
+        let (mut sock, _) = listener.accept().await.unwrap();
+        loop {
+            let line = clf_rig::sim_control::ServerLine::Truth(clf_rig::sim_control::TruthLine {
+                host_time_ns: odisi::system_now_ns() + offset_ns,
+                test_id: Some("cv3".into()),
+                in_contact: true,
+                s_c_mm: Some(100.0),
+                axial_force_n: Some(0.05),
+                normal_force_n: Some(0.05),
+                tension_n: Some(1.0),
+                travel_mm: Some(2.5),
+            });
+            let mut s = serde_json::to_string(&line).unwrap();
+            s.push('\n');
+            if sock.write_all(s.as_bytes()).await.is_err() {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+    });
+    (addr, task)
+}
+
+/// `--sim-control`: the truth nearest at or before each frame rides on its line, the tendon
+/// position comes from the rig's travel flagged `last_known` (never `measured`), and the
+/// summary scores the estimates against the truth; truth stamped after every frame is not used.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn infer_with_sim_control_adds_truth_and_takes_the_rig_travel() {
+    let server = sim(odisi::SensorLayout::robot(), 100.0).await;
+    let addr = server.local_addr().to_string();
+
+    let (control, truth) = truth_server(0).await;
+    let out = clf_rig_async(infer_args(
+        &addr,
+        &["--duration", "1.5", "--sim-control", &control],
+    ))
+    .await;
+    truth.abort();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let lines: Vec<Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(lines.len() > 20, "{} lines\n{err}", lines.len());
+    let with_truth: Vec<&Value> = lines.iter().filter(|l| !l["truth"].is_null()).collect();
+    assert!(
+        with_truth.len() > 20,
+        "{} with truth\n{err}",
+        with_truth.len()
+    );
+    for l in &with_truth {
+        let t = &l["truth"];
+        assert_eq!(t["contact"], true);
+        assert_eq!(t["location_mm"], 100.0);
+        assert_eq!(t["force_n"], 0.05);
+        let age = t["age_ms"].as_f64().unwrap();
+        assert!(age >= 0.0, "truth after the frame: {age} ms");
+        assert!(
+            ["last_known", "stale"].contains(&l["motor"].as_str().unwrap()),
+            "{l}"
+        );
+        assert_ne!(l["motor"], "measured");
+    }
+    for l in lines.iter().filter(|l| l["truth"].is_null()) {
+        assert_eq!(l["motor"], "missing", "{l}");
+    }
+    // Every truth sample says contact: recall is the share of scored lines that said contact.
+    let said = with_truth.iter().filter(|l| l["contact"] == true).count();
+    let missed = with_truth.len() - said;
+    assert!(
+        err.contains(&format!(
+            "(tp {said}, fp 0, tn 0, fn {missed}; {} contact frames)",
+            with_truth.len()
+        )),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!(
+            "{} estimates scored, {} without a truth sample",
+            with_truth.len(),
+            lines.len() - with_truth.len()
+        )),
+        "{err}"
+    );
+    assert!(err.contains("the virtual rig's travel"), "{err}");
+
+    // Truth stamped 10 s after it is sent: no sample is at or before any frame.
+    let (control, truth) = truth_server(10_000_000_000).await;
+    let out = clf_rig_async(infer_args(
+        &addr,
+        &["--duration", "1.0", "--sim-control", &control],
+    ))
+    .await;
+    truth.abort();
+    server.abort();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    let lines: Vec<Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(!lines.is_empty(), "{err}");
+    for l in &lines {
+        assert!(l["truth"].is_null(), "{l}");
+        assert_eq!(l["motor"], "missing");
+    }
+    assert!(
+        err.contains(&format!(
+            "0 estimates scored, {} without a truth sample",
+            lines.len()
+        )),
+        "{err}"
+    );
+
+    // A control channel nobody listens on: a clear error before any frame.
+    let out = clf_rig_async(infer_args(&addr, &["--sim-control", "127.0.0.1:1"])).await;
+    assert_ne!(out.status.code(), Some(0));
+    assert!(
+        stderr(&out).contains("control channel 127.0.0.1:1"),
+        "{}",
+        stderr(&out)
+    );
+}

@@ -23,6 +23,23 @@
 //!   the contact probability and contact only, flagged `motor: "missing"` and
 //!   `regressor_skipped: true` when the classifier said contact. No estimate ever uses an
 //!   invented position.
+//! * **Virtual rig** (`--sim-control HOST:PORT`, the `control` endpoint `clf-rig sim` prints):
+//!   infer reads the rig's ground-truth stream (`{"truth":{...}}` lines, see
+//!   [`crate::sim_control`]) and keeps the last few seconds of it. For each frame it takes the
+//!   truth sample nearest at or before the frame's host time and (a) adds it to the JSON line as
+//!   `truth: {contact, location_mm, force_n, age_ms}` (`force_n` is the force along the gauge
+//!   axis, `location_mm` the true contact point; `null` when there is no contact), and (b) feeds
+//!   it with the estimate to clf-infer's `ReplayAccumulator`, so the summary adds detection
+//!   precision/recall and force and location MAE against the truth. Frames with no truth sample
+//!   at or before them (the stream starts, or the rig stopped polling its gauge, which is what
+//!   produces truth samples) carry `truth: null` and are counted, not scored. When neither
+//!   `--motor` nor `--motor-mm` is given, the tendon position is the truth sample's
+//!   `travel_mm`: the servo's pty can be held by one process only (e.g. `clf-rig record`
+//!   driving the protocol), so this is how infer follows the motor on the virtual rig. It is
+//!   not a reading this process took from the servo, so it enters the cascade as a
+//!   `last_known` position whose age is the frame time minus the truth sample's time (flagged
+//!   `motor: "last_known"`, and `stale`, regressor skipped, beyond clf-infer's 100 ms limit),
+//!   never as `measured`.
 //! * **Output**: one JSON line per estimate on stdout (`clf_infer::EstimateLine`), flushed per
 //!   line; `--mcap OUT.mcap` also records each strain frame used (`/odisi/strain`) and each
 //!   estimate with its force distribution (`/clf/estimate`).
@@ -41,13 +58,18 @@ use actuator::units::{BallScrew, DEFAULT_LEAD_MM_PER_REV, Direction};
 use anyhow::{Context, anyhow, bail};
 use clap::Args;
 use clf_infer::metrics::LatencySummary;
-use clf_infer::{Cascade, EstimateLine, MotorInput, MotorStatus};
+use clf_infer::{
+    Cascade, EstimateLine, MotorInput, MotorStatus, ReplayAccumulator, ReplayMetrics, Truth,
+};
 use odisi::{Client, ClientConfig, Metadata, Received};
 use recording::{RecordingInfo, RecordingWriter, WriterOptions};
+use serde::Serialize;
+use tokio::io::AsyncBufReadExt;
 use tokio::sync::watch;
 
 use crate::commands::replay::load_cascade;
 use crate::exit;
+use crate::sim_control::{ServerLine, TruthLine};
 
 #[derive(Debug, Args)]
 pub struct InferArgs {
@@ -93,6 +115,11 @@ pub struct InferArgs {
     /// No motor: use this tendon position, mm, for every frame (estimates flagged `assumed`).
     #[arg(long, value_name = "MM", allow_negative_numbers = true)]
     pub motor_mm: Option<f64>,
+    /// The virtual rig's control channel (`control` in `clf-rig sim`'s endpoints line): adds
+    /// the rig's truth to each line and truth metrics to the summary, and, without `--motor`
+    /// and `--motor-mm`, takes the tendon position from the rig's travel (flagged `last_known`).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub sim_control: Option<String>,
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
@@ -219,6 +246,188 @@ struct Summary {
     motor_read_errors: u64,
     mcap: Option<(PathBuf, u64)>,
     client: odisi::ClientStats,
+    truth: Option<TruthStats>,
+}
+
+/// Truth-based scores of a run with `--sim-control`.
+#[derive(Debug)]
+struct TruthStats {
+    metrics: ReplayMetrics,
+    /// Estimates with no truth sample at or before their frame.
+    without_truth: u64,
+    /// Truth lines received, and lines that did not parse.
+    received: u64,
+    unparsed: u64,
+    /// Ages of the truth samples used (frame time minus truth time), ns.
+    ages_ns: Vec<u64>,
+}
+
+fn opt(v: Option<f64>, unit: &str) -> String {
+    v.map_or_else(|| "-".to_string(), |x| format!("{x:.3}{unit}"))
+}
+
+impl TruthStats {
+    fn text(&self) -> String {
+        let m = &self.metrics;
+        let c = &m.confusion;
+        let mut ages = self.ages_ns.clone();
+        ages.sort_unstable();
+        #[allow(clippy::cast_precision_loss)]
+        let age_ms = |q: f64| {
+            clf_infer::metrics::percentile_sorted(
+                &ages.iter().map(|&a| a as f64 / 1e6).collect::<Vec<_>>(),
+                q,
+            )
+        };
+        format!(
+            "  truth (virtual rig): {} lines received ({} unparsed); {} estimates scored, {} without a truth sample at or before the frame; truth age ms p50 {}, max {}\n  detection: precision {}, recall {} (tp {}, fp {}, tn {}, fn {}; {} contact frames)\n  on true-contact frames with a regression: force MAE {} ({} samples), location MAE {}, refined {} ({} samples); where the cascade also said contact: force MAE {}, location MAE {}\n",
+            self.received,
+            self.unparsed,
+            m.estimated,
+            self.without_truth,
+            opt(age_ms(50.0), ""),
+            opt(age_ms(100.0), ""),
+            opt(m.precision, ""),
+            opt(m.recall, ""),
+            c.tp,
+            c.fp,
+            c.tn,
+            c.fn_,
+            m.contact_frames,
+            opt(m.force_mae_n, " N"),
+            m.force_samples,
+            opt(m.loc_mae_mm, " mm"),
+            opt(m.refined_loc_mae_mm, " mm"),
+            m.loc_samples,
+            opt(m.cascade_force_mae_n, " N"),
+            opt(m.cascade_loc_mae_mm, " mm"),
+        )
+    }
+}
+
+/// The rig's recent truth samples, oldest first, filled by a reader task.
+struct TruthFeed {
+    samples: Arc<std::sync::Mutex<TruthRing>>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+#[derive(Default)]
+struct TruthRing {
+    lines: std::collections::VecDeque<TruthLine>,
+    received: u64,
+    unparsed: u64,
+    ended: Option<String>,
+}
+
+/// Truth samples kept: about 4 s of the rig's ~1 kHz stream.
+const TRUTH_KEEP: usize = 4096;
+
+impl TruthRing {
+    /// The newest sample at or before `t_ns`.
+    fn at_or_before(&self, t_ns: u64) -> Option<&TruthLine> {
+        let i = self.lines.partition_point(|l| l.host_time_ns <= t_ns);
+        i.checked_sub(1).and_then(|i| self.lines.get(i))
+    }
+
+    fn push_line(&mut self, line: &str) {
+        match serde_json::from_str::<ServerLine>(line) {
+            Ok(ServerLine::Truth(t)) => {
+                self.received += 1;
+                // Keep the ring sorted by time (the rig's samples come in order).
+                if self
+                    .lines
+                    .back()
+                    .is_some_and(|b| b.host_time_ns > t.host_time_ns)
+                {
+                    return;
+                }
+                if self.lines.len() >= TRUTH_KEEP {
+                    self.lines.pop_front();
+                }
+                self.lines.push_back(t);
+            }
+            Ok(_) => {}
+            Err(_) => self.unparsed += 1,
+        }
+    }
+}
+
+async fn open_truth(addr: &str, timeout: Duration) -> anyhow::Result<TruthFeed> {
+    let sock = tokio::time::timeout(timeout, tokio::net::TcpStream::connect(addr))
+        .await
+        .map_err(|_| anyhow!("connecting to the virtual rig's control channel {addr}: timed out"))?
+        .with_context(|| format!("connecting to the virtual rig's control channel {addr}"))?;
+    tracing::info!("virtual rig control channel {addr}: reading its ground truth");
+    let samples = Arc::new(std::sync::Mutex::new(TruthRing::default()));
+    let ring = samples.clone();
+    let task = tokio::spawn(async move {
+        let mut lines = tokio::io::BufReader::new(sock).lines();
+        let why = loop {
+            match lines.next_line().await {
+                Ok(Some(l)) => {
+                    if let Ok(mut r) = ring.lock() {
+                        r.push_line(&l);
+                    }
+                }
+                Ok(None) => break "closed by the rig".to_string(),
+                Err(e) => break e.to_string(),
+            }
+        };
+        if let Ok(mut r) = ring.lock() {
+            r.ended = Some(why);
+        }
+    });
+    Ok(TruthFeed { samples, task })
+}
+
+/// The truth that goes with one frame, as it appears in the JSON line.
+#[derive(Debug, Clone, Serialize)]
+struct FrameTruth {
+    contact: bool,
+    location_mm: Option<f64>,
+    force_n: Option<f64>,
+    /// Frame host time minus the truth sample's host time, ms.
+    age_ms: f64,
+    #[serde(skip)]
+    travel_mm: Option<f64>,
+    #[serde(skip)]
+    age_ns: u64,
+}
+
+impl TruthFeed {
+    fn at(&self, frame_ns: u64) -> Option<FrameTruth> {
+        let r = self.samples.lock().ok()?;
+        let t = r.at_or_before(frame_ns)?;
+        let age_ns = frame_ns.saturating_sub(t.host_time_ns);
+        #[allow(clippy::cast_precision_loss)]
+        Some(FrameTruth {
+            contact: t.in_contact,
+            location_mm: t.s_c_mm.filter(|_| t.in_contact),
+            force_n: t.axial_force_n,
+            age_ms: age_ns as f64 / 1e6,
+            travel_mm: t.travel_mm,
+            age_ns,
+        })
+    }
+
+    fn counts(&self) -> (u64, u64, Option<String>) {
+        self.samples
+            .lock()
+            .map(|r| (r.received, r.unparsed, r.ended.clone()))
+            .unwrap_or_default()
+    }
+
+    fn close(self) {
+        self.task.abort();
+    }
+}
+
+/// A JSON line with the rig's truth beside the estimate.
+#[derive(Serialize)]
+struct LineWithTruth<'a> {
+    #[serde(flatten)]
+    line: &'a EstimateLine,
+    truth: Option<&'a FrameTruth>,
 }
 
 impl Summary {
@@ -290,6 +499,9 @@ impl Summary {
             k.measurements,
             if defects.is_empty() { "none".into() } else { defects.join(", ") }
         ));
+        if let Some(t) = &self.truth {
+            s.push_str(&t.text());
+        }
         if let Some((p, n)) = &self.mcap {
             s.push_str(&format!("  recorded {n} messages to {}\n", p.display()));
         }
@@ -528,7 +740,18 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
         None => None,
     };
     let fixed_motor = args.motor_mm.map(MotorInput::Assumed);
-    if motor.is_none() && fixed_motor.is_none() {
+    let truth_feed = match &args.sim_control {
+        Some(addr) => Some(open_truth(addr, timing.connect_timeout).await?),
+        None => None,
+    };
+    let mut acc = ReplayAccumulator::new();
+    let mut without_truth = 0u64;
+    let mut truth_ages: Vec<u64> = Vec::new();
+    if motor.is_none() && fixed_motor.is_none() && truth_feed.is_some() {
+        tracing::info!(
+            "no --motor and no --motor-mm: the tendon position is the virtual rig's travel (flagged last_known, with the truth sample's age)"
+        );
+    } else if motor.is_none() && fixed_motor.is_none() {
         tracing::warn!(
             "no --motor and no --motor-mm: classifier only; contact estimates carry no force or location (flagged regressor_skipped)"
         );
@@ -635,6 +858,7 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
         motor_read_errors: 0,
         mcap: None,
         client: odisi::ClientStats::default(),
+        truth: None,
     };
     let mut stdout = std::io::stdout().lock();
     let mut last_seq: Option<u32> = None;
@@ -724,10 +948,20 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
             }
             continue;
         }
+        let frame_truth = truth_feed.as_ref().and_then(|t| t.at(frame.host_time_ns));
         let motor_in = match (&motor, fixed_motor) {
             (Some(mo), _) => mo.input(odisi::system_now_ns()),
             (None, Some(f)) => f,
-            (None, None) => MotorInput::Missing,
+            (None, None) => match frame_truth
+                .as_ref()
+                .and_then(|t| Some((t.travel_mm?, t.age_ns)))
+            {
+                Some((position_mm, age_ns)) => MotorInput::LastKnown {
+                    position_mm,
+                    age_ns,
+                },
+                None => MotorInput::Missing,
+            },
         };
         let t0 = Instant::now();
         let result = cascade.estimate(&m.data, motor_in);
@@ -735,6 +969,9 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
         let est = match result {
             Ok(e) => e,
             Err(e) => {
+                if let Some(t) = &frame_truth {
+                    acc.push_refused(&score_truth(t));
+                }
                 s.refused += 1;
                 if refusals_logged < 5 || s.refused.is_power_of_two() {
                     tracing::warn!("frame {} refused ({} so far): {e}", m.sequence, s.refused);
@@ -749,7 +986,25 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
         *s.motor.entry(status_name(est.flags.motor)).or_default() += 1;
         s.latencies_ns.push(latency_ns);
         let line = EstimateLine::new(frame.host_time_ns, m.sequence, latency_ns, &est);
-        let written = serde_json::to_writer(&mut stdout, &line)
+        let json = if truth_feed.is_some() {
+            match &frame_truth {
+                Some(t) => {
+                    acc.push(&score_truth(t), &est);
+                    truth_ages.push(t.age_ns);
+                }
+                None => without_truth += 1,
+            }
+            serde_json::to_writer(
+                &mut stdout,
+                &LineWithTruth {
+                    line: &line,
+                    truth: frame_truth.as_ref(),
+                },
+            )
+        } else {
+            serde_json::to_writer(&mut stdout, &line)
+        };
+        let written = json
             .map_err(std::io::Error::from)
             .and_then(|()| writeln!(stdout))
             .and_then(|()| stdout.flush());
@@ -779,6 +1034,23 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
     s.elapsed = started.elapsed();
     s.client = client.stats();
     client.shutdown();
+    if let Some(feed) = truth_feed {
+        let (received, unparsed, ended) = feed.counts();
+        if let Some(why) = ended {
+            tracing::warn!("the virtual rig's truth stream ended during the run: {why}");
+        }
+        feed.close();
+        for &l in &s.latencies_ns {
+            acc.push_latency_ns(l);
+        }
+        s.truth = Some(TruthStats {
+            metrics: acc.finish(),
+            without_truth,
+            received,
+            unparsed,
+            ages_ns: truth_ages,
+        });
+    }
     if let Some(mo) = motor {
         s.motor_read_errors = mo.close().await;
     }
@@ -808,5 +1080,16 @@ fn empty_summary(end: End, started: Instant, client: &Client) -> Summary {
         motor_read_errors: 0,
         mcap: None,
         client: client.stats(),
+        truth: None,
+    }
+}
+
+/// The truth of one frame as clf-infer scores it (location NaN without contact, force 0 when
+/// the rig has none).
+fn score_truth(t: &FrameTruth) -> Truth {
+    Truth {
+        contact: t.contact,
+        force_n: t.force_n.unwrap_or(0.0),
+        location_mm: t.location_mm.unwrap_or(f64::NAN),
     }
 }
