@@ -48,9 +48,13 @@ cleanup() {
     done
     for p in "${PIDS[@]}" ${RECORD_PID:-}; do wait "$p" 2>/dev/null || true; done
     rm -f "$OUT/estimates.fifo"
+    if [ -n "${INTERRUPTED:-}" ] && [ -f "$OUT/infer.log" ]; then
+        sed -n '/^clf-rig infer: ended/,$p' "$OUT/infer.log"
+        echo "files: $OUT"
+    fi
 }
 trap cleanup EXIT
-trap 'echo; echo "demo: interrupted, stopping everything" >&2; exit 130' INT TERM
+trap 'INTERRUPTED=1; echo; echo "demo: interrupted, stopping everything" >&2; exit 130' INT TERM
 
 wait_line() { # FILE PID WHAT: wait until FILE has a line (or the process died)
     for _ in $(seq 300); do
