@@ -12,7 +12,7 @@ VENV_STAMP := $(VENV)/.clf-rig-requirements-$(REQ_HASH)
 # Python files ruff checks (the package, the vendor cross-checks, scripts beside the crates).
 PY_SOURCES = $(shell git ls-files '*.py' '*.pyi')
 
-.PHONY: test test-rust test-python lint fmt venv python-ext clean-venv
+.PHONY: test test-rust test-python lint fmt venv python-ext clean-venv demo
 
 test: test-rust test-python
 
@@ -52,3 +52,8 @@ lint: venv
 fmt: venv
 	$(CARGO) fmt --all
 	$(PY) -m ruff format $(PY_SOURCES)
+
+# The whole system on the virtual rig: release build, `clf-rig sim`, `clf-rig record` of one
+# test id, `clf-rig infer` live with models/default next to the rig's truth, then a summary.
+demo:
+	CARGO=$(CARGO) scripts/demo.sh
