@@ -188,6 +188,28 @@ pub struct FiberParams {
     pub axial_coupling: f64,
     /// Ribbon axial stiffness EA, N. Default 9300 (derived: 75 GPa · 0.152 · 0.813 mm²).
     pub ribbon_ea_n: f64,
+    /// Local bending of the ribbon under the probe (physics.md 2.6, beam on an elastic
+    /// foundation): the share of the contact force that reaches the ribbon through the
+    /// elastomer around the contact point. The ribbon then bends locally as an infinite beam on
+    /// a Winkler foundation, `M(x) = share·P/(4β)·e^(−β|x|)(cos β|x| − sin β|x|)`, and the fiber
+    /// reads `δ·M/EI_ribbon` on top of the global bending, a sharp peak at the contact point
+    /// that grows with the force. Default 0.1 (assumed; calibrated, see the crate docs). 0 = off.
+    pub contact_share: f64,
+    /// Characteristic length 1/β of that local bending, mm: `(4·EI_ribbon/k)^(1/4)` for a
+    /// foundation modulus k. Default 3.5 (derived: EI_ribbon 18 N·mm² on k ≈ 0.5 N/mm², a
+    /// ~1 MPa elastomer of a few mm over a 1.3 mm wide ribbon).
+    pub contact_length_mm: f64,
+    /// Tensile imprint of the probe on the fiber, µε per N of normal contact force at the
+    /// contact point. The probe presses the channel wall onto the fiber, which is pushed into
+    /// its channel and stretched along the pressed length whatever the bending direction: a
+    /// tensile peak under the contact point, the same on both sides. Phenomenological (not in
+    /// physics.md); default 6000, i.e. 600 µε at the protocol's 0.10 N stop (assumed;
+    /// calibrated: without it no bending-only signature lets the paper's CNN place contact at a
+    /// jig location it was not trained on, see the crate docs). 0 = off.
+    pub imprint_ue_per_n: f64,
+    /// Width (1σ, Gaussian along the fiber) of that imprint, mm. Default 1.5 (assumed: the
+    /// ~2.65 mm probe footprint the paper names, spread through the channel wall).
+    pub imprint_sigma_mm: f64,
 }
 
 impl Default for FiberParams {
@@ -203,6 +225,10 @@ impl Default for FiberParams {
             compression_transfer: 0.85,
             axial_coupling: 0.5,
             ribbon_ea_n: 9300.0,
+            contact_share: 0.1,
+            contact_length_mm: 3.5,
+            imprint_ue_per_n: 6000.0,
+            imprint_sigma_mm: 1.5,
         }
     }
 }
@@ -511,6 +537,8 @@ impl RigParams {
         p.fiber.axial_coupling = 0.0;
         p.fiber.ripple = 0.0;
         p.fiber.compression_transfer = 1.0;
+        p.fiber.contact_share = 0.0;
+        p.fiber.imprint_ue_per_n = 0.0;
         p.drift.compression_wander_ue = 0.0;
         p.odisi.enabled = false;
         p.drift.thermal_enabled = false;
@@ -647,6 +675,10 @@ impl RigParams {
             });
         }
         positive("fiber.ribbon_ea_n", f.ribbon_ea_n)?;
+        non_negative("fiber.contact_share", f.contact_share)?;
+        positive("fiber.contact_length_mm", f.contact_length_mm)?;
+        non_negative("fiber.imprint_ue_per_n", f.imprint_ue_per_n)?;
+        positive("fiber.imprint_sigma_mm", f.imprint_sigma_mm)?;
         let o = &self.odisi;
         non_negative("odisi.white_ue", o.white_ue)?;
         probability("odisi.outlier_prob", o.outlier_prob)?;

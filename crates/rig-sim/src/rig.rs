@@ -18,7 +18,8 @@ use crate::geometry::{Placement, Side, TestId};
 use crate::params::RigParams;
 use crate::rod::{Actuation, Equilibrium, Obstacle, Rod, SolverState, solve};
 use crate::sensor::{
-    FiberScale, GaugeLayout, NoiseReport, apply_odisi_noise, bending_strain, smooth_pattern,
+    ContactBending, ContactImprint, FiberScale, GaugeLayout, NoiseReport, apply_odisi_noise,
+    bending_strain, smooth_pattern,
 };
 
 /// Random stream ids (mixed into the seed).
@@ -510,6 +511,16 @@ impl Rig {
             &mut self.scratch,
             out,
         );
+        if let Some(c) = self.eq.contact {
+            ContactBending {
+                s_c_mm: c.s_c * 1e3,
+                force_n: fp.contact_share * c.normal_force,
+                curvature_sign: self.test().map_or(1.0, |t| t.side().sign()),
+                length_mm: fp.contact_length_mm,
+                ribbon_ei_nm2: self.params.rod.ribbon_ei_nm2,
+            }
+            .add_to(&self.layout, scale, out);
+        }
         let dp = &self.params.drift;
         let length = self.params.rod.length_mm;
         let transfer = fp.compression_transfer;
@@ -530,6 +541,14 @@ impl Rig {
             let tare = self.tare_ue.get(i).copied().unwrap_or(0.0)
                 + self.run.retare_ue.get(i).copied().unwrap_or(0.0);
             *e += self.stick_slip_ue + thermal + tare;
+        }
+        if let Some(c) = self.eq.contact {
+            ContactImprint {
+                s_c_mm: c.s_c * 1e3,
+                peak_ue: fp.imprint_ue_per_n * c.normal_force.max(0.0),
+                sigma_mm: fp.imprint_sigma_mm,
+            }
+            .add_to(&self.layout, out);
         }
     }
 

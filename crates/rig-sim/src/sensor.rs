@@ -102,6 +102,97 @@ pub fn bending_strain(
     }
 }
 
+/// Local bending of the ribbon under the probe, as a beam on an elastic (Winkler) foundation
+/// loaded at the contact point: adds to `out` the strain of each gauge, µε, averaged exactly
+/// over the gauge.
+///
+/// An infinite beam of bending stiffness `EI` on a foundation with characteristic length
+/// `1/β` under a point load `P` at `x = 0` carries `M(x) = P/(4β)·f(β|x|)` with
+/// `f(u) = e^(−u)(cos u − sin u)` (Hetényi): a peak of sagging moment under the load with
+/// shallow hogging lobes beside it. `f(|u|)` integrates to `sgn(u)·e^(−|u|)·sin|u|`, which gives
+/// the gauge average in closed form. The load pushes the rod away from the probe, so the local
+/// curvature points toward the probe: `curvature_sign` is +1 when the probe is on the +y side.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactBending {
+    /// Contact arc length, mm.
+    pub s_c_mm: f64,
+    /// Force reaching the ribbon (share × normal contact force), N.
+    pub force_n: f64,
+    /// +1 when the probe is on the +y side (the local curvature points toward it).
+    pub curvature_sign: f64,
+    /// Characteristic length 1/β, mm.
+    pub length_mm: f64,
+    /// Ribbon bending stiffness, N·m².
+    pub ribbon_ei_nm2: f64,
+}
+
+impl ContactBending {
+    /// Add the local strain to `out` (one value per gauge of `layout`).
+    pub fn add_to(&self, layout: &GaugeLayout, fiber: FiberScale, out: &mut [f64]) {
+        if !(self.force_n > 0.0 && self.s_c_mm.is_finite() && self.ribbon_ei_nm2 > 0.0) {
+            return;
+        }
+        let lb = self.length_mm;
+        // Peak moment P/(4β) in N·m, curvature M/EI in 1/m, strain δ·κ in µε.
+        let peak_m = self.force_n * lb * 1e-3 / 4.0;
+        let scale = fiber.sign * self.curvature_sign * fiber.delta_mm * 1e-3 * peak_m
+            / self.ribbon_ei_nm2
+            * 1e6;
+        let anti = |x_mm: f64| -> f64 {
+            let u = x_mm / lb;
+            u.signum() * (-u.abs()).exp() * u.abs().sin()
+        };
+        let g = layout.length_mm;
+        for (o, &c) in out.iter_mut().zip(&layout.centres_mm) {
+            let x1 = c - 0.5 * g - self.s_c_mm;
+            let x2 = c + 0.5 * g - self.s_c_mm;
+            if x1 > 20.0 * lb || x2 < -20.0 * lb {
+                continue; // e^-20 of the peak: nothing left
+            }
+            *o += scale * (anti(x2) - anti(x1)) * lb / g;
+        }
+    }
+}
+
+/// Tensile imprint of the probe on the fiber: a Gaussian peak of `peak_ue` (µε) and width
+/// `sigma_mm` (1σ) at the contact point, the same sign whichever way the rod bends, averaged
+/// over each gauge (8 points per gauge).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactImprint {
+    /// Contact arc length, mm.
+    pub s_c_mm: f64,
+    /// Peak strain, µε.
+    pub peak_ue: f64,
+    /// Width (1σ), mm.
+    pub sigma_mm: f64,
+}
+
+impl ContactImprint {
+    /// Add the imprint to `out` (one value per gauge of `layout`).
+    pub fn add_to(&self, layout: &GaugeLayout, out: &mut [f64]) {
+        if !(self.peak_ue != 0.0 && self.s_c_mm.is_finite() && self.sigma_mm > 0.0) {
+            return;
+        }
+        const POINTS: usize = 8;
+        let g = layout.length_mm;
+        let inv = 1.0 / (2.0 * self.sigma_mm * self.sigma_mm);
+        for (o, &c) in out.iter_mut().zip(&layout.centres_mm) {
+            if (c - self.s_c_mm).abs() > 8.0 * self.sigma_mm + g {
+                continue;
+            }
+            let mut acc = 0.0;
+            for k in 0..POINTS {
+                #[allow(clippy::cast_precision_loss)] // k < 8
+                let x = c - 0.5 * g + g * (k as f64 + 0.5) / POINTS as f64 - self.s_c_mm;
+                acc += (-x * x * inv).exp();
+            }
+            #[allow(clippy::cast_precision_loss)]
+            let mean = acc / POINTS as f64;
+            *o += self.peak_ue * mean;
+        }
+    }
+}
+
 /// What happened to one frame in the noise model.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct NoiseReport {
@@ -180,4 +271,107 @@ pub fn smooth_pattern(rng: &mut ChaCha8Rng, centres_mm: &[f64], rms: f64) -> Vec
         }
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn layout(n: usize, pitch: f64) -> GaugeLayout {
+        #[allow(clippy::cast_precision_loss)]
+        let centres_mm = (0..n).map(|i| 0.5 * pitch + pitch * i as f64).collect();
+        GaugeLayout {
+            centres_mm,
+            length_mm: pitch,
+        }
+    }
+
+    const FIBER: FiberScale = FiberScale {
+        delta_mm: 0.16,
+        sign: 1.0,
+        ripple: 0.0,
+    };
+
+    fn bending(curvature_sign: f64) -> ContactBending {
+        ContactBending {
+            s_c_mm: 50.0,
+            force_n: 0.1,
+            curvature_sign,
+            length_mm: 3.5,
+            ribbon_ei_nm2: 1.8e-5,
+        }
+    }
+
+    #[test]
+    fn contact_bending_is_the_winkler_beam_moment_averaged_over_each_gauge() {
+        let b = bending(1.0);
+        let l = layout(200, 0.65);
+        let mut out = vec![0.0; 200];
+        b.add_to(&l, FIBER, &mut out);
+        // Reference: the moment sampled finely and averaged over each gauge.
+        let peak_ue = 0.16e-3 * (0.1 * 3.5e-3 / 4.0) / 1.8e-5 * 1e6;
+        for (o, &c) in out.iter().zip(&l.centres_mm) {
+            let n = 2000;
+            let mut acc = 0.0;
+            for k in 0..n {
+                #[allow(clippy::cast_precision_loss)]
+                let x = c - 0.325 + 0.65 * (f64::from(k) + 0.5) / f64::from(n) - 50.0;
+                let u = x.abs() / 3.5;
+                acc += (-u).exp() * (u.cos() - u.sin());
+            }
+            let want = peak_ue * acc / f64::from(n);
+            assert!((o - want).abs() < 1e-6 * peak_ue, "at {c}: {o} vs {want}");
+        }
+        // A sagging peak under the load, hogging lobes beside it.
+        let max = out.iter().copied().fold(f64::MIN, f64::max);
+        assert!(max > 0.8 * peak_ue && max < peak_ue, "{max} vs {peak_ue}");
+        assert!(out.iter().any(|&e| e < -0.15 * peak_ue));
+    }
+
+    #[test]
+    fn contact_bending_follows_the_side_and_the_imprint_does_not() {
+        let l = layout(200, 0.65);
+        let (mut cv, mut cc) = (vec![0.0; 200], vec![0.0; 200]);
+        bending(1.0).add_to(&l, FIBER, &mut cv);
+        bending(-1.0).add_to(&l, FIBER, &mut cc);
+        for (a, b) in cv.iter().zip(&cc) {
+            assert!((a + b).abs() < 1e-12);
+        }
+        let imprint = ContactImprint {
+            s_c_mm: 50.0,
+            peak_ue: 400.0,
+            sigma_mm: 1.5,
+        };
+        let mut out = vec![0.0; 200];
+        imprint.add_to(&l, &mut out);
+        assert!(out.iter().all(|&e| e >= 0.0));
+        let (i, max) = out
+            .iter()
+            .copied()
+            .enumerate()
+            .fold((0, f64::MIN), |a, (i, e)| if e > a.1 { (i, e) } else { a });
+        assert!(
+            (l.centres_mm[i] - 50.0).abs() <= 0.65,
+            "peak at {}",
+            l.centres_mm[i]
+        );
+        assert!(max > 380.0 && max <= 400.0, "{max}");
+        assert!(out[0].abs() < 1e-9 && out[199].abs() < 1e-9);
+    }
+
+    #[test]
+    fn no_contact_force_adds_nothing() {
+        let l = layout(50, 0.65);
+        let mut out = vec![1.0; 50];
+        let mut b = bending(1.0);
+        b.force_n = 0.0;
+        b.add_to(&l, FIBER, &mut out);
+        ContactImprint {
+            s_c_mm: f64::NAN,
+            peak_ue: 400.0,
+            sigma_mm: 1.5,
+        }
+        .add_to(&l, &mut out);
+        assert!(out.iter().all(|&e| e == 1.0));
+    }
 }
