@@ -242,8 +242,10 @@ pub struct SimConfig {
     /// Imitate a serial line of this speed (None: reply as fast as the stream carries).
     pub wire: Option<WireModel>,
     /// Time replies to better than tokio's 1 ms timer by finishing each wait with a short
-    /// blocking sleep. Needed to imitate 115 200 baud (about 1 ms per poll); must stay off under
-    /// paused tokio time, where only tokio timers advance the clock.
+    /// blocking sleep and a spin (or, in [`Simulator::serve`], yielding). Needed to imitate
+    /// 115 200 baud (about 1 ms per poll); must stay off under paused tokio time, where only tokio
+    /// timers advance the clock. With a wire model, [`Simulator::serve_blocking`] also asks the
+    /// kernel for a short time slice for its thread (see there).
     pub precise_timing: bool,
     /// Reply to setting commands.
     pub ack: AckStyle,
@@ -846,6 +848,12 @@ impl<S: ForceSource> Simulator<S> {
     /// calling thread until it closes, fails, or [`SimHandle::shutdown`] is called. Replies are
     /// timed with the thread's own sleep and a short spin, without an async runtime's wake-ups,
     /// which keeps an imitated 115 200 baud line accurate on a busy machine.
+    ///
+    /// With [`SimConfig::precise_timing`] and a wire model, the calling thread (which should be
+    /// one dedicated to the simulator) asks for a 0.1 ms scheduler time slice, keeping its policy
+    /// and nice value: on Linux 6.12 and later a thread that wakes up with a due reply then
+    /// preempts a CPU-bound neighbour at once instead of waiting for the end of its slice (the
+    /// main cause of late replies on a loaded machine). Other kernels ignore the hint.
     pub fn serve_blocking<P>(mut self, mut port: P) -> std::io::Result<SimStats>
     where
         P: std::io::Read + std::io::Write,
@@ -855,6 +863,10 @@ impl<S: ForceSource> Simulator<S> {
         let mut buf = [0u8; 512];
         let mut last_reading: Option<String> = None;
         let mut tx_free_at = std::time::Instant::now();
+        if self.gauge.config.precise_timing && self.gauge.config.wire.is_some() {
+            // This thread is the gauge: let it preempt a CPU-bound neighbour when a reply is due.
+            let _ = request_short_slice();
+        }
         while !self.handle.lock().shutdown {
             let n = match port.read(&mut buf) {
                 Ok(0) => break,
@@ -959,7 +971,9 @@ pub struct PtyGuard {
 }
 
 /// Wait until `deadline`; with `precise`, to better than the timer wheel's 1 ms: tokio's timer for
-/// the bulk, then a short blocking sleep and spin on the blocking pool for the rest.
+/// the bulk, a blocking sleep on the blocking pool for most of the rest, and the last stretch
+/// yielding on the task itself, so that the wake-up of the task after the sleep is not added to
+/// the reply's delay.
 async fn wait_until(deadline: tokio::time::Instant, precise: bool) {
     let now = tokio::time::Instant::now();
     if deadline <= now {
@@ -974,13 +988,69 @@ async fn wait_until(deadline: tokio::time::Instant, precise: bool) {
         tokio::time::sleep_until(deadline - coarse).await;
     }
     let rest = deadline.saturating_duration_since(tokio::time::Instant::now());
-    if rest.is_zero() {
-        return;
-    }
-    // Sleep on the blocking pool (a thread's sleep is precise to tens of µs, tokio's timer to
-    // 1 ms), and spin the last stretch. If the pool is gone the reply is only late.
+    // The same clock as tokio's when time is not paused; under paused time (a misuse) this ends
+    // in real time rather than never.
     let end = std::time::Instant::now() + rest;
-    let _ = tokio::task::spawn_blocking(move || sleep_until_precise(end)).await;
+    if rest > TASK_SPIN {
+        // A thread's sleep is precise to tens of µs, tokio's timer to 1 ms. If the pool is gone,
+        // the yielding below only takes longer.
+        let sleep = rest - TASK_SPIN;
+        let _ = tokio::task::spawn_blocking(move || std::thread::sleep(sleep)).await;
+    }
+    // Other tasks (the driver's, on a shared runtime) run between the checks.
+    while std::time::Instant::now() < end {
+        tokio::task::yield_now().await;
+    }
+}
+
+/// How long before a reply is due [`wait_until`] stops sleeping on the blocking pool and yields
+/// on the task: a thread's oversleep (timer slack, wake-up) plus the wake-up of the task after it.
+const TASK_SPIN: Duration = Duration::from_micros(200);
+
+/// Ask the scheduler for a short time slice (0.1 ms) for the calling thread, keeping its policy
+/// and nice value, so that it preempts a CPU-bound thread promptly when it wakes up rather than at
+/// the end of that thread's slice. A latency hint for a thread that imitates a device: Linux 6.12
+/// and later use `sched_runtime` as the slice of a normal (`SCHED_OTHER`) thread, older kernels
+/// ignore it. Returns whether the kernel accepted it; nothing depends on that.
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+fn request_short_slice() -> bool {
+    const SLICE_NS: u64 = 100_000;
+    let size = std::mem::size_of::<libc::sched_attr>();
+    let mut attr = libc::sched_attr {
+        size: u32::try_from(size).unwrap_or(0),
+        sched_policy: 0,
+        sched_flags: 0,
+        sched_nice: 0,
+        sched_priority: 0,
+        sched_runtime: 0,
+        sched_deadline: 0,
+        sched_period: 0,
+    };
+    // SAFETY: `attr` is a valid, writable `sched_attr` of `size` bytes that outlives the call;
+    // pid 0 is the calling thread; the kernel writes at most `size` bytes.
+    let got = unsafe {
+        libc::syscall(
+            libc::SYS_sched_getattr,
+            0,
+            &raw mut attr,
+            libc::c_uint::try_from(size).unwrap_or(0),
+            0,
+        )
+    };
+    if got != 0 || i64::from(attr.sched_policy) != i64::from(libc::SCHED_OTHER) {
+        return false;
+    }
+    attr.sched_runtime = SLICE_NS;
+    attr.size = u32::try_from(size).unwrap_or(0);
+    // SAFETY: as above; the kernel only reads `attr`.
+    let set = unsafe { libc::syscall(libc::SYS_sched_setattr, 0, &raw const attr, 0) };
+    set == 0
+}
+
+#[cfg(not(target_os = "linux"))]
+fn request_short_slice() -> bool {
+    false
 }
 
 fn garbage_line(rng: &mut ChaCha8Rng) -> Vec<u8> {
