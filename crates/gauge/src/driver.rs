@@ -742,13 +742,18 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
         // Base of the stale deadline: the last good reading, or the end of a control command.
         let mut last_good = Instant::now();
         let mut last_raw: Option<(String, Instant)> = None;
+        // A good reading is published once the next request is on its way (or before any wait),
+        // so that the consumers' wake-ups are not added to the time between reply and request.
+        let mut pending: Option<Publish> = None;
         loop {
             // Between polls: the stop signal, control commands, the health deadline, the tick.
             loop {
                 if *out.stop.borrow() {
+                    out.publish(pending.take());
                     return Ok(());
                 }
                 if let Ok(c) = out.control.try_recv() {
+                    out.publish(pending.take());
                     self.control(c).await;
                     // The gauge was busy with the command: the age limit restarts after it.
                     last_good = last_good.max(Instant::now());
@@ -757,6 +762,7 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
                 if Instant::now() >= next_poll {
                     break;
                 }
+                out.publish(pending.take());
                 tokio::select! {
                     () = tokio::time::sleep_until(next_poll) => {}
                     () = tokio::time::sleep_until(last_good + max_age), if out.is_good() => {
@@ -784,7 +790,9 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
             seq += 1;
             let request_time_ns = self.clock.now_ns();
             let sent_at = Instant::now();
-            self.write(&poll).await?;
+            let written = self.write(&poll).await;
+            out.publish(pending.take());
+            written?;
             let reply_deadline = sent_at + self.config.reply_timeout;
 
             // Wait for the reply, watching the health deadline and the stop signal.
@@ -859,24 +867,10 @@ impl<P: AsyncRead + AsyncWrite + Unpin + Send + 'static> Gauge<P> {
                             false
                         }
                     };
-                    let dropped = out.readings.try_send(r.clone()).is_err();
-                    let host = r.host_time_ns;
-                    out.newest.send_replace(Some(r));
-                    out.health.send_modify(|h| {
-                        h.readings += 1;
-                        h.last_good_ns = Some(host);
-                        h.updated_ns = host;
-                        h.state = if stuck {
-                            HealthState::Stuck
-                        } else {
-                            HealthState::Good
-                        };
-                        if dropped {
-                            h.dropped += 1;
-                        }
-                        if unit_changed {
-                            h.unit_changes += 1;
-                        }
+                    pending = Some(Publish {
+                        reading: r,
+                        stuck,
+                        unit_changed,
                     });
                 }
                 Err(e) => {
@@ -958,9 +952,47 @@ struct Outputs {
     stop: watch::Receiver<bool>,
 }
 
+/// A good reading waiting to be published, with what the health signal learns from it.
+struct Publish {
+    reading: ForceReading,
+    stuck: bool,
+    unit_changed: bool,
+}
+
 impl Outputs {
     fn count(&self, f: impl FnOnce(&mut Health)) {
         self.health.send_modify(f);
+    }
+
+    /// Send a reading to the channel and the `newest` watch, and update the health signal.
+    fn publish(&self, p: Option<Publish>) {
+        let Some(Publish {
+            reading,
+            stuck,
+            unit_changed,
+        }) = p
+        else {
+            return;
+        };
+        let dropped = self.readings.try_send(reading.clone()).is_err();
+        let host = reading.host_time_ns;
+        self.newest.send_replace(Some(reading));
+        self.health.send_modify(|h| {
+            h.readings += 1;
+            h.last_good_ns = Some(host);
+            h.updated_ns = host;
+            h.state = if stuck {
+                HealthState::Stuck
+            } else {
+                HealthState::Good
+            };
+            if dropped {
+                h.dropped += 1;
+            }
+            if unit_changed {
+                h.unit_changes += 1;
+            }
+        });
     }
 
     fn is_good(&self) -> bool {
