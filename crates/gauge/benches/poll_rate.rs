@@ -142,6 +142,7 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(3.0);
+    let load_before = std::fs::read_to_string("/proc/loadavg").ok();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -179,6 +180,10 @@ fn main() {
     println!(
         "gauge poll_rate: ?C round trips against the simulated DFG55 over a pty, {secs} s each"
     );
+    // Other work on the machine shows in the tails: say what it was beside the figures.
+    if let Some(load) = &load_before {
+        println!("  load average before the runs: {}", load.trim());
+    }
     println!(
         "  wire limit = {BAUD} baud / (10 bits × (3 command bytes + reply bytes)), one request outstanding"
     );
