@@ -19,6 +19,38 @@
 //! its own), and once as a task on the driver's runtime for comparison. A last run without the
 //! line model shows the driver's own ceiling on the pty. The driver's turnaround (reply arrival
 //! to next request) is printed beside each, with the share of the wire it alone would allow.
+//!
+//! # Where the time goes
+//! A poll is: the driver writes `?C\r` → the pty's flip-buffer worker (a kernel thread) moves
+//! it → the simulator wakes and stamps the arrival → it sleeps until arrival + 1 042 µs (with
+//! units; 868 µs numeric-only) and spins the last 150 µs → it writes the reply → the kernel
+//! worker again → the driver's runtime wakes, parses, and writes the next `?C`. The simulator
+//! is never early (see `tests/line_model.rs` and `tests/pty.rs`), so everything above the wire
+//! time is scheduling: two kernel-worker hops and two thread wake-ups per poll, each 5–30 µs
+//! on an idle core and up to a CPU-bound neighbour's time slice (several ms) when the cores
+//! are busy. Measured per poll on the 2-core development VM with other jobs running
+//! (load 3–5): request → simulator read median 6–50 µs; reply due → written median 0.3 µs
+//! (mean 2–20 µs since the serving thread asks for a 0.1 ms scheduler slice; before, mean
+//! 15–80 µs with a p99 up to 3 ms); written → driver read median 20–60 µs; driver turnaround
+//! 3–5 µs (readings are published after the next request is written; before, 11–20 µs). The
+//! median poll period stays within 3–6 % of the wire time; the mean is set by the rare polls
+//! that wait out a neighbour's slice, so on a loaded machine the achieved rate moves by ±5 %
+//! from run to run.
+//!
+//! # Figures (2-core VM, `cargo bench -p gauge --bench poll_rate`, 3 s per configuration)
+//! Two model trainings of other people kept both cores busy (load average 2.8–3.1), three runs:
+//!
+//! ```text
+//!                                    wire limit   achieved (mean)       median period
+//! with unit, simulator thread          960/s      85.1  84.7  90.7 %    94.2  90.5  95.9 %
+//! numeric only, simulator thread     1 152/s      85.3  87.0  85.3 %    93.8  94.9  92.8 %
+//! with unit, simulator async task      960/s      84.6  85.2  85.2 %    90.7  93.3  91.1 %
+//! ```
+//!
+//! The median period is within 4–10 % of the wire time; the mean is lowered by the 1–2 % of
+//! polls that wait out a neighbour's time slice (RTT p99 2–3 ms). On this VM the ≥ 90 % target
+//! needs a core to spare; on saturated cores the figure is the neighbours' slices, not the driver
+//! or the simulator.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
 use std::sync::Arc;

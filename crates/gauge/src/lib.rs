@@ -78,7 +78,11 @@
 //! arrives; at 115 200 baud that is about 960 polls/s with units) and waits
 //! [`DriverConfig::reply_timeout`] (100 ms) for each reply. Host time is stamped when the reply's
 //! bytes are read ([`ForceReading::host_time_ns`]) and when the request was written
-//! ([`ForceReading::request_time_ns`]).
+//! ([`ForceReading::request_time_ns`]). A reading is published once the next request has been
+//! written (or before the driver waits for anything else), so that waking its consumers does
+//! not delay the next poll. How close the driver comes to
+//! the wire limit against the simulated gauge, and where the rest of the time goes, is measured
+//! by `benches/poll_rate.rs` (figures in its documentation).
 //! Stale replies are never delivered as fresh readings: after a timeout, a framing error or a
 //! garbled reply the driver discards input until it has been quiet for
 //! [`DriverConfig::resync_quiet`], counting late replies as stale; lines beyond the one reply a
