@@ -32,25 +32,29 @@
 //! (load 3–5): request → simulator read median 6–50 µs; reply due → written median 0.3 µs
 //! (mean 2–20 µs since the serving thread asks for a 0.1 ms scheduler slice; before, mean
 //! 15–80 µs with a p99 up to 3 ms); written → driver read median 20–60 µs; driver turnaround
-//! 3–5 µs (readings are published after the next request is written; before, 11–20 µs). The
-//! median poll period stays within 3–6 % of the wire time; the mean is set by the rare polls
-//! that wait out a neighbour's slice, so on a loaded machine the achieved rate moves by ±5 %
-//! from run to run.
+//! 3–5 µs (readings are published after the next request is written; before, 11–20 µs). On a
+//! loaded machine the achieved rate moves by ±5 % from run to run.
 //!
 //! # Figures (2-core VM, `cargo bench -p gauge --bench poll_rate`, 3 s per configuration)
-//! Two model trainings of other people kept both cores busy (load average 2.8–3.1), three runs:
+//! Achieved (mean) rate as a share of the wire limit, three runs each; median period in brackets.
 //!
 //! ```text
-//!                                    wire limit   achieved (mean)       median period
-//! with unit, simulator thread          960/s      85.1  84.7  90.7 %    94.2  90.5  95.9 %
-//! numeric only, simulator thread     1 152/s      85.3  87.0  85.3 %    93.8  94.9  92.8 %
-//! with unit, simulator async task      960/s      84.6  85.2  85.2 %    90.7  93.3  91.1 %
+//!                                  wire limit  two trainings on both cores   no training running
+//!                                              (load 2.8-3.1)                (load 1.6-1.8)
+//! with unit, simulator thread        960/s     85.1 84.7 90.7 (94 91 96)     87.3 86.8 88.3 (90 90 91)
+//! numeric only, simulator thread   1 152/s     85.3 87.0 85.3 (94 95 93)     87.2 86.7 84.9 (90 90 89)
+//! with unit, simulator async task    960/s     84.6 85.2 85.2 (91 93 91)     87.2 88.5 88.4 (91 92 91)
 //! ```
 //!
-//! The median period is within 4–10 % of the wire time; the mean is lowered by the 1–2 % of
-//! polls that wait out a neighbour's time slice (RTT p99 2–3 ms). On this VM the ≥ 90 % target
-//! needs a core to spare; on saturated cores the figure is the neighbours' slices, not the driver
-//! or the simulator.
+//! With the cores busy, the median period is within 4-10 % of the wire time and the mean is
+//! lowered by the 1-2 % of polls that wait out a neighbour's time slice (RTT p99 2-3 ms). With
+//! the cores idle the tails are short (p99 1.5-1.9 ms) but every poll is about 100 µs slower,
+//! most likely because the driver and the simulator then sit on different virtual CPUs and each
+//! of the two pty hops wakes an idle one (not confirmed; the line-model-free pty round trip rises
+//! from 10-13 µs to 25-95 µs in those runs). Neither
+//! depends on the simulator's timing (its replies leave within 1 µs of due, median) or on the
+//! driver (3-5 µs from reply to next request). On this VM the ≥ 90 % target is met in the best
+//! runs only.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
 use std::sync::Arc;
