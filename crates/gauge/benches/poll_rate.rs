@@ -19,6 +19,42 @@
 //! its own), and once as a task on the driver's runtime for comparison. A last run without the
 //! line model shows the driver's own ceiling on the pty. The driver's turnaround (reply arrival
 //! to next request) is printed beside each, with the share of the wire it alone would allow.
+//!
+//! # Where the time goes
+//! A poll is: the driver writes `?C\r` → the pty's flip-buffer worker (a kernel thread) moves
+//! it → the simulator wakes and stamps the arrival → it sleeps until arrival + 1 042 µs (with
+//! units; 868 µs numeric-only) and spins the last 150 µs → it writes the reply → the kernel
+//! worker again → the driver's runtime wakes, parses, and writes the next `?C`. The simulator
+//! is never early (see `tests/line_model.rs` and `tests/pty.rs`), so everything above the wire
+//! time is scheduling: two kernel-worker hops and two thread wake-ups per poll, each 5–30 µs
+//! on an idle core and up to a CPU-bound neighbour's time slice (several ms) when the cores
+//! are busy. Measured per poll on the 2-core development VM with other jobs running
+//! (load 3–5): request → simulator read median 6–50 µs; reply due → written median 0.3 µs
+//! (mean 2–20 µs since the serving thread asks for a 0.1 ms scheduler slice; before, mean
+//! 15–80 µs with a p99 up to 3 ms); written → driver read median 20–60 µs; driver turnaround
+//! 3–5 µs (readings are published after the next request is written; before, 11–20 µs). On a
+//! loaded machine the achieved rate moves by ±5 % from run to run.
+//!
+//! # Figures (2-core VM, `cargo bench -p gauge --bench poll_rate`, 3 s per configuration)
+//! Achieved (mean) rate as a share of the wire limit, three runs each; median period in brackets.
+//!
+//! ```text
+//!                                  wire limit  two trainings on both cores   no training running
+//!                                              (load 2.8-3.1)                (load 1.6-1.8)
+//! with unit, simulator thread        960/s     85.1 84.7 90.7 (94 91 96)     87.3 86.8 88.3 (90 90 91)
+//! numeric only, simulator thread   1 152/s     85.3 87.0 85.3 (94 95 93)     87.2 86.7 84.9 (90 90 89)
+//! with unit, simulator async task    960/s     84.6 85.2 85.2 (91 93 91)     87.2 88.5 88.4 (91 92 91)
+//! ```
+//!
+//! With the cores busy, the median period is within 4-10 % of the wire time and the mean is
+//! lowered by the 1-2 % of polls that wait out a neighbour's time slice (RTT p99 2-3 ms). With
+//! the cores idle the tails are short (p99 1.5-1.9 ms) but every poll is about 100 µs slower,
+//! most likely because the driver and the simulator then sit on different virtual CPUs and each
+//! of the two pty hops wakes an idle one (not confirmed; the line-model-free pty round trip rises
+//! from 10-13 µs to 25-95 µs in those runs). Neither
+//! depends on the simulator's timing (its replies leave within 1 µs of due, median) or on the
+//! driver (3-5 µs from reply to next request). On this VM the ≥ 90 % target is met in the best
+//! runs only.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
 use std::sync::Arc;
@@ -142,6 +178,7 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(3.0);
+    let load_before = std::fs::read_to_string("/proc/loadavg").ok();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -179,6 +216,10 @@ fn main() {
     println!(
         "gauge poll_rate: ?C round trips against the simulated DFG55 over a pty, {secs} s each"
     );
+    // Other work on the machine shows in the tails: say what it was beside the figures.
+    if let Some(load) = &load_before {
+        println!("  load average before the runs: {}", load.trim());
+    }
     println!(
         "  wire limit = {BAUD} baud / (10 bits × (3 command bytes + reply bytes)), one request outstanding"
     );
