@@ -98,3 +98,18 @@ def test_errors(tmp_path, recording) -> None:
         _native.build_dataset([tmp_path / "missing.mcap"])
     with pytest.raises(DatasetError, match="rate_hz"):
         _native.build_dataset([mcap], rate_hz=-1.0)
+
+
+def test_contact_without_location_is_dropped_and_counted() -> None:
+    # The committed virtual-rig recording (tests/fixtures/recordings, made by `clf-rig record`)
+    # has gauge-contact samples after the rod left the probe: /sim/truth gives no location.
+    mcap = REPO / "tests" / "fixtures" / "recordings" / "cv3.mcap"
+    cols = _native.build_dataset([mcap])
+    bad = np.asarray(cols["contact"]) & ~np.isfinite(cols["location_mm"])
+    assert bad.sum() > 0
+    d = sources.from_recordings([mcap])
+    assert len(d) == len(cols["motor_mm"]) - int(bad.sum())
+    assert d.meta["contact_without_location_dropped"] == int(bad.sum())
+    assert np.isfinite(d.location_mm[d.contact]).all()
+    np.testing.assert_array_equal(d.time_ns, np.asarray(cols["time_ns"])[~bad])
+    assert list(d.test_id) == [t for t, b in zip(cols["test_id"], bad, strict=True) if not b]

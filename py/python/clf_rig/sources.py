@@ -72,10 +72,28 @@ def from_recordings(
         "reports": cols["reports"],
         "damage": cols["damage"],
     }
-    # the builder gives NaN locations for contact samples whose location was unknown; such
-    # samples cannot be targets, so they are dropped (by _dataset) and counted
+    # the builder gives NaN locations for contact samples whose location was unknown (on the
+    # virtual rig: the lagging gauge still reads contact after the rod has left the probe);
+    # such samples cannot be targets, so they are dropped here and counted
     bad = np.asarray(cols["contact"]) & ~np.isfinite(np.asarray(cols["location_mm"]))
     meta["contact_without_location_dropped"] = int(bad.sum())
+    if bad.any():
+        keep = ~bad
+        cols = {
+            k: np.asarray(cols[k])[keep]
+            for k in (
+                "strain",
+                "motor_mm",
+                "force_n",
+                "contact",
+                "location_mm",
+                "test_id",
+                "repetition",
+                "time_ns",
+            )
+        }
+        if not keep.any():
+            raise DatasetError(f"no sample with a known location in {', '.join(map(str, paths))}")
     return _dataset(cols, meta)
 
 
