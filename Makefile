@@ -12,7 +12,7 @@ VENV_STAMP := $(VENV)/.clf-rig-requirements-$(REQ_HASH)
 # Python files ruff checks (the package, the vendor cross-checks, scripts beside the crates).
 PY_SOURCES = $(shell git ls-files '*.py' '*.pyi')
 
-.PHONY: test test-rust test-python lint fmt venv python-ext clean-venv demo
+.PHONY: test test-rust test-python lint fmt venv python-ext clean-venv demo reproduce
 
 test: test-rust test-python
 
@@ -57,3 +57,10 @@ fmt: venv
 # test id, `clf-rig infer` live with models/default next to the rig's truth, then a summary.
 demo:
 	CARGO=$(CARGO) scripts/demo.sh
+
+# The paper's study on the virtual rig: `clf-rig record --all` (16 test ids x 3 repetitions, real
+# time), the dataset, the 16-fold leave-one-test-id cross-validation with the shipped model's
+# settings, and the report (table beside the paper's, figures) in reports/reproduce/.
+# Variables: REPRO_OUT, REPRO_TESTS, REPRO_REPS, REPRO_CV_ARGS, JOBS (see scripts/reproduce.sh).
+reproduce:
+	VENV=$(VENV) CARGO=$(CARGO) MAKE=$(MAKE) scripts/reproduce.sh
