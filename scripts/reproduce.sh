@@ -60,8 +60,9 @@ stage_end() {
 }
 
 # Every long step runs in a session of its own (setsid), so the terminal's Ctrl-C reaches this
-# script only; the trap then stops the step: the recorder with SIGINT (motor home first), the
-# Python stages as a whole process group (the cross-validation's worker processes included).
+# script only; the trap then stops the step: the recorder with SIGINT (motor home first; SIGTERM
+# after 30 s, which turns the torque off), the Python stages with SIGTERM to their whole process
+# group (the cross-validation's worker processes included).
 CHILD=
 CHILD_IS_RECORDER=
 cleanup() {
@@ -74,14 +75,15 @@ cleanup() {
             for _ in $(seq 150); do kill -0 "$CHILD" 2>/dev/null || break; sleep 0.2; done
             kill -TERM "$CHILD" 2>/dev/null || true
         else
-            kill -INT -- "-$CHILD" 2>/dev/null || true
-            for _ in $(seq 50); do kill -0 "$CHILD" 2>/dev/null || break; sleep 0.2; done
+            # (SIGTERM: a background job of a script ignores SIGINT)
             kill -TERM -- "-$CHILD" 2>/dev/null || true
+            for _ in $(seq 50); do kill -0 "$CHILD" 2>/dev/null || break; sleep 0.2; done
+            kill -KILL -- "-$CHILD" 2>/dev/null || true
         fi
     fi
     wait "$CHILD" 2>/dev/null || true
     # worker processes of a stopped stage that outlived their parent
-    kill -TERM -- "-$CHILD" 2>/dev/null || true
+    kill -KILL -- "-$CHILD" 2>/dev/null || true
     [ -z "${TAIL_PID:-}" ] || kill "$TAIL_PID" 2>/dev/null || true
 }
 trap cleanup EXIT
@@ -173,7 +175,7 @@ if [ "${REPRO_RECORD:-1}" != 0 ]; then
     # examples/virtual-rig.toml with the requested repetitions, kept beside the recordings
     sed -E "s/^repetitions = [0-9]+/repetitions = $REPS/" "$BASE_CONFIG" >"$CONFIG"
     grep -qE "^repetitions = $REPS\b" "$CONFIG" || die "could not set repetitions in $CONFIG"
-    stage_start record "clf-rig record --config $BASE_CONFIG ${SELECT[*]}: $N_TESTS test ids x $REPS repetitions in real time (~$((N_TESTS * REPS * 21 / 60 + 1)) min)"
+    stage_start record "clf-rig record --config $BASE_CONFIG ${SELECT[*]}: $N_TESTS test ids x $REPS repetitions in real time (~$((N_TESTS * REPS * 20 / 60 + 1)) min)"
     rm -rf "$REC"
     mkdir -p "$REC"
     : >"$OUT/record.jsonl"
