@@ -7,22 +7,29 @@ use numpy::PyArray1;
 use numpy::ndarray::Array2;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use recording::{DatasetOptions, TruthLocation};
+use recording::{DatasetOptions, LocationSource, MocapLocation, TruthLocation};
 
 use crate::error;
 
 /// Build the dataset of `paths` (in order) at `rate_hz`, with contact when the gauge force is
-/// at least `contact_threshold_n` and the location from the recording's `/sim/truth` topic.
+/// at least `contact_threshold_n` and the contact location from `labels`: `"truth"`, the virtual
+/// rig's `/sim/truth` topic, or `"mocap"`, the `/mocap/markers` topic labelled by the mocap crate
+/// (`recording::MocapLocation`) with `mocap_config_json` (a `mocap::LabelConfig` as JSON) and
+/// `calibration_json` (a `mocap::ProbeCalibration`: `mount_layout_mm` `[[x, y, z]] * 3` and
+/// `probe_centre_mm` `[x, y, z]`), both defaulting to the virtual rig's. A marker frame the mocap
+/// crate refuses or flags invalid gives no location (NaN).
 ///
 /// Returns a dict of numpy arrays, one row per sample: `strain` `(n, gauge_count)` float32,
 /// `motor_mm`, `force_n`, `contact`, `location_mm` (NaN without contact), `test_id` (str),
 /// `repetition`, `time_ns` (uint64), `time_s`, `recording` (index into `sources`), plus
 /// `sources` (list of str), `reports` (one dict of counters per recording) and `damage` (the
 /// message of the error that stopped the read early, or None: the samples before it are kept).
-/// A read that fails before its first sample raises the error instead.
+/// A read that fails before its first sample, and a recording without a topic the dataset needs
+/// (`DatasetError`), raise the error instead.
 #[pyfunction]
 #[pyo3(signature = (paths, rate_hz = 20.0, contact_threshold_n = 0.01, gauge_count = 263,
-                    first_gauge = 0, max_age_ns = 250_000_000, strain_channel = None))]
+                    first_gauge = 0, max_age_ns = 250_000_000, strain_channel = None,
+                    labels = "truth", mocap_config_json = None, calibration_json = None))]
 #[allow(clippy::too_many_arguments)]
 fn build_dataset<'py>(
     py: Python<'py>,
@@ -33,7 +40,11 @@ fn build_dataset<'py>(
     first_gauge: usize,
     max_age_ns: u64,
     strain_channel: Option<u8>,
+    labels: &str,
+    mocap_config_json: Option<&str>,
+    calibration_json: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let location = location_source(labels, mocap_config_json, calibration_json)?;
     let options = DatasetOptions {
         rate_hz,
         gauge_count,
@@ -44,12 +55,17 @@ fn build_dataset<'py>(
         ..DatasetOptions::default()
     };
     let partial = py
-        .detach(|| recording::build_dataset(&paths, options, Box::new(TruthLocation)))
+        .detach(|| recording::build_dataset(&paths, options, location))
         .map_err(error::recording)?;
     let ds = partial.value;
     // A read that stopped before the first sample has nothing to return: its error is raised.
+    // So is a missing topic: nothing is damaged, but the samples it leaves lack a column (e.g.
+    // every contact location, for a real-rig recording built with labels="truth").
     let damage = match partial.damage {
         Some(e) if ds.is_empty() => return Err(error::recording(e)),
+        Some(e @ recording::RecordingError::MissingTopic { .. }) => {
+            return Err(error::recording(e));
+        }
         other => other,
     };
     let n = ds.len();
@@ -106,6 +122,43 @@ fn build_dataset<'py>(
     d.set_item("reports", reports)?;
     d.set_item("damage", damage.map(|e| e.to_string()))?;
     Ok(d)
+}
+
+/// The location source `labels` names, with its mocap configuration.
+fn location_source(
+    labels: &str,
+    mocap_config_json: Option<&str>,
+    calibration_json: Option<&str>,
+) -> PyResult<Box<dyn LocationSource + Send>> {
+    match labels {
+        "truth" => {
+            if mocap_config_json.is_some() || calibration_json.is_some() {
+                return Err(error::DatasetError::new_err(
+                    "mocap_config_json and calibration_json apply to labels=\"mocap\" only",
+                ));
+            }
+            Ok(Box::new(TruthLocation))
+        }
+        "mocap" => {
+            let config: mocap::LabelConfig = match mocap_config_json {
+                None => mocap::LabelConfig::default(),
+                Some(t) => serde_json::from_str(t).map_err(|e| {
+                    error::MocapError::new_err(format!("label config is not valid JSON: {e}"))
+                })?,
+            };
+            config.validate().map_err(error::mocap)?;
+            let calibration: mocap::ProbeCalibration = match calibration_json {
+                None => mocap::ProbeCalibration::default(),
+                Some(t) => serde_json::from_str(t).map_err(|e| {
+                    error::MocapError::new_err(format!("probe calibration is not valid JSON: {e}"))
+                })?,
+            };
+            Ok(Box::new(MocapLocation::new(config, calibration)))
+        }
+        other => Err(error::DatasetError::new_err(format!(
+            "labels must be \"truth\" or \"mocap\", got {other:?}"
+        ))),
+    }
 }
 
 /// Register the recording bindings.

@@ -64,6 +64,9 @@ def build_dataset(
     first_gauge: int = 0,
     max_age_ns: int = 250_000_000,
     strain_channel: int | None = None,
+    labels: str = "truth",
+    mocap_config_json: str | None = None,
+    calibration_json: str | None = None,
 ) -> dict[str, object]: ...
 
 # --- mocap: relabelling marker frames -----------------------------------------------------------

@@ -90,6 +90,27 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         help="JSON file of virtual-rig parameters (rig_sim::RigParams)",
     )
+    p.add_argument(
+        "--labels",
+        choices=("truth", "mocap"),
+        default="truth",
+        help="contact locations of --recordings: the virtual rig's /sim/truth, or the "
+        "motion-capture markers (/mocap/markers) as the mocap crate labels them",
+    )
+    p.add_argument(
+        "--mocap-config",
+        type=Path,
+        default=None,
+        help="with --labels mocap: JSON file of a mocap::LabelConfig (rig geometry, tolerances, "
+        "fit; default: the virtual rig's)",
+    )
+    p.add_argument(
+        "--probe-calibration",
+        type=Path,
+        default=None,
+        help="with --labels mocap: JSON file of a mocap::ProbeCalibration (mount_layout_mm, "
+        "probe_centre_mm; default: the virtual rig's)",
+    )
     p.add_argument("--out", type=Path, required=True)
 
     p = sub.add_parser("train", help="train the cascade on every frame of a dataset")
@@ -116,6 +137,19 @@ def parser() -> argparse.ArgumentParser:
         help="the command line to record in the bundle (default: this export)",
     )
     return ap
+
+
+def _json_file(path: Path | None) -> Any:
+    import json
+
+    from clf_rig.errors import DatasetError
+
+    if path is None:
+        return None
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise DatasetError(f"{path}: not a readable JSON file ({e})") from None
 
 
 def _load(a: argparse.Namespace) -> Any:
@@ -145,11 +179,19 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
     if a.cmd == "dataset":
         from clf_rig import sources
 
+        if a.simulate and (a.labels != "truth" or a.mocap_config or a.probe_calibration):
+            raise ClfError("--labels, --mocap-config and --probe-calibration need --recordings")
         if a.simulate:
             params = a.sim_params.read_text(encoding="utf-8") if a.sim_params else None
             d = sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz, params)
         else:
-            d = sources.from_recordings(a.recordings, a.rate_hz)
+            d = sources.from_recordings(
+                a.recordings,
+                a.rate_hz,
+                labels=a.labels,
+                mocap_config=_json_file(a.mocap_config),
+                calibration=_json_file(a.probe_calibration),
+            )
         d.meta["command"] = _command(argv)
         a.out.parent.mkdir(parents=True, exist_ok=True)
         d.save(a.out)

@@ -39,19 +39,35 @@ def _dataset(cols: dict[str, Any], meta: dict[str, Any]) -> Dataset:
     )
 
 
+LABELS = ("truth", "mocap")
+
+
 def from_recordings(
     paths: Sequence[str | Path],
     rate_hz: float = 20.0,
     contact_threshold_n: float = 0.01,
     gauge_count: int = 263,
     first_gauge: int = 0,
+    labels: str = "truth",
+    mocap_config: dict[str, Any] | None = None,
+    calibration: dict[str, Any] | None = None,
 ) -> Dataset:
     """Build the dataset from MCAP recordings with the Rust dataset builder (``recording``).
 
-    Contact locations come from the recordings' ``/sim/truth`` topic (virtual-rig recordings).
-    A recording damaged part-way keeps its samples up to the damage, which is recorded in
-    ``meta["damage"]``.
+    Contact locations come from the recordings' ``/sim/truth`` topic (``labels="truth"``: the
+    virtual rig) or from their ``/mocap/markers`` (``labels="mocap"``: the real rig), labelled by
+    the mocap crate with ``mocap_config`` (a ``mocap::LabelConfig``: rig geometry, tolerances,
+    fit options) and ``calibration`` (a ``mocap::ProbeCalibration``: ``mount_layout_mm``
+    ``[[x, y, z]] * 3`` and ``probe_centre_mm`` ``[x, y, z]`` in the mount frame), both defaulting
+    to the virtual rig's. A recording damaged part-way keeps its samples up to the damage, which
+    is recorded in ``meta["damage"]``.
     """
+    import json
+
+    if labels not in LABELS:
+        raise DatasetError(f"labels must be one of {', '.join(LABELS)}, got {labels!r}")
+    if labels == "truth" and (mocap_config is not None or calibration is not None):
+        raise DatasetError("a mocap configuration or probe calibration needs labels='mocap'")
     build = _native_fn("build_dataset", "recording")
     cols = build(
         [str(p) for p in paths],
@@ -59,6 +75,9 @@ def from_recordings(
         float(contact_threshold_n),
         int(gauge_count),
         int(first_gauge),
+        labels=labels,
+        mocap_config_json=None if mocap_config is None else json.dumps(mocap_config),
+        calibration_json=None if calibration is None else json.dumps(calibration),
     )
     import numpy as np
 
@@ -66,6 +85,7 @@ def from_recordings(
         raise DatasetError(f"no samples in {', '.join(map(str, paths))}")
     meta = {
         "source": "recordings",
+        "labels": labels,
         "recordings": list(cols["sources"]),
         "rate_hz": rate_hz,
         "first_gauge": first_gauge,
@@ -73,7 +93,8 @@ def from_recordings(
         "damage": cols["damage"],
     }
     # the builder gives NaN locations for contact samples whose location was unknown (on the
-    # virtual rig: the lagging gauge still reads contact after the rod has left the probe);
+    # virtual rig: the lagging gauge still reads contact after the rod has left the probe; with
+    # markers also: a frame the mocap crate refused or flagged invalid);
     # such samples cannot be targets, so they are dropped here and counted
     bad = np.asarray(cols["contact"]) & ~np.isfinite(np.asarray(cols["location_mm"]))
     meta["contact_without_location_dropped"] = int(bad.sum())
