@@ -99,7 +99,8 @@ run() { # run a step in its own session and wait for it; returns its exit status
 }
 
 mkdir -p "$OUT"
-echo "reproduce: output in $OUT (tests: ${TESTS[*]:-all 16}, repetitions: $REPS, jobs: $JOBS)"
+if [ "${REPRO_RECORD:-1}" != 0 ]; then RUN="repetitions: $REPS"; else RUN="the recordings in $OUT/recordings"; fi
+echo "reproduce: output in $OUT (tests: ${TESTS[*]:-all 16}, $RUN, jobs: $JOBS)"
 
 # --- 1. Python environment and extension ----------------------------------------------------
 if [ "${REPRO_SETUP:-1}" != 0 ]; then
@@ -221,7 +222,7 @@ stage_end
 
 T_ALL=$(($(date +%s) - T_START))
 {
-    echo "make reproduce, $(date -u +%Y-%m-%dT%H:%M:%SZ): tests ${TESTS[*]:-all 16}, $REPS repetitions"
+    echo "make reproduce, $(date -u +%Y-%m-%dT%H:%M:%SZ): tests ${TESTS[*]:-all 16}, $RUN"
     echo "cv: python -m clf_rig cv $OUT/dataset.npz --out $OUT ${REPRO_CV_ARGS} --jobs $JOBS"
     printf '%s\n' "${STAGES[@]}"
     printf '%-8s %4d min %02d s\n' total $((T_ALL / 60)) $((T_ALL % 60))
