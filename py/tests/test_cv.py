@@ -110,7 +110,9 @@ def test_small_cross_validation_and_report(tmp_path) -> None:
     assert lines[2].startswith("| cv1 |")
     assert "0.995" in lines[2]
     assert lines[-1].startswith("| **mean** |")
-    assert "0.946" in lines[-1]  # the paper's mean ROC-AUC
+    # the paper's mean over the same test ids: ROC-AUC (0.995 + 0.996 + 0.901) / 3
+    assert "| 0.964 |" in lines[-1]
+    assert "0.946" not in lines[-1]  # not its mean over all 16 rows
 
 
 def test_paper_means() -> None:
@@ -120,6 +122,10 @@ def test_paper_means() -> None:
     # the text says 2.112 mm; the rows of its own table average 2.050 mm
     assert m["loc_mae_mm"] == pytest.approx(2.0496, abs=5e-4)
     assert report.PAPER_STATED_MEAN["loc_mae_mm"] == 2.112
+    assert report.paper_mean(list(report.PAPER_TABLE_IV)) == m
+    sub = report.paper_mean(["cv2", "cc5", "cv9"])  # cv9 is not in the paper's table
+    assert sub["roc_auc"] == pytest.approx((0.996 + 0.745) / 2)
+    assert np.isnan(report.paper_mean(["cv9"])["recall"])
 
 
 def test_cascade_save_load(tmp_path) -> None:

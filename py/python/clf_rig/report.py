@@ -38,9 +38,13 @@ PAPER_TABLE_IV: dict[str, tuple[float, float, float, float, float]] = {
 PAPER_STATED_MEAN = {"roc_auc": 0.946, "force_mae_n": 0.011, "loc_mae_mm": 2.112}
 
 
-def paper_mean() -> dict[str, float]:
-    """Unweighted mean of the paper's 16 Table IV rows."""
-    rows = np.array(list(PAPER_TABLE_IV.values()))
+def paper_mean(test_ids: list[str] | None = None) -> dict[str, float]:
+    """Unweighted mean of the paper's Table IV rows: all 16, or those of ``test_ids`` (ids the
+    paper does not have are left out; NaN if none is left)."""
+    ids = list(PAPER_TABLE_IV) if test_ids is None else [t for t in test_ids if t in PAPER_TABLE_IV]
+    if not ids:
+        return dict.fromkeys(metrics.METRIC_KEYS, float("nan"))
+    rows = np.array([PAPER_TABLE_IV[t] for t in ids])
     return dict(zip(metrics.METRIC_KEYS, (float(v) for v in rows.mean(axis=0))))
 
 
@@ -75,7 +79,8 @@ def table_markdown(result: CvResult, with_paper: bool = True) -> str:
         prev_kind = kind
         f = result.per_fold[t].as_dict()
         lines.append(row(t, f, PAPER_TABLE_IV.get(t)))
-    pm = paper_mean()
+    # the paper's mean over the same test ids as ours (all 16 in a full run)
+    pm = paper_mean(result.test_ids)
     lines.append(
         row(
             "**mean**",
@@ -92,7 +97,8 @@ def write(result: CvResult, folder: str | Path) -> list[Path]:
     result.save(p)
     (p / "table.md").write_text(
         "Leave-one-test-id cross-validation (ours beside the paper's Table IV; the paper's mean "
-        "is the unweighted mean of its 16 rows). Classification metrics at threshold "
+        f"is the unweighted mean of its rows for the same {len(result.test_ids)} test ids). "
+        "Classification metrics at threshold "
         f"{result.config['threshold']}; force and localisation MAE over frames in true contact; "
         "'–' = undefined (e.g. no contact frame).\n\n"
         + table_markdown(result)
