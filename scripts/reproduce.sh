@@ -114,28 +114,9 @@ fi
 # The cross-validation options: the shipped model's, read now so that reproduce follows it.
 if [ -z "${REPRO_CV_ARGS+set}" ]; then
     [ -f "$SHIPPED_COMMAND" ] || die "no $SHIPPED_COMMAND (set REPRO_CV_ARGS)"
-    REPRO_CV_ARGS=$("$PY" - "$SHIPPED_COMMAND" <<'EOF'
-import shlex, sys
-from clf_rig.cli import parser
-
-words = shlex.split(open(sys.argv[1], encoding="utf-8").read().splitlines()[0])
-if words[:4] != ["python", "-m", "clf_rig", "cv"]:
-    sys.exit(f"{sys.argv[1]}: not a `python -m clf_rig cv` command: {words[:4]}")
-args = words[4:]
-data = str(parser().parse_args(["cv", *args]).data)  # checks the options too
-keep, skip = [], False
-for i, w in enumerate(args):
-    if skip:
-        skip = False
-    elif w in ("--out", "--jobs"):
-        skip = True
-    elif w.startswith(("--out=", "--jobs=")) or w == data:
-        pass
-    else:
-        keep.append(w)
-print(shlex.join(keep))
-EOF
-)
+    REPRO_CV_ARGS=$("$PY" -c 'import shlex, sys
+from clf_rig.cli import cv_options
+print(shlex.join(cv_options(open(sys.argv[1], encoding="utf-8").read())))' "$SHIPPED_COMMAND")
 fi
 read -r -a CV_ARGS <<<"$REPRO_CV_ARGS"
 echo "reproduce: cv options: ${REPRO_CV_ARGS:-(defaults)} --jobs $JOBS"

@@ -139,6 +139,31 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
+def cv_options(command: str) -> list[str]:
+    """The options of a recorded ``python -m clf_rig cv DATA --out DIR ...`` command line (as in
+    a report's ``command.txt``) without its dataset, ``--out`` and ``--jobs``: the settings to
+    cross-validate another dataset the same way (``make reproduce`` uses the shipped model's)."""
+    lines = command.strip().splitlines()
+    words = shlex.split(lines[0]) if lines else []
+    if words[:4] != ["python", "-m", "clf_rig", "cv"]:
+        raise ClfError(f"not a `python -m clf_rig cv` command line: {command.strip()[:80]!r}")
+    args = words[4:]
+    try:
+        data = str(parser().parse_args(["cv", *args]).data)
+    except SystemExit:  # argparse has printed why
+        raise ClfError(f"the cv options do not parse: {shlex.join(args)}") from None
+    keep: list[str] = []
+    skip = False
+    for w in args:
+        if skip:
+            skip = False
+        elif w in ("--out", "--jobs"):
+            skip = True
+        elif not (w.startswith(("--out=", "--jobs=")) or w == data):
+            keep.append(w)
+    return keep
+
+
 def _json_file(path: Path | None) -> Any:
     import json
 

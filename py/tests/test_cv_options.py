@@ -1,0 +1,47 @@
+"""``cli.cv_options``: the shipped model's cross-validation settings, which ``make reproduce``
+(scripts/reproduce.sh) applies to its own dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from clf_rig import cli
+from clf_rig.errors import ClfError
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_the_shipped_models_command() -> None:
+    text = (REPO / "models" / "default" / "report" / "command.txt").read_text(encoding="utf-8")
+    opts = cli.cv_options(text)
+    assert "--out" not in opts
+    assert "--jobs" not in opts
+    assert not any(o.endswith(".npz") for o in opts)
+    # what is left parses as the options of a cv of another dataset
+    a = cli.parser().parse_args(["cv", "other.npz", "--out", "r", *opts])
+    assert a.data == Path("other.npz")
+
+
+def test_dataset_out_and_jobs_are_dropped_wherever_they_are() -> None:
+    cmd = (
+        "python -m clf_rig cv --epochs 30 'my data.npz' --jobs=4 --out=reports/x "
+        "--dims 8 16 --jobs 3 --seed 1\n"
+    )
+    assert cli.cv_options(cmd) == ["--epochs", "30", "--dims", "8", "16", "--seed", "1"]
+    assert cli.cv_options("python -m clf_rig cv d.npz --out r") == []
+
+
+@pytest.mark.parametrize(
+    "cmd",
+    [
+        "",
+        "python -m clf_rig train d.npz --out t",
+        "python -m clf_rig cv d.npz --out r --epochs many",
+        "python -m clf_rig cv d.npz --out r --no-such-option",
+    ],
+)
+def test_refused(cmd: str) -> None:
+    with pytest.raises(ClfError):
+        cli.cv_options(cmd)
