@@ -36,25 +36,28 @@
 //! loaded machine the achieved rate moves by ±5 % from run to run.
 //!
 //! # Figures (2-core VM, `cargo bench -p gauge --bench poll_rate`, 3 s per configuration)
-//! Achieved (mean) rate as a share of the wire limit, three runs each; median period in brackets.
+//! Achieved (mean) rate as a share of the wire limit; median period in brackets.
+//!
+//! The simulator on its own thread releases a reply as a line does, byte by byte in effect: the
+//! text when its last byte would have arrived, the terminator (which completes the line) when
+//! its own last byte would have. The driver then wakes up for the text while the terminator is
+//! still on the imitated line, and the second hand-off finds it awake; with the whole reply in
+//! one write, every poll paid one wake-up of an idle virtual CPU (about 100 µs). The async-task
+//! simulator writes in one piece (a second timed wait on the runtime cost more than it saved).
 //!
 //! ```text
-//!                                  wire limit  two trainings on both cores   no training running
-//!                                              (load 2.8-3.1)                (load 1.6-1.8)
-//! with unit, simulator thread        960/s     85.1 84.7 90.7 (94 91 96)     87.3 86.8 88.3 (90 90 91)
-//! numeric only, simulator thread   1 152/s     85.3 87.0 85.3 (94 95 93)     87.2 86.7 84.9 (90 90 89)
-//! with unit, simulator async task    960/s     84.6 85.2 85.2 (91 93 91)     87.2 88.5 88.4 (91 92 91)
+//!                                  wire limit  quiet machine (load 0.9-1.2), four runs
+//! with unit, simulator thread        960/s     92.2 91.9 90.8 90.8   (92.9 92.4 91.9 91.8)
+//! numeric only, simulator thread   1 152/s     90.7 90.4 89.9 90.1   (91.5 91.4 91.1 91.2)
+//! with unit, simulator async task    960/s     91.5                  (92.7)
 //! ```
 //!
-//! With the cores busy, the median period is within 4-10 % of the wire time and the mean is
-//! lowered by the 1-2 % of polls that wait out a neighbour's time slice (RTT p99 2-3 ms). With
-//! the cores idle the tails are short (p99 1.5-1.9 ms) but every poll is about 100 µs slower,
-//! most likely because the driver and the simulator then sit on different virtual CPUs and each
-//! of the two pty hops wakes an idle one (not confirmed; the line-model-free pty round trip rises
-//! from 10-13 µs to 25-95 µs in those runs). Neither
-//! depends on the simulator's timing (its replies leave within 1 µs of due, median) or on the
-//! driver (3-5 µs from reply to next request). On this VM the ≥ 90 % target is met in the best
-//! runs only.
+//! Before that change, on the same machine: with unit 87–90 %, numeric only 85–89 %, and with two
+//! model trainings on both cores 84–91 % (the mean is then lowered by the 1–2 % of polls that
+//! wait out a neighbour's time slice, RTT p99 2–3 ms). What is left above the wire time is the
+//! pty's two kernel-worker hops and thread wake-ups per poll (RTT median about 1 120 µs against
+//! 1 042 µs of wire time with units); the simulator's replies leave within 1 µs of due (median)
+//! and the driver needs 3–5 µs from a reply to the next request.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
 
 use std::sync::Arc;

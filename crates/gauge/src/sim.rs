@@ -799,11 +799,13 @@ impl<S: ForceSource> Simulator<S> {
             Some(wire) => Planned {
                 delay: wire.time(line.len() + 1) + latency,
                 on_wire: wire.time(bytes.len()),
+                last_byte: wire.time(terminator_len(&bytes)),
                 bytes,
             },
             None => Planned {
                 delay: latency,
                 on_wire: Duration::ZERO,
+                last_byte: Duration::ZERO,
                 bytes,
             },
         })
@@ -835,6 +837,7 @@ impl<S: ForceSource> Simulator<S> {
                 // After any reply still on the line.
                 let ready = (arrived + plan.delay).max(tx_free_at) + plan.on_wire;
                 tx_free_at = ready;
+                // In one piece: a second timed wait on the runtime costs more than it saves.
                 wait_until(ready, self.gauge.config.precise_timing).await;
                 port.write_all(&plan.bytes).await?;
                 port.flush().await?;
@@ -890,9 +893,15 @@ impl<S: ForceSource> Simulator<S> {
                 };
                 let ready = (arrived + plan.delay).max(tx_free_at) + plan.on_wire;
                 tx_free_at = ready;
-                sleep_until_precise(ready);
-                port.write_all(&plan.bytes)?;
+                let (head, last) = plan.split();
+                sleep_until_precise(ready - plan.last_byte);
+                port.write_all(head)?;
                 port.flush()?;
+                if !last.is_empty() {
+                    sleep_until_precise(ready);
+                    port.write_all(last)?;
+                    port.flush()?;
+                }
                 self.handle.lock().stats.replies += 1;
             }
         }
@@ -904,6 +913,34 @@ struct Planned {
     bytes: Vec<u8>,
     delay: Duration,
     on_wire: Duration,
+    /// Wire time of the reply's line terminator (CR LF or CR). A line delivers a reply byte by
+    /// byte, so everything before the terminator is on the receiving side that long before the
+    /// reply is complete; the terminator itself (which completes the line for a reader that
+    /// accepts CR alone as well as CR LF) is released when its last byte would have arrived, so a
+    /// line is never complete earlier than on the wire. Zero without a wire model or without a
+    /// terminator: the reply is written at once.
+    last_byte: Duration,
+}
+
+/// Length of the line terminator at the end of `bytes`: 2 for CR LF, 1 for a lone CR or LF.
+fn terminator_len(bytes: &[u8]) -> usize {
+    match bytes {
+        [.., b'\r', b'\n'] => 2,
+        [.., b'\r' | b'\n'] => 1,
+        _ => 0,
+    }
+}
+
+impl Planned {
+    /// The reply split where the line model delivers it: the text at `ready - last_byte`, the
+    /// terminator at `ready`.
+    fn split(&self) -> (&[u8], &[u8]) {
+        if self.last_byte.is_zero() || self.bytes.len() < 2 {
+            return (&self.bytes, &[]);
+        }
+        let t = terminator_len(&self.bytes);
+        self.bytes.split_at(self.bytes.len().saturating_sub(t))
+    }
 }
 
 /// Sleep until `end`, then spin the last 150 µs (a thread's wake-up is late by tens of µs).
@@ -1070,6 +1107,26 @@ fn garbage_line(rng: &mut ChaCha8Rng) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_reply_is_released_as_its_text_then_its_terminator() {
+        let wire = WireModel { baud: 115_200 };
+        let plan = |bytes: &[u8]| Planned {
+            bytes: bytes.to_vec(),
+            delay: Duration::ZERO,
+            on_wire: wire.time(bytes.len()),
+            last_byte: wire.time(terminator_len(bytes)),
+        };
+        let p = plan(b"1.234 N\r\n");
+        assert_eq!(p.split(), (&b"1.234 N"[..], &b"\r\n"[..]));
+        assert_eq!(p.last_byte, wire.time(2));
+        let p = plan(b"-0.250\r");
+        assert_eq!(p.split(), (&b"-0.250"[..], &b"\r"[..]));
+        // No terminator (a truncated reply): written at once.
+        let p = plan(b"1.2");
+        assert_eq!(p.split(), (&b"1.2"[..], &b""[..]));
+        assert!(p.last_byte.is_zero());
+    }
 
     fn quiet() -> SimConfig {
         SimConfig {
