@@ -800,12 +800,14 @@ impl<S: ForceSource> Simulator<S> {
                 delay: wire.time(line.len() + 1) + latency,
                 on_wire: wire.time(bytes.len()),
                 last_byte: wire.time(terminator_len(&bytes)),
+                held: terminator_len(&bytes),
                 bytes,
             },
             None => Planned {
                 delay: latency,
                 on_wire: Duration::ZERO,
                 last_byte: Duration::ZERO,
+                held: 0,
                 bytes,
             },
         })
@@ -920,6 +922,9 @@ struct Planned {
     /// line is never complete earlier than on the wire. Zero without a wire model or without a
     /// terminator: the reply is written at once.
     last_byte: Duration,
+    /// Bytes at the end of `bytes` (the terminator) released `last_byte` after the rest; 0 when
+    /// the reply is written at once.
+    held: usize,
 }
 
 /// Length of the line terminator at the end of `bytes`: 2 for CR LF, 1 for a lone CR or LF.
@@ -935,11 +940,8 @@ impl Planned {
     /// The reply split where the line model delivers it: the text at `ready - last_byte`, the
     /// terminator at `ready`.
     fn split(&self) -> (&[u8], &[u8]) {
-        if self.last_byte.is_zero() || self.bytes.len() < 2 {
-            return (&self.bytes, &[]);
-        }
-        let t = terminator_len(&self.bytes);
-        self.bytes.split_at(self.bytes.len().saturating_sub(t))
+        self.bytes
+            .split_at(self.bytes.len().saturating_sub(self.held))
     }
 }
 
@@ -1116,6 +1118,7 @@ mod tests {
             delay: Duration::ZERO,
             on_wire: wire.time(bytes.len()),
             last_byte: wire.time(terminator_len(bytes)),
+            held: terminator_len(bytes),
         };
         let p = plan(b"1.234 N\r\n");
         assert_eq!(p.split(), (&b"1.234 N"[..], &b"\r\n"[..]));

@@ -377,13 +377,18 @@ impl Rig {
         )
     }
 
+    /// +1 when the tendon bends the rod toward +y (the probe's side): cv tests, and no test.
+    fn bend_sign(&self) -> f64 {
+        self.test().map_or(1.0, |t| t.side().sign())
+    }
+
     /// Advance time by `dt_s` and move the tendon to `travel_mm`; solve the new equilibrium.
     pub fn step(&mut self, dt_s: f64, travel_mm: f64) -> Result<&Equilibrium, SimError> {
         let tp = &self.params.tendon;
         let dl = travel_mm - self.travel_mm;
         self.friction_dir = (self.friction_dir + dl / tp.friction_reversal_mm).clamp(-1.0, 1.0);
         self.travel_mm = travel_mm;
-        let sign = self.test().map_or(1.0, |t| t.side().sign());
+        let sign = self.bend_sign();
         let mu_c = self.params.probe.friction;
         let contact_friction = if mu_c > 0.0 && self.s_c_history.iter().all(|s| s.is_finite()) {
             let ds = self.s_c_history[1] - self.s_c_history[0];
@@ -515,7 +520,7 @@ impl Rig {
             ContactBending {
                 s_c_mm: c.s_c * 1e3,
                 force_n: fp.contact_share * c.normal_force,
-                curvature_sign: self.test().map_or(1.0, |t| t.side().sign()),
+                curvature_sign: self.bend_sign(),
                 length_mm: fp.contact_length_mm,
                 ribbon_ei_nm2: self.params.rod.ribbon_ei_nm2,
             }

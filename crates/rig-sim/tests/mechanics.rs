@@ -397,3 +397,31 @@ fn bad_parameters_are_rejected_with_their_name() {
     );
     assert!(Rod::new(&RodParams::default(), -1.0, 0.0).is_err());
 }
+
+#[test]
+fn bad_contact_strain_parameters_are_rejected_with_their_name() {
+    type Set = fn(&mut RigParams);
+    let cases: [(Set, &str); 4] = [
+        (|p| p.fiber.contact_share = -0.1, "fiber.contact_share"),
+        (
+            |p| p.fiber.contact_length_mm = 0.0,
+            "fiber.contact_length_mm",
+        ),
+        (
+            |p| p.fiber.imprint_ue_per_n = f64::NAN,
+            "fiber.imprint_ue_per_n",
+        ),
+        (
+            |p| p.fiber.imprint_sigma_mm = -1.5,
+            "fiber.imprint_sigma_mm",
+        ),
+    ];
+    for (set, want) in cases {
+        let mut p = RigParams::default();
+        set(&mut p);
+        match p.validate() {
+            Err(SimError::InvalidParameter { name, .. }) => assert_eq!(name, want),
+            other => panic!("{want}: {other:?}"),
+        }
+    }
+}
