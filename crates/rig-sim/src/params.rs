@@ -113,7 +113,7 @@ pub struct ProbeParams {
     /// Per-setup placement error of the probe along the rod (1σ), mm. Default 0.3 (assumed).
     pub placement_sigma_mm: f64,
     /// Per-setup spread of the onset bend (1σ), degrees: each jig position meets the rod at its
-    /// own bend. Default 6 (assumed; calibrated, see the crate docs).
+    /// own bend. Default 4 (assumed; calibrated, see the crate docs).
     pub onset_sigma_deg: f64,
 }
 
@@ -127,7 +127,7 @@ impl Default for ProbeParams {
             friction: 0.0,
             compliance_mm_per_n: 0.2,
             placement_sigma_mm: 0.3,
-            onset_sigma_deg: 6.0,
+            onset_sigma_deg: 4.0,
         }
     }
 }
@@ -200,10 +200,10 @@ pub struct FiberParams {
     /// ~1 MPa elastomer of a few mm over a 1.3 mm wide ribbon).
     pub contact_length_mm: f64,
     /// Tensile imprint of the probe on the fiber, µε per N of normal contact force at the
-    /// contact point. The probe presses the channel wall onto the fiber, which is pushed into
-    /// its channel and stretched along the pressed length whatever the bending direction: a
-    /// tensile peak under the contact point, the same on both sides. Phenomenological (not in
-    /// physics.md); default 6000, i.e. 600 µε at the protocol's 0.10 N stop (assumed;
+    /// contact point. The probe presses the channel wall onto the fiber, which is pushed
+    /// into its channel and stretched along the pressed length whatever the bending direction:
+    /// a tensile peak under the contact point, the same on both sides. Phenomenological (not in
+    /// physics.md); default 12000, i.e. 1200 µε at the protocol's 0.10 N stop (assumed;
     /// calibrated: without it no bending-only signature lets the paper's CNN place contact at a
     /// jig location it was not trained on, see the crate docs). 0 = off.
     pub imprint_ue_per_n: f64,
@@ -227,7 +227,7 @@ impl Default for FiberParams {
             ribbon_ea_n: 9300.0,
             contact_share: 0.1,
             contact_length_mm: 3.5,
-            imprint_ue_per_n: 6000.0,
+            imprint_ue_per_n: 12000.0,
             imprint_sigma_mm: 1.5,
         }
     }
@@ -337,6 +337,11 @@ pub struct SpreadParams {
     pub d_rel: f64,
     /// Relative spread of δ per run (1σ). Default 0.05 (assumed; calibrated).
     pub delta_rel: f64,
+    /// Tendon take-up per run, mm: the ball screw travels `|N(0, 1)|·takeup_mm` before the
+    /// tendon starts to pull (the line reseats on its anchors and creeps between
+    /// repetitions), so each repetition meets the probe at its own motor position. Default
+    /// 0.5 (assumed; calibrated, see the crate docs). 0 = off.
+    pub takeup_mm: f64,
 }
 
 impl Default for SpreadParams {
@@ -346,6 +351,7 @@ impl Default for SpreadParams {
             ei_rel: 0.05,
             d_rel: 0.015,
             delta_rel: 0.05,
+            takeup_mm: 0.5,
         }
     }
 }
@@ -357,7 +363,8 @@ impl Default for SpreadParams {
 pub struct GaugeParams {
     /// Resolution (quantisation step), N. Default 0.001 (10 N model, assumed).
     pub resolution_n: f64,
-    /// White noise (1σ), N. Default 0.004 (assumed, 0.002..0.005).
+    /// White noise (1σ), N. Default 0.003 (assumed, 0.002..0.005; the `gauge` simulator's
+    /// default, so batch and real-time labels agree; calibrated, see the crate docs).
     pub noise_n: f64,
     /// Zero offset per run after taring (1σ), N. Default 0.002 (assumed).
     pub bias_sigma_n: f64,
@@ -371,7 +378,7 @@ impl Default for GaugeParams {
     fn default() -> Self {
         Self {
             resolution_n: 0.001,
-            noise_n: 0.004,
+            noise_n: 0.003,
             bias_sigma_n: 0.002,
             filter_exponent: 8,
             internal_rate_hz: 7000.0,
@@ -721,6 +728,7 @@ impl RigParams {
                 });
             }
         }
+        non_negative("spread.takeup_mm", s.takeup_mm)?;
         let g = &self.gauge;
         non_negative("gauge.resolution_n", g.resolution_n)?;
         non_negative("gauge.noise_n", g.noise_n)?;

@@ -121,6 +121,8 @@ struct RunState {
     rod: Rod,
     offset_m: f64,
     delta_mm: f64,
+    /// Motor travel before the tendon pulls this run, mm.
+    takeup_mm: f64,
     retare_ue: Vec<f64>,
     wander_pattern: Vec<f64>,
     rng: ChaCha8Rng,
@@ -178,6 +180,7 @@ impl Rig {
             rod: Rod::new(&params.rod, 1.0, visc_fraction)?,
             offset_m: params.tendon.offset_mm * 1e-3,
             delta_mm: params.fiber.delta_mm,
+            takeup_mm: 0.0,
             retare_ue: vec![0.0; layout.centres_mm.len()],
             wander_pattern: vec![0.0; layout.centres_mm.len()],
             rng: stream_rng(seed, Stream::Run as u64, 0, 1),
@@ -328,11 +331,17 @@ impl Rig {
         };
         let wander_pattern = smooth_pattern(&mut rng, &self.layout.centres_mm, 1.0);
         self.wander = normal(&mut rng);
+        let takeup_mm = if sp.enabled {
+            sp.takeup_mm * normal(&mut rng).abs()
+        } else {
+            0.0
+        };
         self.run = RunState {
             repetition,
             rod: Rod::new(&self.params.rod, ei, self.visc_fraction)?,
             offset_m: self.params.tendon.offset_mm * 1e-3 * d,
             delta_mm: self.params.fiber.delta_mm * delta,
+            takeup_mm,
             retare_ue,
             wander_pattern,
             rng,
@@ -399,7 +408,8 @@ impl Rig {
         let act = Actuation {
             sign,
             offset: self.run.offset_m,
-            travel: travel_mm * 1e-3,
+            // Until the take-up is pulled in, the tendon does not pull.
+            travel: (travel_mm - self.run.takeup_mm).max(0.0) * 1e-3,
             tendon_stiffness: tp.stiffness_n_per_mm * 1e3,
             capstan: self.friction_dir * tp.friction,
             contact_friction,

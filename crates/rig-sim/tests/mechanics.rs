@@ -401,7 +401,7 @@ fn bad_parameters_are_rejected_with_their_name() {
 #[test]
 fn bad_contact_strain_parameters_are_rejected_with_their_name() {
     type Set = fn(&mut RigParams);
-    let cases: [(Set, &str); 4] = [
+    let cases: [(Set, &str); 5] = [
         (|p| p.fiber.contact_share = -0.1, "fiber.contact_share"),
         (
             |p| p.fiber.contact_length_mm = 0.0,
@@ -415,6 +415,7 @@ fn bad_contact_strain_parameters_are_rejected_with_their_name() {
             |p| p.fiber.imprint_sigma_mm = -1.5,
             "fiber.imprint_sigma_mm",
         ),
+        (|p| p.spread.takeup_mm = f64::NAN, "spread.takeup_mm"),
     ];
     for (set, want) in cases {
         let mut p = RigParams::default();
@@ -423,5 +424,48 @@ fn bad_contact_strain_parameters_are_rejected_with_their_name() {
             Err(SimError::InvalidParameter { name, .. }) => assert_eq!(name, want),
             other => panic!("{want}: {other:?}"),
         }
+    }
+}
+
+/// Tendon travel at which contact begins, found by pulling in 0.01 mm steps.
+fn onset_travel_mm(rig: &mut Rig) -> f64 {
+    let mut travel = 0.0;
+    while travel < 20.0 {
+        travel += 0.01;
+        if rig.step(0.0125, travel).unwrap().contact.is_some() {
+            return travel;
+        }
+    }
+    panic!("no contact within 20 mm of travel");
+}
+
+#[test]
+fn tendon_takeup_moves_the_onset_per_run_but_not_the_bend() {
+    let mut params = RigParams::ideal();
+    params.spread.enabled = true;
+    params.spread.ei_rel = 0.0;
+    params.spread.d_rel = 0.0;
+    params.spread.delta_rel = 0.0;
+    params.spread.takeup_mm = 0.5;
+    let mut rig = Rig::new(params, 3).unwrap();
+    rig.set_test(Some("cv4".parse().unwrap())).unwrap();
+    let mut onsets = Vec::new();
+    let mut tip_angles = Vec::new();
+    for rep in 1..=4 {
+        rig.start_run(rep).unwrap();
+        // The take-up is slack travel: the rod stays straight at first.
+        assert!(rig.step(0.0125, 0.005).unwrap().tension_base.abs() < 1e-9);
+        onsets.push(onset_travel_mm(&mut rig));
+        tip_angles.push(*rig.equilibrium().shape.theta.last().unwrap());
+    }
+    let spread = onsets.iter().cloned().fold(f64::MIN, f64::max)
+        - onsets.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(spread > 0.05, "onsets {onsets:?} hardly differ");
+    // Contact happens at the same bend: the obstacle did not move, only the slack did.
+    for a in &tip_angles {
+        assert!(
+            (a - tip_angles[0]).abs() < 0.01,
+            "tip angles at onset {tip_angles:?}"
+        );
     }
 }
