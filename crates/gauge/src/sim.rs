@@ -796,13 +796,7 @@ impl<S: ForceSource> Simulator<S> {
         let latency = self.gauge.config.reply_latency + extra;
         Some(match self.gauge.config.wire {
             // The command needed its own wire time to arrive; the reply needs its own to leave.
-            Some(wire) => Planned {
-                delay: wire.time(line.len() + 1) + latency,
-                on_wire: wire.time(bytes.len()),
-                last_byte: wire.time(terminator_len(&bytes)),
-                held: terminator_len(&bytes),
-                bytes,
-            },
+            Some(wire) => Planned::on_wire(bytes, wire.time(line.len() + 1) + latency, wire),
             None => Planned {
                 delay: latency,
                 on_wire: Duration::ZERO,
@@ -937,6 +931,19 @@ fn terminator_len(bytes: &[u8]) -> usize {
 }
 
 impl Planned {
+    /// A reply sent over `wire` after `delay`: the whole reply takes its wire time, and its line
+    /// terminator is held back for the terminator's own wire time.
+    fn on_wire(bytes: Vec<u8>, delay: Duration, wire: WireModel) -> Self {
+        let held = terminator_len(&bytes);
+        Self {
+            delay,
+            on_wire: wire.time(bytes.len()),
+            last_byte: wire.time(held),
+            held,
+            bytes,
+        }
+    }
+
     /// The reply split where the line model delivers it: the text at `ready - last_byte`, the
     /// terminator at `ready`.
     fn split(&self) -> (&[u8], &[u8]) {
@@ -1113,13 +1120,7 @@ mod tests {
     #[test]
     fn a_reply_is_released_as_its_text_then_its_terminator() {
         let wire = WireModel { baud: 115_200 };
-        let plan = |bytes: &[u8]| Planned {
-            bytes: bytes.to_vec(),
-            delay: Duration::ZERO,
-            on_wire: wire.time(bytes.len()),
-            last_byte: wire.time(terminator_len(bytes)),
-            held: terminator_len(bytes),
-        };
+        let plan = |bytes: &[u8]| Planned::on_wire(bytes.to_vec(), Duration::ZERO, wire);
         let p = plan(b"1.234 N\r\n");
         assert_eq!(p.split(), (&b"1.234 N"[..], &b"\r\n"[..]));
         assert_eq!(p.last_byte, wire.time(2));
