@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::protocol::ProtocolParams;
+use experiment::ProtocolParams;
 
 /// Why a configuration was refused.
 #[derive(Debug, thiserror::Error)]

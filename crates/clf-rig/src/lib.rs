@@ -1,5 +1,5 @@
-//! The `clf-rig` command: configuration, the experiment protocol's state machine with its
-//! interlocks, and one module per subcommand.
+//! The `clf-rig` command: configuration and one module per subcommand. The experiment protocol's
+//! state machine and its interlocks live in the `experiment` crate.
 //!
 //! `main` only turns [`run`] into an exit code (see [`exit`]). Logs go to stderr through
 //! [`logging`]; data (JSON lines, tables, summaries) goes to stdout.
@@ -9,7 +9,6 @@ pub mod commands;
 pub mod config;
 pub mod exit;
 pub mod logging;
-pub mod protocol;
 pub mod sim_control;
 
 use std::process::ExitCode;

@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 
 use clf_rig::commands::record::{RecordOptions, TestReport, record};
 use clf_rig::config::Config;
-use clf_rig::protocol::ProtocolEvent;
+use experiment::ProtocolEvent;
 use recording::{ActuatorCommand, ActuatorState, CommandKind, EventKind, StrainFrame, read_topic};
 use rig_sim::devices::VirtualRig;
 

@@ -1,5 +1,5 @@
 //! `clf-rig record`: connect and check all devices, home and zero, then run the protocol
-//! ([`crate::protocol::Runner`]) per test id, carrying out its actions on the devices and logging
+//! ([`experiment::Runner`]) per test id, carrying out its actions on the devices and logging
 //! every stream at its native rate to one MCAP per test id.
 //!
 //! # Where the devices come from
@@ -45,8 +45,8 @@ use tokio::sync::mpsc;
 use crate::cli::RecordArgs;
 use crate::config::{Config, Direction, Polarity, RigKind};
 use crate::exit;
-use crate::protocol::{Action, Device, Input, Outcome, Phase, ProtocolEvent, Runner};
 use crate::sim_control;
+use experiment::{Action, Device, Input, Outcome, Phase, ProtocolEvent, Runner};
 use odisi::system_now_ns as now_ns;
 use rig_sim::devices::{VirtualRig, VirtualRigConfig};
 use rig_sim::wire_tap::GoalWrite;

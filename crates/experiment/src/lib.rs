@@ -6,6 +6,9 @@
 //! application to carry out; it never reads a clock or touches a device, so every interlock is
 //! tested without hardware or real time.
 //!
+//! Time is whatever the caller says it is: `clf-rig record` passes host time, a simulation may
+//! pass its own simulated clock. Nothing here depends on the wall clock or on I/O.
+//!
 //! # Interlocks
 //! Each one emits [`Action::Stop`] (hold the present position) *before* anything else, then an
 //! event naming the cause:
@@ -25,7 +28,8 @@
 
 use std::fmt;
 
-/// Protocol and safety parameters, validated by [`crate::config`].
+/// Protocol and safety parameters. `clf-rig` fills them from its configuration file and checks
+/// their ranges there.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ProtocolParams {
     /// Tendon speed while approaching the obstacle, mm/s.
