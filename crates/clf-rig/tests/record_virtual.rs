@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 
 use clf_rig::commands::record::{RecordOptions, TestReport, record};
 use clf_rig::config::Config;
-use experiment::ProtocolEvent;
+use experiment::{Phase, ProtocolEvent, StopReason};
 use recording::{ActuatorCommand, ActuatorState, CommandKind, EventKind, StrainFrame, read_topic};
 use rig_sim::devices::VirtualRig;
 
@@ -60,7 +60,7 @@ async fn run(
     let cap = captured.clone();
     let mut inner = hook;
     let hook: Hook = Box::new(move |e, vr| {
-        if e.kind == "finished"
+        if matches!(e.kind, experiment::EventKind::Finished(_))
             && let Some(v) = vr
         {
             cap.lock().unwrap().at_finish = Some(v.servo_handle().unwrap().snapshot());
@@ -213,7 +213,7 @@ fn interlock(kind: &str, mut inject: impl FnMut(&VirtualRig) + Send + 'static, t
         .unwrap();
     let mut injected = false;
     let hook: Hook = Box::new(move |e, vr| {
-        if !injected && e.kind == "phase" && e.detail == "approach" {
+        if !injected && e.kind == experiment::EventKind::Phase(Phase::Approach) {
             injected = true;
             if let Some(v) = vr {
                 inject(v);
@@ -340,9 +340,13 @@ fn operator_stop_stops_returns_and_finishes_the_file() {
         .enable_all()
         .build()
         .unwrap();
-    let hook: Hook = Box::new(|e, _| e.kind == "phase" && e.detail == "approach");
+    let hook: Hook = Box::new(|e, _| e.kind == experiment::EventKind::Phase(Phase::Approach));
     let (report, cap) = rt.block_on(run("cc2", 1, dir.path(), Some(hook)));
     assert_eq!(report.outcome, "operator-stop", "{report:?}");
+    assert!(
+        matches!(report.stopped_by, Some(StopReason::Operator)),
+        "{report:?}"
+    );
     let snap = cap.lock().unwrap().at_finish.unwrap();
     assert!(!snap.moving);
     assert!(report.final_position_mm.unwrap().abs() <= 0.05);

@@ -152,15 +152,15 @@ impl fmt::Display for Device {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Action {
     /// Hold the present position now (goal = present position).
-    Stop { reason: String },
+    Stop { cause: StopCause },
     /// Move to `position_mm` at `speed_mm_s`.
     MoveTo {
         position_mm: f64,
         speed_mm_s: f64,
         why: MoveReason,
     },
-    /// Disable torque: the servo cannot be trusted to move.
-    TorqueOff { reason: String },
+    /// Disable torque: the servo cannot be trusted to move, or the operator insists.
+    TorqueOff { cause: StopCause },
     /// Log this on `/protocol/event`.
     Event(ProtocolEvent),
     /// The run is over; close the recording.
@@ -211,6 +211,33 @@ impl fmt::Display for Phase {
     }
 }
 
+/// Why the motor is stopped ([`Action::Stop`]) or switched off ([`Action::TorqueOff`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum StopCause {
+    /// The approach reached the stop force: the normal end of an approach.
+    StopForce { force_n: f64, stop_force_n: f64 },
+    /// An interlock tripped.
+    Interlock(StopReason),
+    /// A second operator stop while returning after an abort: no more motion at all.
+    SecondOperatorStop,
+}
+
+impl fmt::Display for StopCause {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StopCause::StopForce {
+                force_n,
+                stop_force_n,
+            } => write!(
+                f,
+                "force {force_n:.4} N reached the stop force {stop_force_n:.4} N"
+            ),
+            StopCause::Interlock(reason) => reason.fmt(f),
+            StopCause::SecondOperatorStop => f.write_str("second operator stop during the return"),
+        }
+    }
+}
+
 /// Why a run stopped early.
 #[derive(Debug, Clone, PartialEq)]
 pub enum StopReason {
@@ -247,7 +274,8 @@ pub enum StopReason {
 }
 
 impl StopReason {
-    /// A short machine-readable name, used as the event kind.
+    /// A short machine-readable name (`force-limit`, `operator-stop`, ...), logged as the
+    /// event's name.
     pub fn kind(&self) -> &'static str {
         match self {
             StopReason::ForceLimit { .. } => "force-limit",
@@ -349,16 +377,57 @@ impl fmt::Display for Outcome {
     }
 }
 
+/// What happened, with its figures.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EventKind {
+    /// A phase begins.
+    Phase(Phase),
+    /// The approach reached the stop force.
+    StopForce { force_n: f64, stop_force_n: f64 },
+    /// A repetition is back at the start position; its peak force.
+    Peak { peak_force_n: f64 },
+    /// An interlock tripped (the motor was stopped just before).
+    Interlock(StopReason),
+    /// The run is over.
+    Finished(Outcome),
+}
+
+impl EventKind {
+    /// A short machine-readable name: `phase`, `stop-force`, `peak`, the interlock's
+    /// [`StopReason::kind`], `finished`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            EventKind::Phase(_) => "phase",
+            EventKind::StopForce { .. } => "stop-force",
+            EventKind::Peak { .. } => "peak",
+            EventKind::Interlock(reason) => reason.kind(),
+            EventKind::Finished(_) => "finished",
+        }
+    }
+}
+
+/// The event's detail, for people: the phase name, a force, the interlock or the outcome.
+impl fmt::Display for EventKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EventKind::Phase(phase) => phase.fmt(f),
+            EventKind::StopForce { force_n, .. } => write!(f, "{force_n:.4} N"),
+            EventKind::Peak { peak_force_n } => write!(f, "{peak_force_n:.4} N"),
+            EventKind::Interlock(reason) => reason.fmt(f),
+            EventKind::Finished(outcome) => outcome.fmt(f),
+        }
+    }
+}
+
 /// One entry of `/protocol/event`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ProtocolEvent {
     pub host_time_ns: u64,
     pub test_id: String,
     pub repetition: u32,
+    /// The phase the runner is in once the event has happened.
     pub phase: Phase,
-    /// `phase`, `stop-force`, `peak`, an interlock kind, `finished`.
-    pub kind: String,
-    pub detail: String,
+    pub kind: EventKind,
 }
 
 /// Per-repetition summary, kept for the operator display and tests.
@@ -500,10 +569,10 @@ impl Runner {
                 if self.phase == Phase::AbortReturning {
                     // A second stop while returning: no more motion at all.
                     out.push(Action::Stop {
-                        reason: "second operator stop".into(),
+                        cause: StopCause::SecondOperatorStop,
                     });
                     out.push(Action::TorqueOff {
-                        reason: "second operator stop during the return".into(),
+                        cause: StopCause::SecondOperatorStop,
                     });
                     self.finish(false, now, &mut out);
                 } else {
@@ -533,15 +602,23 @@ impl Runner {
             self.current.peak_force_n = self.current.peak_force_n.max(force_n);
         }
         if self.phase == Phase::Approach && force_n >= self.params.stop_force_n {
+            let stop_force_n = self.params.stop_force_n;
             out.push(Action::Stop {
-                reason: format!(
-                    "force {force_n:.4} N reached the stop force {:.4} N",
-                    self.params.stop_force_n
-                ),
+                cause: StopCause::StopForce {
+                    force_n,
+                    stop_force_n,
+                },
             });
             self.current.stop_trigger_ns = now;
             self.current.stop_position_mm = self.last_position_mm.unwrap_or(f64::NAN);
-            self.event(now, "stop-force", format!("{force_n:.4} N"), out);
+            self.event(
+                now,
+                EventKind::StopForce {
+                    force_n,
+                    stop_force_n,
+                },
+                out,
+            );
             self.enter(Phase::Stopping, now, out);
         }
     }
@@ -588,8 +665,9 @@ impl Runner {
                         self.current.returned_position_mm = position_mm;
                         self.event(
                             now,
-                            "peak",
-                            format!("{:.4} N", self.current.peak_force_n),
+                            EventKind::Peak {
+                                peak_force_n: self.current.peak_force_n,
+                            },
                             out,
                         );
                         self.summaries.push(self.current);
@@ -654,25 +732,25 @@ impl Runner {
             // Already aborting: only faults that forbid motion change anything.
             if reason.servo_untrusted() && self.phase == Phase::AbortReturning {
                 out.push(Action::Stop {
-                    reason: reason.to_string(),
+                    cause: StopCause::Interlock(reason.clone()),
                 });
                 out.push(Action::TorqueOff {
-                    reason: reason.to_string(),
+                    cause: StopCause::Interlock(reason.clone()),
                 });
-                self.event(now, reason.kind(), reason.to_string(), out);
+                self.event(now, EventKind::Interlock(reason), out);
                 self.finish(false, now, out);
             }
             return;
         }
         out.push(Action::Stop {
-            reason: reason.to_string(),
+            cause: StopCause::Interlock(reason.clone()),
         });
-        self.event(now, reason.kind(), reason.to_string(), out);
+        self.event(now, EventKind::Interlock(reason.clone()), out);
         let untrusted = reason.servo_untrusted();
-        self.abort = Some(reason);
+        self.abort = Some(reason.clone());
         if untrusted {
             out.push(Action::TorqueOff {
-                reason: "the servo cannot be trusted to move".into(),
+                cause: StopCause::Interlock(reason),
             });
             self.finish(false, now, out);
         } else if self.params.return_after_abort {
@@ -694,7 +772,7 @@ impl Runner {
                 repetitions: self.summaries.len() as u32,
             },
         };
-        self.event(now, "finished", outcome.to_string(), out);
+        self.event(now, EventKind::Finished(outcome.clone()), out);
         self.phase = Phase::Done;
         out.push(Action::Finished(outcome));
     }
@@ -702,17 +780,16 @@ impl Runner {
     fn enter(&mut self, phase: Phase, now: u64, out: &mut Vec<Action>) {
         self.phase = phase;
         self.phase_since_ns = now;
-        self.event(now, "phase", phase.to_string(), out);
+        self.event(now, EventKind::Phase(phase), out);
     }
 
-    fn event(&self, now: u64, kind: &str, detail: String, out: &mut Vec<Action>) {
+    fn event(&self, now: u64, kind: EventKind, out: &mut Vec<Action>) {
         out.push(Action::Event(ProtocolEvent {
             host_time_ns: now,
             test_id: self.test_id.clone(),
             repetition: self.repetition,
             phase: self.phase,
-            kind: kind.to_string(),
-            detail,
+            kind,
         }));
     }
 }
@@ -863,10 +940,13 @@ mod tests {
     fn assert_stop_first(actions: &[Action], kind: &str) {
         let i = actions
             .iter()
-            .position(|a| matches!(a, Action::Event(e) if e.kind == kind))
+            .position(|a| matches!(a, Action::Event(e) if e.kind.name() == kind))
             .unwrap_or_else(|| panic!("no {kind} event in {actions:#?}"));
         assert!(
-            matches!(actions[i - 1], Action::Stop { .. }),
+            matches!(
+                &actions[i - 1],
+                Action::Stop { cause: StopCause::Interlock(r) } if r.kind() == kind
+            ),
             "action before the {kind} event is {:?}",
             actions[i - 1]
         );
@@ -893,9 +973,29 @@ mod tests {
         assert!(plant.position.abs() <= params.return_tolerance_mm);
         let stops = actions
             .iter()
-            .filter(|a| matches!(a, Action::Stop { .. }))
+            .filter(|a| {
+                matches!(
+                    a,
+                    Action::Stop {
+                        cause: StopCause::StopForce { .. }
+                    }
+                )
+            })
             .count();
         assert_eq!(stops, 3);
+        let peaks = actions
+            .iter()
+            .filter(|a| {
+                matches!(
+                    a,
+                    Action::Event(ProtocolEvent {
+                        kind: EventKind::Peak { .. },
+                        ..
+                    })
+                )
+            })
+            .count();
+        assert_eq!(peaks, 3);
     }
 
     #[test]
@@ -943,7 +1043,15 @@ mod tests {
             now_ns: t + 2 * MS,
             force_n: 0.1001,
         });
-        assert!(matches!(a.first(), Some(Action::Stop { .. })), "{a:?}");
+        assert!(
+            matches!(
+                a.first(),
+                Some(Action::Stop {
+                    cause: StopCause::StopForce { force_n, .. }
+                }) if *force_n == 0.1001
+            ),
+            "{a:?}"
+        );
         assert_eq!(r.phase(), Phase::Stopping);
     }
 
@@ -978,7 +1086,11 @@ mod tests {
         let ev = actions
             .iter()
             .find_map(|a| match a {
-                Action::Event(e) if e.kind == "gauge-silent" => Some(e.host_time_ns),
+                Action::Event(ProtocolEvent {
+                    kind: EventKind::Interlock(StopReason::GaugeSilent { .. }),
+                    host_time_ns,
+                    ..
+                }) => Some(*host_time_ns),
                 _ => None,
             })
             .unwrap();

@@ -46,7 +46,9 @@ use crate::cli::RecordArgs;
 use crate::config::{Config, Direction, Polarity, RigKind};
 use crate::exit;
 use crate::sim_control;
-use experiment::{Action, Device, Input, Outcome, Phase, ProtocolEvent, Runner};
+use experiment::{
+    Action, Device, EventKind, Input, Outcome, Phase, ProtocolEvent, Runner, StopCause, StopReason,
+};
 use odisi::system_now_ns as now_ns;
 use rig_sim::devices::{VirtualRig, VirtualRigConfig};
 use rig_sim::wire_tap::GoalWrite;
@@ -94,6 +96,9 @@ pub struct TestReport {
     pub actuator_states: u64,
     pub truth_samples: u64,
     pub dropped: u64,
+    /// The interlock that ended the run, if one did.
+    #[serde(skip)]
+    pub stopped_by: Option<StopReason>,
 }
 
 /// One measured stop.
@@ -146,7 +151,10 @@ pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
     let reports = rt.block_on(record(opts))?;
     let code = if reports.iter().all(|r| r.completed) {
         exit::OK
-    } else if reports.iter().any(|r| r.outcome == "operator-stop") {
+    } else if reports
+        .iter()
+        .any(|r| matches!(r.stopped_by, Some(StopReason::Operator)))
+    {
         exit::OPERATOR
     } else {
         exit::INTERLOCK
@@ -589,7 +597,7 @@ impl Run<'_> {
     async fn execute(&mut self, actions: Vec<Action>, trigger_ns: Option<u64>) {
         for a in actions {
             match a {
-                Action::Stop { reason } => {
+                Action::Stop { cause } => {
                     let t_cmd = now_ns();
                     let r = match self.last_ticks {
                         Some(t) => self
@@ -603,7 +611,7 @@ impl Run<'_> {
                     let t_ack = now_ns();
                     let ticks = r.as_ref().ok().copied().unwrap_or_default();
                     if let Some(trig) = trigger_ns
-                        && reason.contains("stop force")
+                        && matches!(cause, StopCause::StopForce { .. })
                     {
                         let wire = self.wire_time_of(ticks, t_cmd);
                         self.stop_latency.push(StopLatency {
@@ -618,7 +626,7 @@ impl Run<'_> {
                         goal_position_mm: self.last_position_mm.unwrap_or(f64::NAN),
                         goal_ticks: ticks,
                         profile_velocity_mm_s: 0.0,
-                        reason: reason.clone(),
+                        reason: cause.to_string(),
                     }));
                     if let Err(e) = r {
                         tracing::error!("stop command failed: {e}");
@@ -653,7 +661,7 @@ impl Run<'_> {
                         });
                     }
                 }
-                Action::TorqueOff { reason } => {
+                Action::TorqueOff { cause } => {
                     let t = now_ns();
                     let r = self.dev.motor.torque_off().await;
                     self.send(WriteMsg::Command(recording::ActuatorCommand {
@@ -662,7 +670,7 @@ impl Run<'_> {
                         goal_position_mm: f64::NAN,
                         goal_ticks: 0,
                         profile_velocity_mm_s: 0.0,
-                        reason: reason.clone(),
+                        reason: format!("torque off: {cause}"),
                     }));
                     if let Err(e) = r {
                         // A faulted servo has turned its torque off already.
@@ -702,13 +710,12 @@ impl Run<'_> {
 
     async fn event(&mut self, e: ProtocolEvent) {
         use recording::EventKind as K;
-        let kind = match (e.kind.as_str(), e.phase) {
-            ("phase", Phase::Settling) => K::TestStart,
-            ("phase", _) => K::Phase,
-            ("stop-force", _) => K::Stop,
-            ("peak", _) => K::TestEnd,
-            ("finished", _) if e.detail.starts_with("completed") => K::TestEnd,
-            _ => K::Abort,
+        let kind = match &e.kind {
+            EventKind::Phase(Phase::Settling) => K::TestStart,
+            EventKind::Phase(_) => K::Phase,
+            EventKind::StopForce { .. } => K::Stop,
+            EventKind::Peak { .. } | EventKind::Finished(Outcome::Completed { .. }) => K::TestEnd,
+            EventKind::Interlock(_) | EventKind::Finished(Outcome::Aborted { .. }) => K::Abort,
         };
         if kind == K::TestStart {
             // A new repetition: the virtual rig starts a fresh run (as the operator would
@@ -717,7 +724,7 @@ impl Run<'_> {
                 tracing::error!("virtual rig: {err:#}");
             }
         }
-        let latency = if e.kind == "stop-force" {
+        let latency = if matches!(e.kind, EventKind::StopForce { .. }) {
             self.stop_latency
                 .last()
                 .map(|l| {
@@ -734,19 +741,19 @@ impl Run<'_> {
         self.send(WriteMsg::Event(recording::ProtocolEvent {
             host_time_ns: e.host_time_ns,
             kind,
-            event: e.kind.clone(),
+            event: e.kind.name().to_string(),
             test_id: e.test_id.clone(),
             repetition: u8::try_from(e.repetition).unwrap_or(u8::MAX),
             phase: phase.clone(),
-            reason: format!("{}{latency}", e.detail),
+            reason: format!("{}{latency}", e.kind),
         }));
         tracing::debug!(
             "{} rep {} {}: {} {}",
             e.test_id,
             e.repetition,
             phase,
-            e.kind,
-            e.detail
+            e.kind.name(),
+            e.kind
         );
         if let Some(h) = self.on_event.as_mut()
             && h(&e, self.dev.sim.local())
@@ -1070,6 +1077,10 @@ async fn run_test(
         actuator_states: run.actuator_states,
         truth_samples: run.truth_samples,
         dropped: run.dropped,
+        stopped_by: match &outcome {
+            Outcome::Completed { .. } => None,
+            Outcome::Aborted { reason, .. } => Some(reason.clone()),
+        },
     };
     let mut map = BTreeMap::new();
     map.insert("outcome".into(), report.outcome.clone());
