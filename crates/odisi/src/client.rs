@@ -41,7 +41,10 @@ impl Received {
     /// Positions (mm along the sensor) of each value, from `metadata`, if the metadata has a
     /// gauge layout for this channel with the same number of gauges.
     pub fn gauge_positions_mm(&self, metadata: &Metadata) -> Option<Vec<f64>> {
-        let positions = metadata.gauge_positions_mm(self.measurement.channel)?;
+        let positions = metadata
+            .gauge_positions_mm(self.measurement.channel)
+            .ok()
+            .flatten()?;
         (positions.len() == self.measurement.data.len()).then_some(positions)
     }
 }
@@ -125,6 +128,19 @@ pub struct ClientStats {
     pub lossless_dropped: u64,
     /// Metadata messages identical to the cached one (not queued).
     pub metadata_repeats: u64,
+    /// Measurements received per channel (index 0 is channel 1).
+    pub measurements_by_channel: [u64; 8],
+}
+
+impl ClientStats {
+    /// Measurements received on channels other than `channel`, as `(channel, count)` pairs
+    /// of the channels that sent any.
+    pub fn other_channels(&self, channel: u8) -> Vec<(u8, u64)> {
+        (1..=8u8)
+            .zip(self.measurements_by_channel)
+            .filter(|&(c, n)| c != channel && n > 0)
+            .collect()
+    }
 }
 
 /// How the client obtains a byte stream; [`TcpConnector`] for real use, anything else (e.g.
@@ -310,6 +326,12 @@ impl Client {
     }
 }
 
+/// Nanoseconds as seconds, for logs.
+#[allow(clippy::cast_precision_loss)] // log text
+fn secs(ns: u64) -> f64 {
+    ns as f64 * 1e-9
+}
+
 struct Worker {
     config: ClientConfig,
     decoder: Decoder,
@@ -351,6 +373,12 @@ impl Worker {
                 Ok(mut stream) => {
                     let now = (self.config.clock)();
                     self.local.connections += 1;
+                    if let Some(since) = down_since {
+                        tracing::warn!(
+                            "OMSP stream reconnected after {:.1} s without a connection ({failed} failed attempts)",
+                            secs(now.saturating_sub(since))
+                        );
+                    }
                     self.emit(ClientEvent::Connected {
                         host_time_ns: now,
                         failed_attempts: failed,
@@ -364,10 +392,20 @@ impl Worker {
                     let now = (self.config.clock)();
                     self.dispatch(now);
                     let reason = match end {
-                        End::Eof => "end of stream".to_owned(),
-                        End::Io(e) => format!("read error: {e}"),
+                        End::Eof => {
+                            tracing::warn!("OMSP stream ended by the interrogator; reconnecting");
+                            "end of stream".to_owned()
+                        }
+                        End::Io(e) => {
+                            tracing::warn!("OMSP stream read error: {e}; reconnecting");
+                            format!("read error: {e}")
+                        }
                         End::Stalled => {
                             self.local.stalls += 1;
+                            tracing::warn!(
+                                "OMSP stream stalled: no data for {:.1} s (stall timeout); reconnecting",
+                                self.config.stall_timeout.as_secs_f64()
+                            );
                             format!(
                                 "no data for {} ms (stall timeout)",
                                 self.config.stall_timeout.as_millis()
@@ -422,6 +460,12 @@ impl Worker {
                 Event::Message(frame) => match frame.message {
                     Message::Measurement(measurement) => {
                         let channel = measurement.channel;
+                        if let Some(n) = usize::from(channel)
+                            .checked_sub(1)
+                            .and_then(|i| self.local.measurements_by_channel.get_mut(i))
+                        {
+                            *n += 1;
+                        }
                         let r = Arc::new(Received {
                             host_time_ns: frame.host_time_ns,
                             checksum_ok: frame.checksum_ok,

@@ -124,30 +124,136 @@ pub struct DecoderStats {
     pub sequence_missing: u64,
     pub sequence_backwards: u64,
     pub layout_mismatch: u64,
+    /// Numbers that do not fit their field (including numbers beyond f64).
+    pub out_of_range: u64,
+    /// Metadata messages dropped for their sensor layout.
+    pub invalid_metadata: u64,
+}
+
+/// One counter of [`DecoderStats`], named for people.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Counter {
+    /// What it counts, e.g. `"checksum mismatches"`.
+    pub name: &'static str,
+    /// The count.
+    pub value: u64,
+    /// Whether it counts defects (each defect event once), rather than traffic or the size of
+    /// a defect (bytes, missing messages).
+    pub defect: bool,
 }
 
 impl DecoderStats {
+    /// Every counter, named, in a fixed order. The list is exhaustive by construction (a new
+    /// field does not compile until it is listed here), so a summary built from it shows
+    /// every kind of defect.
+    pub fn counters(&self) -> Vec<Counter> {
+        let DecoderStats {
+            bytes,
+            frames,
+            acks,
+            metadata,
+            measurements,
+            tares,
+            garbage,
+            garbage_bytes,
+            truncated,
+            truncated_bytes,
+            too_long,
+            too_long_bytes,
+            bad_trailer,
+            no_message,
+            checksum_mismatch,
+            checksum_dropped,
+            invalid_json,
+            missing_message_type,
+            unknown_message_type,
+            missing_field,
+            unknown_version,
+            invalid_channel,
+            gauge_count_mismatch,
+            quality_count_mismatch,
+            empty_data,
+            sequence_gaps,
+            sequence_missing,
+            sequence_backwards,
+            layout_mismatch,
+            out_of_range,
+            invalid_metadata,
+        } = *self;
+        let c = |name, value, defect| Counter {
+            name,
+            value,
+            defect,
+        };
+        vec![
+            c("bytes", bytes, false),
+            c("frames", frames, false),
+            c("acknowledgements", acks, false),
+            c("metadata messages", metadata, false),
+            c("measurements", measurements, false),
+            c("tare messages", tares, false),
+            c("checksum mismatches", checksum_mismatch, true),
+            c("frames dropped for their checksum", checksum_dropped, false),
+            c("garbage runs", garbage, true),
+            c("garbage bytes", garbage_bytes, false),
+            c("truncated messages", truncated, true),
+            c("truncated bytes", truncated_bytes, false),
+            c("frames over the size limit", too_long, true),
+            c("bytes of oversized frames", too_long_bytes, false),
+            c("bad trailers", bad_trailer, true),
+            c("frames without a message", no_message, true),
+            c("invalid JSON", invalid_json, true),
+            c("numbers out of range", out_of_range, true),
+            c("missing message type", missing_message_type, true),
+            c("unknown message type", unknown_message_type, true),
+            c("missing fields", missing_field, true),
+            c("unknown versions", unknown_version, true),
+            c("invalid channels", invalid_channel, true),
+            c("gauge-count mismatches", gauge_count_mismatch, true),
+            c("quality-count mismatches", quality_count_mismatch, true),
+            c("empty frames", empty_data, true),
+            c("sequence gaps", sequence_gaps, true),
+            c("messages missing in gaps", sequence_missing, false),
+            c("sequence jumps back", sequence_backwards, true),
+            c(
+                "layout mismatches (metadata vs frames)",
+                layout_mismatch,
+                true,
+            ),
+            c("metadata dropped for its layout", invalid_metadata, true),
+        ]
+    }
+
     /// Total defects of any kind (each event counted once).
     pub fn defects(&self) -> u64 {
-        self.garbage
-            + self.truncated
-            + self.too_long
-            + self.bad_trailer
-            + self.no_message
-            + self.checksum_mismatch
-            + self.invalid_json
-            + self.missing_message_type
-            + self.unknown_message_type
-            + self.missing_field
-            + self.unknown_version
-            + self.invalid_channel
-            + self.gauge_count_mismatch
-            + self.quality_count_mismatch
-            + self.empty_data
-            + self.sequence_gaps
-            + self.sequence_backwards
-            + self.layout_mismatch
+        self.counters()
+            .iter()
+            .filter(|c| c.defect)
+            .map(|c| c.value)
+            .sum()
     }
+
+    /// The defect counters that are not zero, with the sizes that go with them (bytes,
+    /// missing messages), as `name count` pairs: what a summary prints.
+    pub fn nonzero_defects(&self) -> Vec<(&'static str, u64)> {
+        self.counters()
+            .into_iter()
+            .filter(|c| c.value > 0 && (c.defect || !is_traffic(c.name)))
+            .map(|c| (c.name, c.value))
+            .collect()
+    }
+}
+
+fn is_traffic(name: &str) -> bool {
+    matches!(
+        name,
+        "bytes"
+            | "frames"
+            | "acknowledgements"
+            | "metadata messages"
+            | "measurements"
+            | "tare messages"
+    )
 }
 
 /// Channels are 1..=8; index 0 is the global sequence counter.
@@ -249,6 +355,7 @@ impl Decoder {
                     let len = self.buf.len() + part.len();
                     if len > max {
                         self.buf.clear();
+                        self.stats.too_long += 1;
                         self.report_too_long(len);
                     } else if self.buf.is_empty() {
                         self.frame(part, now_ns);
@@ -263,7 +370,10 @@ impl Decoder {
                 None => {
                     let len = self.buf.len() + input.len();
                     if len > max {
+                        // Counted now, so that a stream that never sends a NUL shows it;
+                        // reported with its full length when the NUL comes.
                         self.buf.clear();
+                        self.stats.too_long += 1;
                         self.skipping = Some(len);
                     } else {
                         self.buf.extend_from_slice(input);
@@ -291,8 +401,8 @@ impl Decoder {
         self.first = true;
     }
 
+    /// Reports an oversized frame (already counted in `too_long`) of `len` bytes.
     fn report_too_long(&mut self, len: usize) {
-        self.stats.too_long += 1;
         self.stats.too_long_bytes += len as u64;
         let max = self.config.max_message_len;
         self.defect(Defect::FrameTooLong { len, max });
@@ -431,6 +541,10 @@ impl Decoder {
             Defect::MissingMessageType => self.stats.missing_message_type += 1,
             Defect::UnknownMessageType { .. } => self.stats.unknown_message_type += 1,
             Defect::MissingField { .. } => self.stats.missing_field += 1,
+            Defect::OutOfRange { .. } | Defect::NumberOutOfRange { .. } => {
+                self.stats.out_of_range += 1;
+            }
+            Defect::InvalidMetadata(_) => self.stats.invalid_metadata += 1,
             _ => {}
         }
     }
@@ -535,7 +649,7 @@ impl Decoder {
                 self.layout_reported = [None; SLOTS];
                 for s in &md.sensors {
                     if let Some(slot) = self.layout.get_mut(usize::from(s.channel)) {
-                        *slot = s.gauge_count();
+                        *slot = s.gauge_count().ok().flatten();
                     }
                 }
                 Some(Message::Metadata(md))

@@ -1,5 +1,6 @@
 use super::*;
 use crate::checksum::tests::VECTOR;
+use crate::error::LayoutError;
 use crate::message::{
     DeviceTime, Measurement, MessageKind, Metadata, Segment, Sensor, SystemStatus, encode_frame,
     measurement_json,
@@ -633,13 +634,13 @@ fn ack_then_metadata_with_positions() {
     assert_eq!(md.status, Some(SystemStatus::Measuring));
     assert!(md.raw_json.starts_with("{\"message type\": \"metadata\""));
     let s = md.sensor(1).unwrap();
-    assert_eq!(s.gauge_count(), Some(263));
-    let pos = md.gauge_positions_mm(1).unwrap();
+    assert_eq!(s.gauge_count(), Ok(Some(263)));
+    let pos = md.gauge_positions_mm(1).unwrap().unwrap();
     assert_eq!(pos.len(), 263);
     assert_eq!(pos[0], 10.0, "named gauge first");
     assert_eq!(pos[1], 10.0, "segment starts at the named gauge");
     assert!((pos[262] - (10.0 + 261.0 * 0.65)).abs() < 1e-9);
-    assert_eq!(md.gauge_positions_mm(2), None);
+    assert_eq!(md.gauge_positions_mm(2), Ok(None));
     // After a reset, an empty metadata message is the ack again.
     dec.reset();
     dec.push(&bytes, 0);
@@ -657,7 +658,7 @@ fn top_level_gauges_and_alias_keys() {
     };
     assert_eq!(md.firmware_version, "1.2");
     assert_eq!(md.status, Some(SystemStatus::Stopped));
-    assert_eq!(md.gauge_positions_mm(1), Some(vec![5.0, 5.0, 6.3, 7.6]));
+    assert_eq!(md.gauge_positions_mm(1), Ok(Some(vec![5.0, 5.0, 6.3, 7.6])));
 }
 
 #[test]
@@ -800,4 +801,207 @@ fn defect_messages_carry_the_numbers() {
     for (d, text) in cases {
         assert_eq!(d.to_string(), text);
     }
+}
+
+fn metadata_with_sizes(sizes: &str) -> String {
+    format!(
+        r#"{{"message type": "metadata", "message version": 2, "sensors": [{{"channel": 1, "gage pitch (mm)": 0.65, "segments": [{sizes}]}}]}}"#
+    )
+}
+
+/// Sizes that used to panic (`capacity overflow`) or cost gigabytes are refused by name, the
+/// message is dropped and the layout of the previous metadata stays.
+#[test]
+fn hostile_segment_sizes_are_refused_before_any_allocation() {
+    let mut dec = Decoder::default();
+    dec.push(
+        &framed(&metadata_with_sizes(r#"{"size": 263}"#), CrcMode::Off),
+        0,
+    );
+    assert_eq!(messages(&events(&mut dec)).len(), 1);
+    let max = crate::message::MAX_GAUGES_PER_CHANNEL;
+    for (sizes, field) in [
+        (
+            r#"{"size": 18446744073709551615}"#.to_owned(),
+            "segments[0].size",
+        ),
+        // Wraps to 263 in u64 arithmetic.
+        (
+            r#"{"size": 9223372036854775808}, {"size": 9223372036854776071}"#.to_owned(),
+            "segments[0].size",
+        ),
+        (r#"{"size": 200000000}"#.to_owned(), "segments[0].size"),
+        (
+            format!(r#"{{"size": {max}}}, {{"size": 1}}"#),
+            "named gauges + segments[..=1].size",
+        ),
+    ] {
+        dec.push(&framed(&metadata_with_sizes(&sizes), CrcMode::Off), 0);
+        let evs = events(&mut dec);
+        let d = defects(&evs);
+        let [
+            Defect::InvalidMetadata(LayoutError::TooManyGauges {
+                field: f,
+                channel: 1,
+                ..
+            }),
+        ] = d[..]
+        else {
+            panic!("{sizes}: {evs:?}")
+        };
+        assert_eq!(f, field);
+        assert!(
+            messages(&evs)
+                .iter()
+                .all(|m| !matches!(m, Message::Metadata(_)))
+        );
+    }
+    assert_eq!(dec.stats().invalid_metadata, 4);
+    // The layout of the last good metadata still applies.
+    dec.push(&meas_frame(0, vec![1.0; 262]), 0);
+    assert!(events(&mut dec).iter().any(|e| matches!(
+        e,
+        Event::Defect(Defect::LayoutMismatch { metadata: 263, .. })
+    )));
+    // Pitch and positions.
+    for (json, want) in [
+        (
+            r#"{"message type": "metadata", "sensors": [{"channel": 1, "gage pitch (mm)": -1.0, "segments": [{"size": 3}]}]}"#,
+            "\"gage pitch (mm)\" is -1",
+        ),
+        (
+            r#"{"message type": "metadata", "sensors": [{"channel": 1, "gage pitch (mm)": 1e308, "segments": [{"location (mm)": 1.0, "size": 3}]}]}"#,
+            "not a finite position",
+        ),
+        (
+            r#"{"message type": "metadata", "sensors": [{"channel": 2}, {"channel": 2}]}"#,
+            "listed twice",
+        ),
+    ] {
+        dec.push(&framed(json, CrcMode::Off), 0);
+        let evs = events(&mut dec);
+        let d = defects(&evs);
+        assert!(
+            matches!(d[..], [Defect::InvalidMetadata(_)]) && d[0].to_string().contains(want),
+            "{json}: {d:?}"
+        );
+    }
+}
+
+#[test]
+fn sensors_built_by_hand_cannot_panic_either() {
+    let s = Sensor {
+        channel: 3,
+        gauge_pitch_mm: Some(0.65),
+        segments: vec![
+            Segment {
+                size: usize::MAX,
+                ..Segment::default()
+            },
+            Segment {
+                size: 264,
+                ..Segment::default()
+            },
+        ],
+        ..Sensor::default()
+    };
+    assert!(matches!(
+        s.gauge_positions_mm(),
+        Err(LayoutError::TooManyGauges { channel: 3, .. })
+    ));
+    assert!(s.gauge_count().is_err());
+    assert_eq!(s.first_gauge_and_pitch_mm(), None);
+}
+
+/// Numbers that are valid JSON but do not fit their field are counted as out of range, with
+/// the field named, not as invalid JSON.
+#[test]
+fn numbers_out_of_range_are_not_invalid_json() {
+    let mut dec = Decoder::default();
+    let good = String::from_utf8(meas_frame(0, vec![1.0, 2.0])).unwrap();
+    let json = &good[..good.len() - 7];
+    for (edit, field) in [
+        (
+            json.replace("\"channel\": 1", "\"channel\": 300"),
+            "channel",
+        ),
+        (
+            json.replace("\"channel\": 1", "\"channel\": 1e308"),
+            "channel",
+        ),
+        (
+            json.replace("\"sequence number\": 0", "\"sequence number\": -1"),
+            "sequence number",
+        ),
+        (json.replace("[1.0, 2.0]", "[1.0, 1e39]"), "data[1]"),
+        (
+            metadata_with_sizes(r#"{"size": 1e308}"#),
+            "sensors[0].segments[0].size",
+        ),
+    ] {
+        dec.push(&framed(&edit, CrcMode::Off), 0);
+        let evs = events(&mut dec);
+        let d = defects(&evs);
+        let [Defect::OutOfRange { field: f, .. }] = d[..] else {
+            panic!("{edit}: {d:?}")
+        };
+        assert_eq!(f, field, "{edit}");
+        assert!(messages(&evs).is_empty());
+    }
+    dec.push(
+        &framed(
+            &json.replace("\"channel\": 1", "\"channel\": 1e400"),
+            CrcMode::Off,
+        ),
+        0,
+    );
+    let evs = events(&mut dec);
+    assert!(
+        matches!(
+            defects(&evs)[..],
+            [Defect::NumberOutOfRange { line: 1, .. }]
+        ),
+        "{evs:?}"
+    );
+    let s = dec.stats();
+    assert_eq!((s.out_of_range, s.invalid_json), (6, 0));
+    assert!(s.nonzero_defects().contains(&("numbers out of range", 6)));
+}
+
+/// An oversized frame whose NUL never comes is counted at once (a summary taken while it is
+/// being skipped shows it).
+#[test]
+fn oversize_without_nul_is_counted_while_skipping() {
+    let mut dec = Decoder::new(DecoderConfig {
+        max_message_len: 1024,
+        ..DecoderConfig::default()
+    });
+    dec.push(&[b'x'; 4096], 0);
+    assert_eq!(dec.stats().too_long, 1);
+    assert!(
+        dec.stats()
+            .nonzero_defects()
+            .contains(&("frames over the size limit", 1))
+    );
+    dec.push(b"\0", 0);
+    let evs = events(&mut dec);
+    assert_eq!(
+        defects(&evs),
+        vec![&Defect::FrameTooLong {
+            len: 4096,
+            max: 1024
+        }]
+    );
+    assert_eq!(dec.stats().too_long, 1, "counted once");
+}
+
+#[test]
+fn every_counter_is_named_once() {
+    let s = DecoderStats::default();
+    let names: Vec<&str> = s.counters().iter().map(|c| c.name).collect();
+    let mut unique = names.clone();
+    unique.sort_unstable();
+    unique.dedup();
+    assert_eq!(unique.len(), names.len(), "{names:?}");
+    assert!(s.nonzero_defects().is_empty());
 }

@@ -75,6 +75,31 @@ pub enum Defect {
     /// The JSON object has no `message type` (dropped).
     #[error("message has no \"message type\"")]
     MissingMessageType,
+    /// A number that is valid JSON but does not fit its field (`"channel": 300`,
+    /// `"size": 1e308`, a strain beyond f32's range): the message is dropped.
+    #[error("{kind} message: {field:?} is {value}, expected {expected}")]
+    OutOfRange {
+        /// Message kind.
+        kind: MessageKind,
+        /// JSON key (with its index in an array).
+        field: String,
+        /// The number as sent (after JSON parsing).
+        value: String,
+        /// What the field accepts.
+        expected: &'static str,
+    },
+    /// A number beyond f64's range (`1e400`): valid JSON that no field can hold (dropped).
+    #[error("number out of range at line {line} column {column}")]
+    NumberOutOfRange {
+        /// Line of the number.
+        line: usize,
+        /// Column of the number.
+        column: usize,
+    },
+    /// A metadata message whose sensor layout is refused (too many gauges, a sum that would
+    /// wrap, a bad pitch, a duplicate channel): dropped, so the previous layout stays.
+    #[error("metadata dropped: {0}")]
+    InvalidMetadata(LayoutError),
     /// A `message type` this crate does not know (dropped).
     #[error("unknown message type {message_type:?}")]
     UnknownMessageType {
@@ -178,6 +203,48 @@ pub enum Defect {
         metadata: usize,
         /// Gauges in the measurement.
         measurement: usize,
+    },
+}
+
+/// Why a sensor layout (metadata `sensors[]`) is refused. Each names the channel and field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LayoutError {
+    /// More gauges than [`crate::message::MAX_GAUGES_PER_CHANNEL`] (one segment, or the sum
+    /// with the named gauges and the segments before it).
+    #[error("channel {channel}: {field} = {count} exceeds the limit of {max} gauges per channel")]
+    TooManyGauges {
+        /// Channel.
+        channel: u8,
+        /// What was counted, e.g. `segments[1].size`.
+        field: String,
+        /// The count (up to the point where it passed the limit).
+        count: u128,
+        /// The limit.
+        max: usize,
+    },
+    /// A gauge pitch that is not finite and > 0 on a layout with segments.
+    #[error("channel {channel}: \"gage pitch (mm)\" is {value}, expected a finite number > 0")]
+    Pitch {
+        /// Channel.
+        channel: u8,
+        /// The pitch sent.
+        value: f64,
+    },
+    /// A gauge position that is infinite (a huge location, or location + size × pitch).
+    #[error("channel {channel}: {field} is {value}, not a finite position")]
+    NonFinitePosition {
+        /// Channel.
+        channel: u8,
+        /// Which position.
+        field: String,
+        /// The value.
+        value: f64,
+    },
+    /// Two sensors with the same channel.
+    #[error("channel {channel} is listed twice in \"sensors\"")]
+    DuplicateChannel {
+        /// Channel.
+        channel: u8,
     },
 }
 

@@ -10,12 +10,13 @@ pub mod message;
 
 pub use checksum::{CrcMode, MismatchPolicy, UnknownCrcMode};
 pub use decoder::{
-    DEFAULT_MAX_MESSAGE_LEN, Decoder, DecoderConfig, DecoderStats, Event, Frame, SequenceScope,
+    Counter, DEFAULT_MAX_MESSAGE_LEN, Decoder, DecoderConfig, DecoderStats, Event, Frame,
+    SequenceScope,
 };
-pub use error::{Defect, Error};
+pub use error::{Defect, Error, LayoutError};
 pub use message::{
-    DeviceTime, GaugeInfo, Measurement, Message, MessageKind, Metadata, Segment, Sensor,
-    SystemStatus, Tare, encode_frame,
+    DeviceTime, GaugeInfo, MAX_GAUGES_PER_CHANNEL, Measurement, Message, MessageKind, Metadata,
+    Segment, Sensor, SystemStatus, Tare, encode_frame,
 };
 pub mod client;
 pub mod sim;

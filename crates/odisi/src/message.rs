@@ -13,7 +13,12 @@ use serde::Deserialize;
 use serde::de::{Deserializer, SeqAccess, Visitor};
 
 use crate::checksum::{CrcMode, push_hex4};
-use crate::error::Defect;
+use crate::error::{Defect, LayoutError};
+
+/// Most gauges one channel's metadata may describe (named gauges plus segment sizes). The
+/// largest ODiSI configuration streams about 38 500 gauges per channel; a layout beyond this
+/// bound is refused before anything is allocated from it.
+pub const MAX_GAUGES_PER_CHANNEL: usize = 100_000;
 
 /// Device timestamp of a measurement, as sent (the ODiSI is documented to use UTC, but the
 /// manual's example says `"EST UTC-5"`: the zone string is kept verbatim).
@@ -156,26 +161,112 @@ pub struct Sensor {
 impl Sensor {
     /// Gauges streamed per measurement according to this metadata (named gauges plus all
     /// segment sizes), or `None` for a full-fiber layout (no gauges and no segments).
-    pub fn gauge_count(&self) -> Option<usize> {
+    ///
+    /// The count is checked: a sum above [`MAX_GAUGES_PER_CHANNEL`] (or one that would wrap)
+    /// is a [`LayoutError`] naming the field, never a panic or a wrapped number.
+    pub fn gauge_count(&self) -> Result<Option<usize>, LayoutError> {
         if self.gauges.is_empty() && self.segments.is_empty() {
-            return None;
+            return Ok(None);
         }
-        Some(self.gauges.len() + self.segments.iter().map(|s| s.size).sum::<usize>())
+        let channel = self.channel;
+        let too_many = |field: String, count: u128| LayoutError::TooManyGauges {
+            channel,
+            field,
+            count,
+            max: MAX_GAUGES_PER_CHANNEL,
+        };
+        let mut total = self.gauges.len();
+        if total > MAX_GAUGES_PER_CHANNEL {
+            return Err(too_many("gages".into(), total as u128));
+        }
+        for (i, seg) in self.segments.iter().enumerate() {
+            if seg.size > MAX_GAUGES_PER_CHANNEL {
+                return Err(too_many(format!("segments[{i}].size"), seg.size as u128));
+            }
+            // Both terms are at most the limit: no overflow.
+            total += seg.size;
+            if total > MAX_GAUGES_PER_CHANNEL {
+                return Err(too_many(
+                    format!("named gauges + segments[..={i}].size"),
+                    total as u128,
+                ));
+            }
+        }
+        Ok(Some(total))
+    }
+
+    /// Checks the layout: the gauge count within [`MAX_GAUGES_PER_CHANNEL`], a gauge pitch
+    /// that is finite and > 0 where there are segments, and every position finite. The decoder
+    /// drops a metadata message that fails it ([`crate::Defect::InvalidMetadata`]), so a
+    /// delivered [`Metadata`] always passes.
+    pub fn validate(&self) -> Result<(), LayoutError> {
+        self.gauge_count()?;
+        let channel = self.channel;
+        if !self.segments.is_empty()
+            && let Some(p) = self.gauge_pitch_mm
+            && !(p.is_finite() && p > 0.0)
+        {
+            return Err(LayoutError::Pitch { channel, value: p });
+        }
+        let non_finite = |field: String, value: f64| LayoutError::NonFinitePosition {
+            channel,
+            field,
+            value,
+        };
+        for (i, g) in self.gauges.iter().enumerate() {
+            // A missing location is NaN (unknown) by design; only an infinite one is refused.
+            if g.location_mm.is_infinite() {
+                return Err(non_finite(
+                    format!("gages[{i}].location (mm)"),
+                    g.location_mm,
+                ));
+            }
+        }
+        if let Some(pitch) = self.gauge_pitch_mm {
+            for (i, seg) in self.segments.iter().enumerate() {
+                let last = seg.location_mm + seg.size.saturating_sub(1) as f64 * pitch;
+                if seg.location_mm.is_infinite() || last.is_infinite() {
+                    return Err(non_finite(format!("segments[{i}] last gauge (mm)"), last));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Location in mm of each streamed value, in stream order: named gauges first, then each
-    /// segment's gauges at `location + k * pitch`. `None` for a full-fiber layout, or if the
-    /// layout has segments but no gauge pitch.
-    pub fn gauge_positions_mm(&self) -> Option<Vec<f64>> {
-        self.gauge_count()?;
-        let mut out: Vec<f64> = self.gauges.iter().map(|g| g.location_mm).collect();
-        if !self.segments.is_empty() {
-            let pitch = self.gauge_pitch_mm?;
-            for seg in &self.segments {
-                out.extend((0..seg.size).map(|k| seg.location_mm + k as f64 * pitch));
-            }
+    /// segment's gauges at `location + k * pitch`. `Ok(None)` for a full-fiber layout, or if
+    /// the layout has segments but no gauge pitch; an invalid layout is an error (checked
+    /// before anything is allocated).
+    pub fn gauge_positions_mm(&self) -> Result<Option<Vec<f64>>, LayoutError> {
+        self.validate()?;
+        let Some(count) = self.gauge_count()? else {
+            return Ok(None);
+        };
+        let pitch = match (self.segments.is_empty(), self.gauge_pitch_mm) {
+            (true, _) => 0.0,
+            (false, Some(p)) => p,
+            (false, None) => return Ok(None),
+        };
+        let mut out: Vec<f64> = Vec::with_capacity(count);
+        out.extend(self.gauges.iter().map(|g| g.location_mm));
+        for seg in &self.segments {
+            out.extend((0..seg.size).map(|k| seg.location_mm + k as f64 * pitch));
         }
-        Some(out)
+        Ok(Some(out))
+    }
+
+    /// Location (mm) of the first streamed value and the pitch (mm) between values, without
+    /// building the position list: what a strain frame records. `None` where
+    /// [`Sensor::gauge_positions_mm`] has no positions or the layout is invalid.
+    pub fn first_gauge_and_pitch_mm(&self) -> Option<(f64, Option<f64>)> {
+        self.validate().ok()?;
+        self.gauge_count().ok()??;
+        let first = match (self.gauges.first(), self.segments.first()) {
+            (Some(g), _) => g.location_mm,
+            (None, Some(s)) => s.location_mm,
+            (None, None) => return None,
+        };
+        Some((first, self.gauge_pitch_mm))
     }
 }
 
@@ -219,8 +310,23 @@ impl Metadata {
     }
 
     /// Positions (mm) of the streamed values of `channel`; see [`Sensor::gauge_positions_mm`].
-    pub fn gauge_positions_mm(&self, channel: u8) -> Option<Vec<f64>> {
-        self.sensor(channel)?.gauge_positions_mm()
+    /// `Ok(None)` when the channel is not active.
+    pub fn gauge_positions_mm(&self, channel: u8) -> Result<Option<Vec<f64>>, LayoutError> {
+        match self.sensor(channel) {
+            Some(s) => s.gauge_positions_mm(),
+            None => Ok(None),
+        }
+    }
+
+    /// Checks every sensor's layout ([`Sensor::validate`]) and that no channel is listed twice.
+    pub fn validate(&self) -> Result<(), LayoutError> {
+        for (i, s) in self.sensors.iter().enumerate() {
+            if self.sensors.iter().take(i).any(|o| o.channel == s.channel) {
+                return Err(LayoutError::DuplicateChannel { channel: s.channel });
+            }
+            s.validate()?;
+        }
+        Ok(())
     }
 }
 
@@ -278,9 +384,14 @@ impl fmt::Display for MessageKind {
 // Decoding
 // ----------------------------------------------------------------------------------------
 
-/// An array of numbers where `null` stands for NaN.
+/// An array of numbers where `null` stands for NaN. A finite number beyond f32's range is
+/// kept as its index and value in `overflow` (the message is then refused as out of range),
+/// not turned into an infinity.
 #[derive(Debug, Default)]
-struct NullableF32s(Vec<f32>);
+struct NullableF32s {
+    values: Vec<f32>,
+    overflow: Option<(usize, f64)>,
+}
 
 impl<'de> Deserialize<'de> for NullableF32s {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
@@ -292,14 +403,124 @@ impl<'de> Deserialize<'de> for NullableF32s {
             }
             fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
                 let mut out = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(65_536));
-                while let Some(v) = seq.next_element::<Option<f32>>()? {
-                    out.push(v.unwrap_or(f32::NAN));
+                let mut overflow = None;
+                while let Some(v) = seq.next_element::<Option<f64>>()? {
+                    #[allow(clippy::cast_possible_truncation)] // overflow is caught below
+                    let x = match v {
+                        None => f32::NAN,
+                        Some(x) => {
+                            let y = x as f32;
+                            if y.is_infinite() {
+                                overflow.get_or_insert((out.len(), x));
+                            }
+                            y
+                        }
+                    };
+                    out.push(x);
                 }
-                Ok(NullableF32s(out))
+                Ok(NullableF32s {
+                    values: out,
+                    overflow,
+                })
             }
         }
         d.deserialize_seq(V)
     }
+}
+
+/// Any JSON number as sent, converted to a field's type afterwards so that a number that
+/// does not fit (`"channel": 300`, `"size": 1e308`) is a [`Defect::OutOfRange`] naming the
+/// field rather than invalid JSON.
+#[derive(Debug, Clone, Copy)]
+enum Num {
+    U(u64),
+    I(i64),
+    F(f64),
+}
+
+impl fmt::Display for Num {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Num::U(v) => write!(f, "{v}"),
+            Num::I(v) => write!(f, "{v}"),
+            Num::F(v) => write!(f, "{v:e}"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Num {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = Num;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a number")
+            }
+            fn visit_u64<E>(self, v: u64) -> Result<Num, E> {
+                Ok(Num::U(v))
+            }
+            fn visit_i64<E>(self, v: i64) -> Result<Num, E> {
+                Ok(Num::I(v))
+            }
+            fn visit_f64<E>(self, v: f64) -> Result<Num, E> {
+                Ok(Num::F(v))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// The integer of field `field`, if present; a number that is not an integer of `T`'s range
+/// is [`Defect::OutOfRange`].
+fn int<T>(v: Option<Num>, kind: MessageKind, field: &str) -> Result<Option<T>, Defect>
+where
+    T: TryFrom<u64> + TryFrom<i64> + Bounded,
+{
+    let Some(n) = v else { return Ok(None) };
+    let ok = match n {
+        Num::U(u) => T::try_from(u).ok(),
+        Num::I(i) => T::try_from(i).ok(),
+        Num::F(_) => None,
+    };
+    ok.map(Some).ok_or_else(|| Defect::OutOfRange {
+        kind,
+        field: field.to_owned(),
+        value: n.to_string(),
+        expected: T::RANGE,
+    })
+}
+
+/// The range of an integer field, for the error text.
+trait Bounded {
+    const RANGE: &'static str;
+}
+impl Bounded for u8 {
+    const RANGE: &'static str = "an integer in 0..=255";
+}
+impl Bounded for u16 {
+    const RANGE: &'static str = "an integer in 0..=65535";
+}
+impl Bounded for u32 {
+    const RANGE: &'static str = "an integer in 0..=4294967295";
+}
+impl Bounded for i32 {
+    const RANGE: &'static str = "an integer in -2147483648..=2147483647";
+}
+impl Bounded for u64 {
+    const RANGE: &'static str = "an integer in 0..=18446744073709551615";
+}
+impl Bounded for usize {
+    const RANGE: &'static str = "a non-negative integer";
+}
+
+/// The number of field `field` as f64, if present.
+fn float(v: Option<Num>) -> Option<f64> {
+    #[allow(clippy::cast_precision_loss)] // JSON numbers are f64 to serde_json as well
+    v.map(|n| match n {
+        Num::U(u) => u as f64,
+        Num::I(i) => i as f64,
+        Num::F(f) => f,
+    })
 }
 
 #[derive(Deserialize)]
@@ -307,8 +528,8 @@ struct RawGauge<'a> {
     #[serde(borrow, rename = "gage name", alias = "gauge name", alias = "name")]
     name: Option<Cow<'a, str>>,
     #[serde(rename = "location (mm)", alias = "location")]
-    location_mm: Option<f64>,
-    channel: Option<u8>,
+    location_mm: Option<Num>,
+    channel: Option<Num>,
 }
 
 #[derive(Deserialize)]
@@ -316,22 +537,22 @@ struct RawSegment<'a> {
     #[serde(borrow, rename = "segment name", alias = "name")]
     name: Option<Cow<'a, str>>,
     #[serde(rename = "location (mm)", alias = "location")]
-    location_mm: Option<f64>,
-    size: Option<usize>,
-    channel: Option<u8>,
+    location_mm: Option<Num>,
+    size: Option<Num>,
+    channel: Option<Num>,
 }
 
 #[derive(Deserialize)]
 struct RawSensor<'a> {
-    channel: Option<u8>,
+    channel: Option<Num>,
     #[serde(borrow, rename = "sensor name")]
     name: Option<Cow<'a, str>>,
     #[serde(borrow, rename = "sensor type")]
     sensor_type: Option<Cow<'a, str>>,
     #[serde(rename = "gage pitch (mm)", alias = "gauge pitch (mm)")]
-    pitch_mm: Option<f64>,
+    pitch_mm: Option<Num>,
     #[serde(rename = "length (m)")]
-    length_m: Option<f64>,
+    length_m: Option<Num>,
     #[serde(borrow)]
     units: Option<Cow<'a, str>>,
     #[serde(borrow, alias = "gauges")]
@@ -346,25 +567,25 @@ struct RawMessage<'a> {
     #[serde(borrow, rename = "message type")]
     message_type: Option<Cow<'a, str>>,
     #[serde(rename = "message version")]
-    version: Option<u32>,
+    version: Option<Num>,
     #[serde(borrow)]
     product: Option<Cow<'a, str>>,
     #[serde(borrow, rename = "system serial number")]
     serial: Option<Cow<'a, str>>,
     #[serde(rename = "sequence number")]
-    sequence: Option<u32>,
-    year: Option<i32>,
-    month: Option<u8>,
-    day: Option<u8>,
-    hours: Option<u8>,
-    minutes: Option<u8>,
-    seconds: Option<u8>,
-    milliseconds: Option<u16>,
+    sequence: Option<Num>,
+    year: Option<Num>,
+    month: Option<Num>,
+    day: Option<Num>,
+    hours: Option<Num>,
+    minutes: Option<Num>,
+    seconds: Option<Num>,
+    milliseconds: Option<Num>,
     #[serde(borrow, rename = "time zone")]
     time_zone: Option<Cow<'a, str>>,
-    channel: Option<u8>,
+    channel: Option<Num>,
     #[serde(rename = "number of gages", alias = "number of gauges")]
-    gauge_count: Option<u64>,
+    gauge_count: Option<Num>,
     data: Option<NullableF32s>,
     #[serde(rename = "quality factor")]
     quality: Option<NullableF32s>,
@@ -381,7 +602,7 @@ struct RawMessage<'a> {
     #[serde(borrow, rename = "firmware version", alias = "frmware version")]
     firmware_version: Option<Cow<'a, str>>,
     #[serde(rename = "measurement rate")]
-    measurement_rate: Option<f64>,
+    measurement_rate: Option<Num>,
     #[serde(borrow)]
     sensors: Option<Vec<RawSensor<'a>>>,
     #[serde(borrow, alias = "gauges")]
@@ -416,10 +637,21 @@ pub(crate) fn parse_json(json: &[u8], checksum: u16, first: bool) -> Result<Pars
 
 /// The serde path alone (every message type; the reference for the fast path).
 pub(crate) fn parse_json_serde(json: &[u8], checksum: u16, first: bool) -> Result<Parsed, Defect> {
-    let raw: RawMessage<'_> = serde_json::from_slice(json).map_err(|e| Defect::InvalidJson {
-        line: e.line(),
-        column: e.column(),
-        reason: e.to_string(),
+    let raw: RawMessage<'_> = serde_json::from_slice(json).map_err(|e| {
+        // serde_json refuses a number beyond f64 (`1e400`) as a syntax error: it is valid
+        // JSON, so it is counted as what it is.
+        if e.to_string().starts_with("number out of range") {
+            Defect::NumberOutOfRange {
+                line: e.line(),
+                column: e.column(),
+            }
+        } else {
+            Defect::InvalidJson {
+                line: e.line(),
+                column: e.column(),
+                reason: e.to_string(),
+            }
+        }
     })?;
     let Some(message_type) = raw.message_type.as_deref() else {
         return Err(Defect::MissingMessageType);
@@ -428,25 +660,41 @@ pub(crate) fn parse_json_serde(json: &[u8], checksum: u16, first: bool) -> Resul
         "measurement" => {
             let k = MessageKind::Measurement;
             let m = Measurement {
-                channel: req(raw.channel, k, "channel")?,
-                sequence: req(raw.sequence, k, "sequence number")?,
+                channel: req(int(raw.channel, k, "channel")?, k, "channel")?,
+                sequence: req(
+                    int(raw.sequence, k, "sequence number")?,
+                    k,
+                    "sequence number",
+                )?,
                 device_time: DeviceTime {
-                    year: req(raw.year, k, "year")?,
-                    month: req(raw.month, k, "month")?,
-                    day: req(raw.day, k, "day")?,
-                    hours: req(raw.hours, k, "hours")?,
-                    minutes: req(raw.minutes, k, "minutes")?,
-                    seconds: req(raw.seconds, k, "seconds")?,
-                    milliseconds: req(raw.milliseconds, k, "milliseconds")?,
+                    year: req(int(raw.year, k, "year")?, k, "year")?,
+                    month: req(int(raw.month, k, "month")?, k, "month")?,
+                    day: req(int(raw.day, k, "day")?, k, "day")?,
+                    hours: req(int(raw.hours, k, "hours")?, k, "hours")?,
+                    minutes: req(int(raw.minutes, k, "minutes")?, k, "minutes")?,
+                    seconds: req(int(raw.seconds, k, "seconds")?, k, "seconds")?,
+                    milliseconds: req(
+                        int(raw.milliseconds, k, "milliseconds")?,
+                        k,
+                        "milliseconds",
+                    )?,
                     time_zone: s(raw.time_zone),
                 },
                 serial: s(raw.serial),
                 product: s(raw.product),
-                version: req(raw.version, k, "message version")?,
-                data: req(raw.data, k, "data")?.0,
-                quality: raw.quality.unwrap_or_default().0,
+                version: req(
+                    int(raw.version, k, "message version")?,
+                    k,
+                    "message version",
+                )?,
+                data: finite_f32s(req(raw.data, k, "data")?, k, "data")?,
+                quality: finite_f32s(raw.quality.unwrap_or_default(), k, "quality factor")?,
             };
-            let declared = req(raw.gauge_count, k, "number of gages")?;
+            let declared = req(
+                int(raw.gauge_count, k, "number of gages")?,
+                k,
+                "number of gages",
+            )?;
             Ok(Parsed {
                 message: Message::Measurement(m),
                 declared_gauges: Some(declared),
@@ -455,64 +703,76 @@ pub(crate) fn parse_json_serde(json: &[u8], checksum: u16, first: bool) -> Resul
         "tare" => {
             let k = MessageKind::Tare;
             let t = Tare {
-                channel: req(raw.channel, k, "channel")?,
+                channel: req(int(raw.channel, k, "channel")?, k, "channel")?,
                 serial: s(raw.serial),
                 product: s(raw.product),
-                version: req(raw.version, k, "message version")?,
-                data: req(raw.data, k, "data")?.0,
+                version: req(
+                    int(raw.version, k, "message version")?,
+                    k,
+                    "message version",
+                )?,
+                data: finite_f32s(req(raw.data, k, "data")?, k, "data")?,
             };
             Ok(Parsed {
                 message: Message::Tare(t),
-                declared_gauges: raw.gauge_count,
+                declared_gauges: int(raw.gauge_count, k, "number of gages")?,
             })
         }
         "metadata" => {
+            let k = MessageKind::Metadata;
             let mut sensors: Vec<Sensor> = Vec::new();
-            for rs in raw.sensors.unwrap_or_default() {
+            for (i, rs) in raw.sensors.unwrap_or_default().into_iter().enumerate() {
+                let field = |name: &str| format!("sensors[{i}].{name}");
+                let mut gauges = Vec::new();
+                for g in rs.gages.unwrap_or_default() {
+                    gauges.push(gauge(g));
+                }
+                let mut segments = Vec::new();
+                for (j, sg) in rs.segments.unwrap_or_default().into_iter().enumerate() {
+                    segments.push(segment(sg, &format!("sensors[{i}].segments[{j}]"))?);
+                }
                 sensors.push(Sensor {
-                    channel: req(rs.channel, MessageKind::Metadata, "sensors[].channel")?,
+                    channel: req(
+                        int(rs.channel, k, &field("channel"))?,
+                        k,
+                        "sensors[].channel",
+                    )?,
                     name: s(rs.name),
                     sensor_type: s(rs.sensor_type),
-                    gauge_pitch_mm: rs.pitch_mm,
-                    length_m: rs.length_m,
+                    gauge_pitch_mm: float(rs.pitch_mm),
+                    length_m: float(rs.length_m),
                     units: s(rs.units),
-                    gauges: rs
-                        .gages
-                        .unwrap_or_default()
-                        .into_iter()
-                        .map(gauge)
-                        .collect(),
-                    segments: rs
-                        .segments
-                        .unwrap_or_default()
-                        .into_iter()
-                        .map(segment)
-                        .collect(),
+                    gauges,
+                    segments,
                 });
             }
             // Top-level gauges and segments (layout unverified): assign each to the sensor of
             // its `channel` key, or to the only sensor when there is one.
             let only = (sensors.len() == 1).then_some(0);
-            for g in raw.gages.unwrap_or_default() {
-                let idx = g
-                    .channel
+            for (j, g) in raw.gages.unwrap_or_default().into_iter().enumerate() {
+                let name = format!("gages[{j}]");
+                let channel: Option<u8> = int(g.channel, k, &format!("{name}.channel"))?;
+                let idx = channel
                     .and_then(|c| sensors.iter().position(|s| s.channel == c))
                     .or(only);
+                let g = gauge(g);
                 if let Some(sensor) = idx.and_then(|i| sensors.get_mut(i)) {
-                    sensor.gauges.push(gauge(g));
+                    sensor.gauges.push(g);
                 }
             }
-            for sg in raw.segments.unwrap_or_default() {
-                let idx = sg
-                    .channel
+            for (j, sg) in raw.segments.unwrap_or_default().into_iter().enumerate() {
+                let name = format!("segments[{j}]");
+                let channel: Option<u8> = int(sg.channel, k, &format!("{name}.channel"))?;
+                let idx = channel
                     .and_then(|c| sensors.iter().position(|s| s.channel == c))
                     .or(only);
+                let sg = segment(sg, &name)?;
                 if let Some(sensor) = idx.and_then(|i| sensors.get_mut(i)) {
-                    sensor.segments.push(segment(sg));
+                    sensor.segments.push(sg);
                 }
             }
             let md = Metadata {
-                version: raw.version.unwrap_or(0),
+                version: int(raw.version, k, "message version")?.unwrap_or(0),
                 product: s(raw.product),
                 serial: s(raw.serial),
                 status: raw.status.as_deref().map(SystemStatus::from_wire),
@@ -521,11 +781,12 @@ pub(crate) fn parse_json_serde(json: &[u8], checksum: u16, first: bool) -> Resul
                 software_version: s(raw.software_version),
                 hardware_version: s(raw.hardware_version),
                 firmware_version: s(raw.firmware_version),
-                measurement_rate_hz: raw.measurement_rate,
+                measurement_rate_hz: float(raw.measurement_rate),
                 sensors,
                 checksum,
                 raw_json: String::from_utf8_lossy(json).into_owned(),
             };
+            md.validate().map_err(Defect::InvalidMetadata)?;
             let message = if first && md.sensors.is_empty() {
                 Message::Ack(md)
             } else {
@@ -542,19 +803,33 @@ pub(crate) fn parse_json_serde(json: &[u8], checksum: u16, first: bool) -> Resul
     }
 }
 
-fn gauge(g: RawGauge<'_>) -> GaugeInfo {
-    GaugeInfo {
-        name: s(g.name),
-        location_mm: g.location_mm.unwrap_or(f64::NAN),
+/// The values, or [`Defect::OutOfRange`] for the first finite number beyond f32's range.
+fn finite_f32s(v: NullableF32s, kind: MessageKind, name: &str) -> Result<Vec<f32>, Defect> {
+    match v.overflow {
+        None => Ok(v.values),
+        Some((index, value)) => Err(Defect::OutOfRange {
+            kind,
+            field: format!("{name}[{index}]"),
+            value: format!("{value:e}"),
+            expected: "a number within f32's range (|x| <= 3.4e38) or null",
+        }),
     }
 }
 
-fn segment(sg: RawSegment<'_>) -> Segment {
-    Segment {
-        name: s(sg.name),
-        location_mm: sg.location_mm.unwrap_or(f64::NAN),
-        size: sg.size.unwrap_or(0),
+fn gauge(g: RawGauge<'_>) -> GaugeInfo {
+    GaugeInfo {
+        name: s(g.name),
+        location_mm: float(g.location_mm).unwrap_or(f64::NAN),
     }
+}
+
+fn segment(sg: RawSegment<'_>, field: &str) -> Result<Segment, Defect> {
+    let k = MessageKind::Metadata;
+    Ok(Segment {
+        name: s(sg.name),
+        location_mm: float(sg.location_mm).unwrap_or(f64::NAN),
+        size: int(sg.size, k, &format!("{field}.size"))?.unwrap_or(0),
+    })
 }
 
 // ----------------------------------------------------------------------------------------

@@ -103,7 +103,7 @@ async fn client_receives_ack_metadata_and_measurements_with_positions() {
         unreachable!()
     };
     assert_eq!(md.status, Some(SystemStatus::Measuring));
-    assert_eq!(md.sensor(1).unwrap().gauge_count(), Some(263));
+    assert_eq!(md.sensor(1).unwrap().gauge_count(), Ok(Some(263)));
     assert!(host_time_ns > 1_600_000_000_000_000_000);
     let mut last = None;
     for _ in 0..20 {

@@ -246,6 +246,8 @@ struct Summary {
     motor_read_errors: u64,
     mcap: Option<(PathBuf, u64)>,
     client: odisi::ClientStats,
+    /// The channel read (frames on others are shown as a defect).
+    channel: u8,
     truth: Option<TruthStats>,
 }
 
@@ -475,22 +477,15 @@ impl Summary {
         }
         let d = &self.client;
         let k = &d.decoder;
-        let defects: Vec<String> = [
-            ("checksum mismatches", k.checksum_mismatch),
-            ("garbage", k.garbage),
-            ("truncated", k.truncated),
-            ("too long", k.too_long),
-            ("bad trailers", k.bad_trailer),
-            ("invalid JSON", k.invalid_json),
-            ("gauge-count mismatches", k.gauge_count_mismatch),
-            ("empty frames", k.empty_data),
-            ("sequence gaps on the wire", k.sequence_gaps),
-            ("sequence jumps back", k.sequence_backwards),
-        ]
-        .iter()
-        .filter(|(_, n)| *n > 0)
-        .map(|(what, n)| format!("{what} {n}"))
-        .collect();
+        // Every non-zero defect counter of the decoder (the list lives with the counters).
+        let mut defects: Vec<String> = k
+            .nonzero_defects()
+            .iter()
+            .map(|(what, n)| format!("{what} {n}"))
+            .collect();
+        for (c, n) in d.other_channels(self.channel) {
+            defects.push(format!("frames on channel {c} (not read) {n}"));
+        }
         s.push_str(&format!(
             "  client: connections {}, failed connects {}, stalls {}, measurements {}, defects: {}\n",
             d.connections,
@@ -659,10 +654,9 @@ fn check_metadata(
 fn strain_message(r: &Received, md: Option<&Metadata>) -> recording::StrainFrame {
     let m = &r.measurement;
     let sensor = md.and_then(|md| md.sensor(m.channel));
-    let first = md
-        .and_then(|md| md.gauge_positions_mm(m.channel))
-        .and_then(|p| p.first().copied())
-        .unwrap_or(0.0);
+    let first = sensor
+        .and_then(odisi::Sensor::first_gauge_and_pitch_mm)
+        .map_or(0.0, |(first, _)| first);
     let d = &m.device_time;
     // f64 mm to the message's f32 fields: gauge positions are far inside f32's exact range.
     #[allow(clippy::cast_possible_truncation)]
@@ -788,7 +782,7 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
             return Err(e);
         }
         Err(end) => {
-            let mut s = empty_summary(end, started, &client);
+            let mut s = empty_summary(end, started, &client, args.channel);
             if let Some(mo) = motor {
                 s.motor_read_errors = mo.close().await;
             }
@@ -858,6 +852,7 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
         motor_read_errors: 0,
         mcap: None,
         client: odisi::ClientStats::default(),
+        channel: args.channel,
         truth: None,
     };
     let mut stdout = std::io::stdout().lock();
@@ -1064,7 +1059,7 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
     Ok(s)
 }
 
-fn empty_summary(end: End, started: Instant, client: &Client) -> Summary {
+fn empty_summary(end: End, started: Instant, client: &Client, channel: u8) -> Summary {
     Summary {
         end,
         elapsed: started.elapsed(),
@@ -1080,6 +1075,7 @@ fn empty_summary(end: End, started: Instant, client: &Client) -> Summary {
         motor_read_errors: 0,
         mcap: None,
         client: client.stats(),
+        channel,
         truth: None,
     }
 }

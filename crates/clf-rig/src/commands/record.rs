@@ -777,10 +777,11 @@ impl Run<'_> {
 
     fn on_strain(&mut self, r: &odisi::Received, metadata: Option<&odisi::Metadata>) -> bool {
         let m = &r.measurement;
+        // The layout was checked by the decoder (bounded, finite): no allocation per frame.
         let (pitch, first) = metadata
-            .and_then(|md| md.gauge_positions_mm(m.channel))
-            .and_then(|p| Some((p.get(1)? - p.first()?, *p.first()?)))
-            .unwrap_or((0.65, 0.0));
+            .and_then(|md| md.sensor(m.channel))
+            .and_then(odisi::Sensor::first_gauge_and_pitch_mm)
+            .map_or((0.65, 0.0), |(first, pitch)| (pitch.unwrap_or(0.65), first));
         #[allow(clippy::cast_possible_truncation)] // mm positions fit f32 (the message type)
         let frame = recording::StrainFrame {
             host_time_ns: r.host_time_ns,
