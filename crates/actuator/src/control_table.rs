@@ -674,20 +674,24 @@ pub mod drive_mode {
     pub const TORQUE_ON_BY_GOAL_UPDATE: u8 = 0x08;
 }
 
+/// The bus speeds Baud Rate(8) can select, bits per second, in the order of its codes 0-7.
+pub const BAUD_RATES: [u32; 8] = [
+    9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000,
+];
+
+/// Bits per second → Baud Rate(8) value, `None` for a speed the XM430 cannot be set to.
+#[must_use]
+pub fn baud_code(baud: u32) -> Option<u8> {
+    BAUD_RATES
+        .iter()
+        .position(|&b| b == baud)
+        .and_then(|i| u8::try_from(i).ok())
+}
+
 /// Baud Rate(8) value → bits per second.
 #[must_use]
 pub fn baud_from_code(code: u8) -> Option<u32> {
-    Some(match code {
-        0 => 9_600,
-        1 => 57_600,
-        2 => 115_200,
-        3 => 1_000_000,
-        4 => 2_000_000,
-        5 => 3_000_000,
-        6 => 4_000_000,
-        7 => 4_500_000,
-        _ => return None,
-    })
+    BAUD_RATES.get(usize::from(code)).copied()
 }
 
 /// XM430 variants.
@@ -773,6 +777,12 @@ mod tests {
         assert!((PRESENT_CURRENT.to_physical(100) - 269.0).abs() < 1e-9);
         assert!((RETURN_DELAY_TIME.to_physical(250) - 500.0).abs() < 1e-9);
         assert_eq!(baud_from_code(1), Some(57_600));
+        assert_eq!(baud_from_code(8), None);
+        for (code, &baud) in (0u8..).zip(BAUD_RATES.iter()) {
+            assert_eq!(baud_code(baud), Some(code));
+            assert_eq!(baud_from_code(code), Some(baud));
+        }
+        assert_eq!(baud_code(250_000), None);
         assert_eq!(Model::from_model_number(1030), Some(Model::W210));
         assert_eq!(hw_error::names(0x21), ["input voltage", "overload"]);
     }

@@ -8,8 +8,10 @@ use crate::control_table::{MA_PER_UNIT, RPM_PER_UNIT, TICKS_PER_REV};
 /// SFU1204 screw; set the real value in [`BallScrew::lead_mm_per_rev`] before use.
 pub const DEFAULT_LEAD_MM_PER_REV: f64 = 4.0;
 
-/// Sense of the screw: which way positive ticks move the tendon.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// Sense of the screw: which way positive ticks move the tendon. In a configuration file:
+/// `"normal"` or `"reversed"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Direction {
     /// Positive ticks pull the tendon (positive mm).
     #[default]

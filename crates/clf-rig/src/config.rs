@@ -2,7 +2,14 @@
 //!
 //! Every value is checked on load; an error names the key (`protocol.stop_force_n`), the value
 //! and the rule it breaks. Unknown keys are refused, so a typo never silently falls back to a
-//! default. See `examples/virtual-rig.toml` and `examples/hardware.toml` for complete files.
+//! default. The `[safety]` section is required, every one of its keys with it: an empty file or
+//! a file without `[safety]` is refused rather than run on built-in limits. Each value that
+//! bears on safety has a range ([`BOUNDS`], the table in the README's safety section) and is
+//! refused by name outside it. Device settings deserialize into the driver crates' own types
+//! ([`odisi::CrcMode`], [`actuator::units::Direction`], [`gauge::GaugeSign`]) and baud rates are
+//! checked against the drivers' lists ([`actuator::control_table::BAUD_RATES`],
+//! [`gauge::BAUD_RATES`]). See `examples/virtual-rig.toml` and `examples/hardware.toml` for
+//! complete files.
 
 use std::path::{Path, PathBuf};
 
@@ -23,6 +30,21 @@ pub enum ConfigError {
         path: PathBuf,
         source: Box<toml::de::Error>,
     },
+    #[error(
+        "configuration has no [{section}] section: it is required (every limit stated, none taken from defaults; see examples/virtual-rig.toml)"
+    )]
+    MissingSection { section: &'static str },
+    #[error(
+        "configuration key `{key}` = {value} is outside its range [{min}, {max}] {unit}: {why}"
+    )]
+    OutOfRange {
+        key: &'static str,
+        value: f64,
+        min: f64,
+        max: f64,
+        unit: &'static str,
+        why: &'static str,
+    },
     #[error("configuration key `{key}`: {problem}")]
     Invalid { key: &'static str, problem: String },
 }
@@ -31,6 +53,197 @@ fn invalid(key: &'static str, problem: impl Into<String>) -> ConfigError {
     ConfigError::Invalid {
         key,
         problem: problem.into(),
+    }
+}
+
+/// The range of one configuration value, inclusive at both ends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bound {
+    pub key: &'static str,
+    pub min: f64,
+    pub max: f64,
+    pub unit: &'static str,
+    /// Why the range is what it is (printed with a refusal and in the README's table).
+    pub why: &'static str,
+}
+
+/// Every bounded value. Values related to each other are checked as well (stop force between
+/// the contact threshold and the hard limit, the approach inside the travel limits, the
+/// run-on after a stop at the approach speed at most [`MAX_RUN_ON_MM`]).
+pub const BOUNDS: &[Bound] = &[
+    Bound {
+        key: "protocol.approach_speed_mm_s",
+        min: 0.01,
+        max: 2.0,
+        unit: "mm/s",
+        why: "the stop is one goal write after a gauge reply; faster approaches overshoot the stop force (the paper: 0.5 mm/s)",
+    },
+    Bound {
+        key: "protocol.return_speed_mm_s",
+        min: 0.01,
+        max: 10.0,
+        unit: "mm/s",
+        why: "the return runs unattended to the start position",
+    },
+    Bound {
+        key: "protocol.stop_force_n",
+        min: 0.005,
+        max: 1.0,
+        unit: "N",
+        why: "the paper stops at 0.10 N; it must also lie between the contact threshold and the hard limit",
+    },
+    Bound {
+        key: "protocol.contact_threshold_n",
+        min: 0.001,
+        max: 0.5,
+        unit: "N",
+        why: "the paper's contact label is 0.01 N; below 1 mN the gauge's noise decides",
+    },
+    Bound {
+        key: "protocol.repetitions",
+        min: 1.0,
+        max: 100.0,
+        unit: "",
+        why: "the paper runs 3 per test id",
+    },
+    Bound {
+        key: "protocol.start_position_mm",
+        min: -50.0,
+        max: 50.0,
+        unit: "mm",
+        why: "inside the travel limits",
+    },
+    Bound {
+        key: "protocol.max_approach_mm",
+        min: 0.1,
+        max: 50.0,
+        unit: "mm",
+        why: "start plus approach must stay inside the travel limits",
+    },
+    Bound {
+        key: "protocol.return_tolerance_mm",
+        min: 0.001,
+        max: 1.0,
+        unit: "mm",
+        why: "a repetition starts only this close to the start position",
+    },
+    Bound {
+        key: "protocol.settle_s",
+        min: 0.0,
+        max: 60.0,
+        unit: "s",
+        why: "the manipulator rests this long before each approach",
+    },
+    Bound {
+        key: "safety.hard_force_limit_n",
+        min: 0.01,
+        max: 2.0,
+        unit: "N",
+        why: "stops everything at once; above the stop force, far below what the fiber and the probe mount take",
+    },
+    Bound {
+        key: "safety.gauge_silence_ms",
+        min: 10.0,
+        max: 1000.0,
+        unit: "ms",
+        why: "the gauge answers every few ms; a longer silence lets the approach run blind (2 mm at 2 mm/s in 1 s)",
+    },
+    Bound {
+        key: "safety.strain_silence_ms",
+        min: 20.0,
+        max: 2000.0,
+        unit: "ms",
+        why: "the interrogator streams at 100 Hz and more; a recording must not run on without strain",
+    },
+    Bound {
+        key: "safety.travel_min_mm",
+        min: -50.0,
+        max: 50.0,
+        unit: "mm",
+        why: "software travel limits of the ball screw, below travel_max_mm",
+    },
+    Bound {
+        key: "safety.travel_max_mm",
+        min: -50.0,
+        max: 50.0,
+        unit: "mm",
+        why: "software travel limits of the ball screw, above travel_min_mm",
+    },
+    Bound {
+        key: "motor.lead_mm_per_rev",
+        min: 0.1,
+        max: 20.0,
+        unit: "mm/rev",
+        why: "converts ticks to mm: a wrong lead moves every limit and the model's motor input",
+    },
+    Bound {
+        key: "motor.profile_acceleration",
+        min: 1.0,
+        max: 32767.0,
+        unit: "× 214.577 rev/min²",
+        why: "Profile Acceleration(108); sets the run-on after a stop (see the run-on rule)",
+    },
+    Bound {
+        key: "gauge.poll_hz",
+        min: 0.0,
+        max: 1000.0,
+        unit: "Hz",
+        why: "0 polls as fast as the gauge answers",
+    },
+    Bound {
+        key: "gauge.reply_timeout_ms",
+        min: 5.0,
+        max: 1000.0,
+        unit: "ms",
+        why: "a reply at 115 200 baud takes about 1 ms; must be below safety.gauge_silence_ms",
+    },
+    Bound {
+        key: "odisi.connect_timeout_s",
+        min: 0.1,
+        max: 600.0,
+        unit: "s",
+        why: "the wait for the first strain frame",
+    },
+    Bound {
+        key: "odisi.gauge_count",
+        min: 1.0,
+        max: 100_000.0,
+        unit: "",
+        why: "gauges along the manipulator (the paper: 263)",
+    },
+    Bound {
+        key: "virtual_rig.strain_rate_hz",
+        min: 1.0,
+        max: 1000.0,
+        unit: "Hz",
+        why: "the simulated interrogator's frame rate (as `clf-rig sim --strain-rate-hz`)",
+    },
+];
+
+/// Longest run-on after a stop at the approach speed, mm: `v² / (2 a)` with `a` the profile
+/// acceleration on the configured lead.
+pub const MAX_RUN_ON_MM: f64 = 0.05;
+
+/// The bound of `key` (a key of [`BOUNDS`]).
+pub fn bound(key: &str) -> Option<&'static Bound> {
+    BOUNDS.iter().find(|b| b.key == key)
+}
+
+fn in_bounds(key: &'static str, value: f64) -> Result<(), ConfigError> {
+    let Some(b) = bound(key) else {
+        return Err(invalid(key, "has no stated range (a bug in clf-rig)"));
+    };
+    if value.is_finite() && value >= b.min && value <= b.max {
+        Ok(())
+    } else {
+        Err(ConfigError::OutOfRange {
+            key: b.key,
+            value,
+            min: b.min,
+            max: b.max,
+            unit: b.unit,
+            why: b.why,
+        })
     }
 }
 
@@ -67,7 +280,7 @@ pub struct OdisiSection {
     /// Index of the first of them in the channel's data array.
     pub first_gauge: usize,
     /// OMSP checksum mode: arc_with_crlf, arc_no_crlf, buypass_with_crlf, buypass_no_crlf, off.
-    pub crc: String,
+    pub crc: odisi::CrcMode,
     /// Give up connecting after this long, s.
     pub connect_timeout_s: f64,
 }
@@ -79,19 +292,10 @@ impl Default for OdisiSection {
             channel: 1,
             gauge_count: 263,
             first_gauge: 0,
-            crc: "arc_with_crlf".into(),
+            crc: odisi::CrcMode::ArcWithCrlf,
             connect_timeout_s: 10.0,
         }
     }
-}
-
-/// Which way positive tendon travel turns the motor.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum Direction {
-    #[default]
-    Normal,
-    Reversed,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -99,12 +303,14 @@ pub enum Direction {
 pub struct MotorSection {
     /// Serial port of the U2D2 (e.g. `/dev/ttyUSB0`); omitted for the in-process virtual rig.
     pub port: Option<String>,
+    /// One of the XM430's [`actuator::control_table::BAUD_RATES`].
     pub baud: u32,
     /// Dynamixel id (0-252).
     pub id: u8,
     /// Ball-screw lead, mm of tendon travel per motor revolution.
     pub lead_mm_per_rev: f64,
-    pub direction: Direction,
+    /// `normal` (positive ticks pull the tendon) or `reversed`.
+    pub direction: actuator::units::Direction,
     /// Profile Acceleration(108), 214.577 rev/min² units (1-32767). It sets how far the motor
     /// runs on after a stop: at 100 (11.9 mm/s² on a 2 mm lead) a 0.5 mm/s approach stops within
     /// 0.011 mm.
@@ -118,29 +324,33 @@ impl Default for MotorSection {
             baud: 57_600,
             id: 1,
             lead_mm_per_rev: 2.0,
-            direction: Direction::Normal,
+            direction: actuator::units::Direction::Normal,
             profile_acceleration: 100,
         }
     }
 }
 
-/// How the gauge's sign maps onto the recorded force.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum Polarity {
-    /// The gauge's default: compression positive. The manipulator pushes the probe.
-    #[default]
-    CompressionPositive,
-    /// The gauge menu inverts the sign.
-    TensionPositive,
+impl MotorSection {
+    /// Profile Acceleration(108) in mm/s² of tendon travel on this lead.
+    pub fn acceleration_mm_s2(&self) -> f64 {
+        f64::from(self.profile_acceleration) * 214.577 / 3600.0 * self.lead_mm_per_rev
+    }
+
+    /// How far the motor runs on after a stop from `speed_mm_s`, mm.
+    pub fn run_on_mm(&self, speed_mm_s: f64) -> f64 {
+        speed_mm_s * speed_mm_s / (2.0 * self.acceleration_mm_s2())
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GaugeSection {
     pub port: Option<String>,
+    /// One of the gauge's [`gauge::BAUD_RATES`] (also the virtual gauge's line speed).
     pub baud: u32,
-    pub polarity: Polarity,
+    /// How the gauge prints signs: `compression_positive` (factory), `tension_positive` or
+    /// `omitted`; the probe is pushed into the gauge (compression).
+    pub polarity: gauge::GaugeSign,
     /// Poll rate for `?C`, Hz; 0 polls as fast as the gauge answers.
     pub poll_hz: f64,
     /// Longest wait for one reply, ms.
@@ -154,7 +364,7 @@ impl Default for GaugeSection {
         Self {
             port: None,
             baud: 115_200,
-            polarity: Polarity::CompressionPositive,
+            polarity: gauge::GaugeSign::CompressionPositive,
             poll_hz: 0.0,
             reply_timeout_ms: 100,
             zero_on_start: true,
@@ -193,8 +403,10 @@ impl Default for ProtocolSection {
     }
 }
 
+/// The safety limits. In a file every key is required (no defaults: the file states its
+/// limits); [`Default`] is for programs that build a configuration in code.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(deny_unknown_fields)]
 pub struct SafetySection {
     pub hard_force_limit_n: f64,
     pub gauge_silence_ms: f64,
@@ -265,27 +477,12 @@ pub struct Config {
     pub gauge: GaugeSection,
     #[serde(default)]
     pub protocol: ProtocolSection,
-    #[serde(default)]
     pub safety: SafetySection,
     #[serde(default)]
     pub output: OutputSection,
     #[serde(default)]
     pub virtual_rig: VirtualRigSection,
 }
-
-/// Baud rates the XM430 can be set to (control table item 8).
-pub const XM430_BAUDS: [u32; 8] = [
-    9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000,
-];
-
-/// OMSP checksum modes understood by the interrogator client.
-pub const CRC_MODES: [&str; 5] = [
-    "arc_with_crlf",
-    "arc_no_crlf",
-    "buypass_with_crlf",
-    "buypass_no_crlf",
-    "off",
-];
 
 impl Config {
     /// Read, parse and validate a configuration file.
@@ -305,10 +502,15 @@ impl Config {
 
     /// Parse and validate configuration text.
     pub fn parse(text: &str) -> Result<Self, ConfigError> {
-        let cfg: Config = toml::from_str(text).map_err(|source| ConfigError::Parse {
+        let parse_err = |source| ConfigError::Parse {
             path: PathBuf::from("<text>"),
             source: Box::new(source),
-        })?;
+        };
+        let table: toml::Table = toml::from_str(text).map_err(parse_err)?;
+        if !table.contains_key("safety") {
+            return Err(ConfigError::MissingSection { section: "safety" });
+        }
+        let cfg: Config = table.try_into().map_err(parse_err)?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -331,51 +533,44 @@ impl Config {
                 format!("must be 1-8, got {}", o.channel),
             ));
         }
-        if o.gauge_count == 0 {
-            return Err(invalid("odisi.gauge_count", "must be at least 1"));
-        }
-        if !CRC_MODES.contains(&o.crc.as_str()) {
-            return Err(invalid(
-                "odisi.crc",
-                format!("must be one of {}, got {:?}", CRC_MODES.join(", "), o.crc),
-            ));
-        }
-        positive("odisi.connect_timeout_s", o.connect_timeout_s)?;
+        #[allow(clippy::cast_precision_loss)] // bounded far below 2^52 by the check itself
+        in_bounds("odisi.gauge_count", o.gauge_count as f64)?;
+        in_bounds("odisi.connect_timeout_s", o.connect_timeout_s)?;
 
         let m = &self.motor;
-        if !XM430_BAUDS.contains(&m.baud) {
+        if actuator::control_table::baud_code(m.baud).is_none() {
             return Err(invalid(
                 "motor.baud",
-                format!("the XM430 supports {XM430_BAUDS:?}, got {}", m.baud),
+                format!(
+                    "the XM430 supports {:?}, got {}",
+                    actuator::control_table::BAUD_RATES,
+                    m.baud
+                ),
             ));
         }
         if m.id > 252 {
             return Err(invalid("motor.id", format!("must be 0-252, got {}", m.id)));
         }
-        positive("motor.lead_mm_per_rev", m.lead_mm_per_rev)?;
-        if !(1..=32_767).contains(&m.profile_acceleration) {
-            return Err(invalid(
-                "motor.profile_acceleration",
-                format!("must be 1-32767, got {}", m.profile_acceleration),
-            ));
-        }
+        in_bounds("motor.lead_mm_per_rev", m.lead_mm_per_rev)?;
+        in_bounds(
+            "motor.profile_acceleration",
+            f64::from(m.profile_acceleration),
+        )?;
 
         let g = &self.gauge;
-        if g.baud == 0 {
-            return Err(invalid("gauge.baud", "must be positive"));
-        }
-        if !(g.poll_hz.is_finite() && g.poll_hz >= 0.0) {
+        if !gauge::BAUD_RATES.contains(&g.baud) {
             return Err(invalid(
-                "gauge.poll_hz",
+                "gauge.baud",
                 format!(
-                    "must be >= 0 (0 = as fast as the gauge answers), got {}",
-                    g.poll_hz
+                    "the gauge's menu offers {:?}, got {}",
+                    gauge::BAUD_RATES,
+                    g.baud
                 ),
             ));
         }
-        if g.reply_timeout_ms == 0 {
-            return Err(invalid("gauge.reply_timeout_ms", "must be positive"));
-        }
+        in_bounds("gauge.poll_hz", g.poll_hz)?;
+        #[allow(clippy::cast_precision_loss)] // refused above 1000 by the check itself
+        in_bounds("gauge.reply_timeout_ms", g.reply_timeout_ms as f64)?;
 
         if self.rig.kind == RigKind::Hardware {
             if m.port.is_none() {
@@ -393,14 +588,15 @@ impl Config {
         }
 
         let p = &self.protocol;
-        positive("protocol.approach_speed_mm_s", p.approach_speed_mm_s)?;
-        positive("protocol.return_speed_mm_s", p.return_speed_mm_s)?;
-        positive("protocol.contact_threshold_n", p.contact_threshold_n)?;
-        positive("protocol.stop_force_n", p.stop_force_n)?;
-        positive("protocol.max_approach_mm", p.max_approach_mm)?;
-        positive("protocol.return_tolerance_mm", p.return_tolerance_mm)?;
-        non_negative("protocol.settle_s", p.settle_s)?;
-        finite("protocol.start_position_mm", p.start_position_mm)?;
+        in_bounds("protocol.approach_speed_mm_s", p.approach_speed_mm_s)?;
+        in_bounds("protocol.return_speed_mm_s", p.return_speed_mm_s)?;
+        in_bounds("protocol.contact_threshold_n", p.contact_threshold_n)?;
+        in_bounds("protocol.stop_force_n", p.stop_force_n)?;
+        in_bounds("protocol.repetitions", f64::from(p.repetitions))?;
+        in_bounds("protocol.start_position_mm", p.start_position_mm)?;
+        in_bounds("protocol.max_approach_mm", p.max_approach_mm)?;
+        in_bounds("protocol.return_tolerance_mm", p.return_tolerance_mm)?;
+        in_bounds("protocol.settle_s", p.settle_s)?;
         if p.stop_force_n <= p.contact_threshold_n {
             return Err(invalid(
                 "protocol.stop_force_n",
@@ -410,22 +606,42 @@ impl Config {
                 ),
             ));
         }
-        if p.repetitions == 0 {
-            return Err(invalid("protocol.repetitions", "must be at least 1"));
+        let run_on = m.run_on_mm(p.approach_speed_mm_s);
+        if run_on > MAX_RUN_ON_MM {
+            return Err(invalid(
+                "motor.profile_acceleration",
+                format!(
+                    "{} ({:.1} mm/s² on a {} mm lead) lets a stop from protocol.approach_speed_mm_s = {} run on {run_on:.3} mm, more than {MAX_RUN_ON_MM} mm",
+                    m.profile_acceleration,
+                    m.acceleration_mm_s2(),
+                    m.lead_mm_per_rev,
+                    p.approach_speed_mm_s
+                ),
+            ));
         }
 
         let s = &self.safety;
-        positive("safety.hard_force_limit_n", s.hard_force_limit_n)?;
-        positive("safety.gauge_silence_ms", s.gauge_silence_ms)?;
-        positive("safety.strain_silence_ms", s.strain_silence_ms)?;
-        finite("safety.travel_min_mm", s.travel_min_mm)?;
-        finite("safety.travel_max_mm", s.travel_max_mm)?;
+        in_bounds("safety.hard_force_limit_n", s.hard_force_limit_n)?;
+        in_bounds("safety.gauge_silence_ms", s.gauge_silence_ms)?;
+        in_bounds("safety.strain_silence_ms", s.strain_silence_ms)?;
+        in_bounds("safety.travel_min_mm", s.travel_min_mm)?;
+        in_bounds("safety.travel_max_mm", s.travel_max_mm)?;
         if s.hard_force_limit_n <= p.stop_force_n {
             return Err(invalid(
                 "safety.hard_force_limit_n",
                 format!(
                     "must exceed protocol.stop_force_n ({}), got {}",
                     p.stop_force_n, s.hard_force_limit_n
+                ),
+            ));
+        }
+        #[allow(clippy::cast_precision_loss)] // at most 1000, checked above
+        if g.reply_timeout_ms as f64 >= s.gauge_silence_ms {
+            return Err(invalid(
+                "gauge.reply_timeout_ms",
+                format!(
+                    "must be below safety.gauge_silence_ms ({}), got {}",
+                    s.gauge_silence_ms, g.reply_timeout_ms
                 ),
             ));
         }
@@ -456,11 +672,23 @@ impl Config {
                 ),
             ));
         }
-        positive(
+        in_bounds(
             "virtual_rig.strain_rate_hz",
             self.virtual_rig.strain_rate_hz,
         )?;
         Ok(())
+    }
+
+    /// The bounds as the Markdown table of the README's safety section.
+    pub fn bounds_table() -> String {
+        let mut t = String::from("| key | range | unit | why |\n|---|---|---|---|\n");
+        for b in BOUNDS {
+            t.push_str(&format!(
+                "| `{}` | {} – {} | {} | {} |\n",
+                b.key, b.min, b.max, b.unit, b.why
+            ));
+        }
+        t
     }
 
     /// The protocol runner's parameters.
@@ -487,30 +715,6 @@ impl Config {
     }
 }
 
-fn finite(key: &'static str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() {
-        Ok(())
-    } else {
-        Err(invalid(key, format!("must be a finite number, got {v}")))
-    }
-}
-
-fn positive(key: &'static str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(key, format!("must be a positive number, got {v}")))
-    }
-}
-
-fn non_negative(key: &'static str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(key, format!("must be zero or positive, got {v}")))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -519,21 +723,44 @@ mod tests {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples")
     }
 
+    /// A complete `[safety]` section, for cases about the other sections.
+    const SAFETY: &str = "[safety]\nhard_force_limit_n = 0.30\ngauge_silence_ms = 250\nstrain_silence_ms = 500\ntravel_min_mm = -1.0\ntravel_max_mm = 16.0\nreturn_after_abort = true\n";
+
     #[test]
-    fn shipped_examples_load() {
+    fn shipped_configurations_load() {
         let v = Config::load(&examples_dir().join("virtual-rig.toml")).unwrap();
         assert_eq!(v.rig.kind, RigKind::Virtual);
         let h = Config::load(&examples_dir().join("hardware.toml")).unwrap();
         assert_eq!(h.rig.kind, RigKind::Hardware);
         assert_eq!(h.motor.baud, 57_600);
         assert_eq!(h.gauge.baud, 115_200);
+        assert_eq!(h.odisi.crc, odisi::CrcMode::ArcWithCrlf);
+        assert_eq!(h.motor.direction, actuator::units::Direction::Normal);
+        assert_eq!(h.gauge.polarity, gauge::GaugeSign::CompressionPositive);
         assert_eq!(h.protocol_params().stop_force_n, 0.10);
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        for other in [
+            "scripts/demo-rig.toml",
+            "tests/fixtures/recordings/virtual-fixture.toml",
+        ] {
+            Config::load(&root.join(other)).unwrap_or_else(|e| panic!("{other}: {e}"));
+        }
     }
 
     #[test]
-    fn empty_file_is_the_paper_protocol() {
-        let c = Config::parse("").unwrap();
-        let p = c.protocol_params();
+    fn an_empty_file_or_a_missing_safety_section_is_refused() {
+        for text in ["", "[protocol]\nstop_force_n = 0.1\n"] {
+            match Config::parse(text) {
+                Err(ConfigError::MissingSection { section }) => assert_eq!(section, "safety"),
+                other => panic!("{text:?}: {other:?}"),
+            }
+        }
+        // Every safety key is stated: one left out is named.
+        let partial = SAFETY.replace("strain_silence_ms = 500\n", "");
+        let e = Config::parse(&partial).unwrap_err();
+        assert!(e.to_string().contains("strain_silence_ms"), "{e}");
+        // With the section, the rest is the paper's protocol.
+        let p = Config::parse(SAFETY).unwrap().protocol_params();
         assert_eq!(p.stop_force_n, 0.10);
         assert_eq!(p.contact_threshold_n, 0.01);
         assert_eq!(p.repetitions, 3);
@@ -541,7 +768,9 @@ mod tests {
 
     fn key_of(text: &str) -> String {
         match Config::parse(text) {
-            Err(ConfigError::Invalid { key, .. }) => key.to_string(),
+            Err(ConfigError::Invalid { key, .. } | ConfigError::OutOfRange { key, .. }) => {
+                key.to_string()
+            }
             other => panic!("expected an invalid key, got {other:?}"),
         }
     }
@@ -551,15 +780,21 @@ mod tests {
         let cases = [
             ("[odisi]\naddress = \"localhost\"", "odisi.address"),
             ("[odisi]\nchannel = 9", "odisi.channel"),
-            ("[odisi]\ncrc = \"md5\"", "odisi.crc"),
             ("[motor]\nbaud = 12345", "motor.baud"),
+            ("[gauge]\nbaud = 12345", "gauge.baud"),
             ("[motor]\nid = 253", "motor.id"),
             ("[motor]\nlead_mm_per_rev = 0.0", "motor.lead_mm_per_rev"),
             (
                 "[motor]\nprofile_acceleration = 0",
                 "motor.profile_acceleration",
             ),
+            // 10 units on a 2 mm lead: a stop from 0.5 mm/s runs on 0.105 mm.
+            (
+                "[motor]\nprofile_acceleration = 10",
+                "motor.profile_acceleration",
+            ),
             ("[gauge]\npoll_hz = -1.0", "gauge.poll_hz"),
+            ("[gauge]\nreply_timeout_ms = 300", "gauge.reply_timeout_ms"),
             ("[protocol]\nstop_force_n = 0.005", "protocol.stop_force_n"),
             ("[protocol]\nrepetitions = 0", "protocol.repetitions"),
             (
@@ -570,11 +805,6 @@ mod tests {
                 "[protocol]\nmax_approach_mm = 40.0",
                 "protocol.max_approach_mm",
             ),
-            (
-                "[safety]\nhard_force_limit_n = 0.05",
-                "safety.hard_force_limit_n",
-            ),
-            ("[safety]\ntravel_min_mm = 20.0", "safety.travel_min_mm"),
             ("[rig]\nkind = \"hardware\"", "motor.port"),
             (
                 "[rig]\nkind = \"hardware\"\n[motor]\nport = \"/dev/ttyUSB0\"",
@@ -582,15 +812,105 @@ mod tests {
             ),
         ];
         for (text, key) in cases {
-            assert_eq!(key_of(text), key, "for {text:?}");
+            assert_eq!(key_of(&format!("{text}\n{SAFETY}")), key, "for {text:?}");
+        }
+        let safety_cases = [
+            (
+                "hard_force_limit_n = 0.30",
+                "hard_force_limit_n = 0.05",
+                "safety.hard_force_limit_n",
+            ),
+            (
+                "travel_min_mm = -1.0",
+                "travel_min_mm = 20.0",
+                "safety.travel_min_mm",
+            ),
+        ];
+        for (from, to, key) in safety_cases {
+            assert_eq!(key_of(&SAFETY.replace(from, to)), key, "for {to:?}");
+        }
+    }
+
+    #[test]
+    fn device_settings_are_the_drivers_types_by_their_names() {
+        let c = Config::parse(&format!(
+            "[odisi]\ncrc = \"buypass_no_crlf\"\n[motor]\ndirection = \"reversed\"\n[gauge]\npolarity = \"tension_positive\"\n{SAFETY}"
+        ))
+        .unwrap();
+        assert_eq!(c.odisi.crc, odisi::CrcMode::BuypassNoCrlf);
+        assert_eq!(c.motor.direction, actuator::units::Direction::Reversed);
+        assert_eq!(c.gauge.polarity, gauge::GaugeSign::TensionPositive);
+        for (text, key) in [
+            ("[odisi]\ncrc = \"md5\"", "crc"),
+            ("[motor]\ndirection = \"sideways\"", "direction"),
+            ("[gauge]\npolarity = \"up\"", "polarity"),
+        ] {
+            let e = Config::parse(&format!("{text}\n{SAFETY}")).unwrap_err();
+            assert!(matches!(e, ConfigError::Parse { .. }), "{e:?}");
+            assert!(e.to_string().contains(key), "{e}");
+        }
+    }
+
+    /// Bounded keys whose values are whole numbers.
+    const INTEGER_KEYS: [&str; 4] = [
+        "odisi.gauge_count",
+        "motor.profile_acceleration",
+        "gauge.reply_timeout_ms",
+        "protocol.repetitions",
+    ];
+
+    /// `key` of the shipped virtual-rig configuration set to `value` (truncated to an integer
+    /// for [`INTEGER_KEYS`]).
+    fn with_value(key: &str, value: f64) -> String {
+        let text = std::fs::read_to_string(examples_dir().join("virtual-rig.toml")).unwrap();
+        let mut table: toml::Table = toml::from_str(&text).unwrap();
+        let (section, field) = key.split_once('.').unwrap();
+        let sec = table
+            .get_mut(section)
+            .and_then(toml::Value::as_table_mut)
+            .unwrap();
+        #[allow(clippy::cast_possible_truncation)]
+        let v = if INTEGER_KEYS.contains(&key) {
+            toml::Value::Integer(value as i64)
+        } else {
+            toml::Value::Float(value)
+        };
+        sec.insert(field.to_string(), v);
+        toml::to_string(&table).unwrap()
+    }
+
+    #[test]
+    fn every_bound_refuses_values_outside_it_by_name() {
+        for b in BOUNDS {
+            let above = if b.max > 0.0 {
+                b.max * 10.0 + 1.0
+            } else {
+                b.max + 100.0
+            };
+            let mut outside = vec![above];
+            if !INTEGER_KEYS.contains(&b.key) {
+                outside.push(f64::NAN);
+            }
+            if b.min > 0.0 {
+                outside.push(b.min / 2.0 - 1.0);
+            }
+            for v in outside {
+                let text = with_value(b.key, v);
+                match Config::parse(&text) {
+                    Err(ConfigError::OutOfRange { key, .. }) => assert_eq!(key, b.key, "{v}"),
+                    // A value that also breaks a rule between keys may be refused by it first.
+                    Err(ConfigError::Invalid { .. }) if b.key.starts_with("safety.travel") => {}
+                    other => panic!("{} = {v}: {other:?}", b.key),
+                }
+            }
         }
     }
 
     #[test]
     fn unknown_and_mistyped_keys_are_refused_by_name() {
-        let e = Config::parse("[protocol]\nstop_forse_n = 0.1").unwrap_err();
+        let e = Config::parse(&format!("[protocol]\nstop_forse_n = 0.1\n{SAFETY}")).unwrap_err();
         assert!(e.to_string().contains("stop_forse_n"), "{e}");
-        let e = Config::parse("[motor]\nbaud = \"fast\"").unwrap_err();
+        let e = Config::parse(&format!("[motor]\nbaud = \"fast\"\n{SAFETY}")).unwrap_err();
         assert!(e.to_string().contains("baud"), "{e}");
     }
 }

@@ -9,6 +9,8 @@ pub mod commands;
 pub mod config;
 pub mod exit;
 pub mod logging;
+pub mod rig;
+pub mod signals;
 pub mod sim_control;
 
 use std::process::ExitCode;

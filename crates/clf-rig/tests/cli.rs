@@ -42,7 +42,14 @@ fn usage_errors_exit_2() {
 fn a_bad_configuration_names_the_key_and_exits_2() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.toml");
-    std::fs::write(&path, "[protocol]\nstop_force_n = 0.5\n").unwrap();
+    // The shipped configuration with a stop force above its hard limit.
+    let shipped = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/virtual-rig.toml"),
+    )
+    .unwrap();
+    let edited = shipped.replace("stop_force_n = 0.10", "stop_force_n = 0.5");
+    assert_ne!(edited, shipped);
+    std::fs::write(&path, edited).unwrap();
     let out = clf_rig(&[
         "record",
         "--config",

@@ -849,7 +849,7 @@ async fn infer_reads_the_motor_and_never_commands_it() {
     let before = servo.handle.snapshot();
     let server = sim(odisi::SensorLayout::robot(), 100.0).await;
     let addr = server.local_addr().to_string();
-    let home = (before.present_position_ticks - 2048).to_string(); // 0.5 rev: 2 mm at 4 mm/rev
+    let home = (before.present_position_ticks - 2048).to_string(); // 0.5 rev: 1 mm at 2 mm/rev
     let out = clf_rig_async(infer_args(
         &addr,
         &[

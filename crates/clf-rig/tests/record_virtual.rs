@@ -31,10 +31,13 @@ repetitions = {repetitions}
 settle_s = 0.2
 max_approach_mm = 12.0
 [safety]
+hard_force_limit_n = 0.30
+travel_min_mm = -1.0
 travel_max_mm = 12.5
 # Generous silence limits: a loaded test machine must not trip them by itself.
 gauge_silence_ms = 1000
 strain_silence_ms = 1500
+return_after_abort = true
 [virtual_rig]
 seed = 7
 strain_rate_hz = 100.0
@@ -67,7 +70,7 @@ async fn run(
         }
         inner.as_mut().is_some_and(|h| h(e, vr))
     });
-    let mut virtual_rig = clf_rig::commands::sim::virtual_rig_config(&config(repetitions)).unwrap();
+    let mut virtual_rig = clf_rig::rig::virtual_rig_config(&config(repetitions)).unwrap();
     // Line timing to the timer's resolution: no spinning on a shared test machine.
     virtual_rig.gauge.precise_timing = false;
     assert_eq!(virtual_rig.seed, 7);

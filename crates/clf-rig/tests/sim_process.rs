@@ -18,7 +18,12 @@ repetitions = 1
 settle_s = 0.2
 max_approach_mm = 12.0
 [safety]
+hard_force_limit_n = 0.30
+gauge_silence_ms = 250
+strain_silence_ms = 500
+travel_min_mm = -1.0
 travel_max_mm = 12.5
+return_after_abort = true
 [virtual_rig]
 seed = 5
 "#;

@@ -483,8 +483,12 @@ impl LineDecoder {
     }
 }
 
-/// How the gauge's sign relates to the direction of load.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// How the gauge's sign relates to the direction of load. In a configuration file:
+/// `"compression_positive"`, `"tension_positive"` or `"omitted"`.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
 pub enum GaugeSign {
     /// Factory default: compression positive, tension negative.
     #[default]

@@ -203,6 +203,10 @@ impl DriverConfig {
     }
 }
 
+/// Line speeds a Series 5 gauge's menu offers, bits per second. Inferred from the Mark-10
+/// Series 5 family (the DFG55's own list is unverified): configurations outside it are refused.
+pub const BAUD_RATES: [u32; 5] = [9_600, 19_200, 38_400, 57_600, 115_200];
+
 /// Open a real gauge: 8N1, no flow control, at `baud` (115 200 by default on Series 5).
 pub fn open_serial(path: &str, baud: u32) -> Result<tokio_serial::SerialStream, DriverError> {
     use tokio_serial::SerialPort;

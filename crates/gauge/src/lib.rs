@@ -109,8 +109,8 @@ pub mod units;
 pub use clock::{Clock, SystemClock, TokioClock};
 pub use codec::{Command, GaugeErrorCode, GaugeSign, LineDecoder, Polarity, PushLoads};
 pub use driver::{
-    DriverConfig, ForceReading, Gauge, GaugeHandle, GaugeInfo, Health, HealthState, PollRate,
-    open_serial,
+    BAUD_RATES, DriverConfig, ForceReading, Gauge, GaugeHandle, GaugeInfo, Health, HealthState,
+    PollRate, open_serial,
 };
 pub use error::{CommandError, DriverError, FrameError, ReplyError};
 pub use sim::{ForceSource, SimConfig, SimHandle, Simulator};

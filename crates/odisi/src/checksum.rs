@@ -16,8 +16,12 @@ static ARC: Crc<u16, Table<16>> = Crc::<u16, Table<16>>::new(&CRC_16_ARC);
 /// CRC-16/BUYPASS (the `crc` crate's `CRC_16_UMTS`): unreflected, init 0, check `0xFEE8`.
 static BUYPASS: Crc<u16, Table<16>> = Crc::<u16, Table<16>>::new(&CRC_16_UMTS);
 
-/// Which CRC variant is checked, and over which bytes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// Which CRC variant is checked, and over which bytes. In a configuration file it is written by
+/// its settings name ([`CrcMode::name`]), e.g. `"arc_with_crlf"`.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
 pub enum CrcMode {
     /// CRC-16/ARC over the JSON text including the `\r\n` that follows it (manual p.89). Default.
     #[default]

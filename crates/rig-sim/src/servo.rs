@@ -79,7 +79,7 @@ impl MotorSource for ServoMotor {
 
 /// The XM430's Baud Rate(8) code for `baud` bits per second (None: the XM430 cannot).
 pub fn xm430_baud_code(baud: u32) -> Option<u8> {
-    (0..=u8::MAX).find(|&c| actuator::control_table::baud_from_code(c) == Some(baud))
+    actuator::control_table::baud_code(baud)
 }
 
 #[cfg(test)]

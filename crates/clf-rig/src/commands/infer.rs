@@ -1,5 +1,10 @@
 //! `clf-rig infer`: live contact estimates from the ODiSI stream.
 //!
+//! * **The rig**: `--config rig.toml` (the file `record` and `sim` read; without it the built-in
+//!   configuration) gives the interrogator's address, channel, CRC mode and connect timeout and
+//!   the servo's id, baud, lead and direction; `--odisi`, `--channel`, `--baud`, `--id`,
+//!   `--lead`, `--reverse` and `--connect-timeout` override single values, within the same
+//!   bounds ([`rig_config`]).
 //! * **Strain**: an OMSP client on `--odisi HOST:PORT`, newest-only (one `watch` per channel):
 //!   the cascade always runs on the newest frame; frames the interrogator sent while the cascade
 //!   was busy are not queued but counted (`dropped`, from sequence-number gaps).
@@ -12,8 +17,8 @@
 //!   frame whose gauge count differs from the checked one is refused and counted.
 //! * **Motor position**, read-only: with `--motor PATH` a poll task reads Present Position
 //!   (the 10-byte read of 126..135) at `--motor-poll-hz`; the driver is never brought up, no
-//!   goal is written and torque is never enabled. Ticks become mm with `--lead` and
-//!   `--reverse` from `--home-ticks T` (the servo's Present Position at the rig's home) or
+//!   goal is written and torque is never enabled. Ticks become mm on the configured screw
+//!   (`motor.lead_mm_per_rev`, `motor.direction`) from `--home-ticks T` (the servo's Present Position at the rig's home) or
 //!   `--home-here` (the present position is 0 mm). On exit the handle is closed through the
 //!   driver's `shutdown`, whose one write is Torque Enable = 0 (its safe state). Each frame
 //!   takes the newest reading: `measured` when it is at most two poll periods old, otherwise
@@ -53,48 +58,55 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use actuator::driver::{DriverConfig, Xm430};
-use actuator::units::{BallScrew, DEFAULT_LEAD_MM_PER_REV, Direction};
+use actuator::driver::Xm430;
 use anyhow::{Context, anyhow, bail};
 use clap::Args;
 use clf_infer::metrics::LatencySummary;
 use clf_infer::{
     Cascade, EstimateLine, MotorInput, MotorStatus, ReplayAccumulator, ReplayMetrics, Truth,
 };
-use odisi::{Client, ClientConfig, Metadata, Received};
+use odisi::{Client, Metadata, Received};
 use recording::{RecordingInfo, RecordingWriter, WriterOptions};
 use serde::Serialize;
 use tokio::io::AsyncBufReadExt;
 use tokio::sync::watch;
 
 use crate::commands::replay::load_cascade;
-use crate::exit;
+use crate::config::Config;
 use crate::sim_control::{ServerLine, TruthLine};
+use crate::{exit, rig};
 
 #[derive(Debug, Args)]
 pub struct InferArgs {
     /// Model bundle folder (bundle.json, gb.json, cnn_film.onnx, golden.json).
     #[arg(long, value_name = "DIR")]
     pub model: PathBuf,
-    /// ODiSI (or `clf-rig sim`) endpoint, HOST:PORT (port 50000 if omitted).
+    /// Rig configuration (TOML), as `record` and `sim` read it: the interrogator's address,
+    /// channel and CRC mode, the servo's id, baud, lead and direction, and the connect timeout.
+    /// The flags below override it; without it the built-in configuration applies.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// ODiSI (or `clf-rig sim`) endpoint, HOST:PORT (port 50000 if omitted; default
+    /// odisi.address).
     #[arg(long, value_name = "HOST:PORT")]
-    pub odisi: String,
-    /// ODiSI channel carrying the robot's fiber.
-    #[arg(long, default_value_t = 1, value_name = "N")]
-    pub channel: u8,
+    pub odisi: Option<String>,
+    /// ODiSI channel carrying the robot's fiber (default odisi.channel).
+    #[arg(long, value_name = "N")]
+    pub channel: Option<u8>,
     /// XM430 serial port (U2D2 or pty), read-only: position reads, never a command.
     #[arg(long, value_name = "PATH", conflicts_with = "motor_mm")]
     pub motor: Option<String>,
-    /// Bus baud rate of the servo.
-    #[arg(long, default_value_t = 57_600, value_name = "B")]
-    pub baud: u32,
-    /// Servo id.
-    #[arg(long, default_value_t = 1, value_name = "I")]
-    pub id: u8,
-    /// Ball-screw lead, mm of tendon travel per output revolution.
-    #[arg(long, default_value_t = DEFAULT_LEAD_MM_PER_REV, value_name = "MM")]
-    pub lead: f64,
-    /// Positive ticks release the tendon (reversed screw).
+    /// Bus baud rate of the servo (default motor.baud).
+    #[arg(long, value_name = "B")]
+    pub baud: Option<u32>,
+    /// Servo id (default motor.id).
+    #[arg(long, value_name = "I")]
+    pub id: Option<u8>,
+    /// Ball-screw lead, mm of tendon travel per output revolution (default
+    /// motor.lead_mm_per_rev).
+    #[arg(long, value_name = "MM")]
+    pub lead: Option<f64>,
+    /// Positive ticks release the tendon (reversed screw; default motor.direction).
     #[arg(long)]
     pub reverse: bool,
     /// Present Position (ticks) of the rig's home, i.e. 0 mm of tendon travel.
@@ -129,12 +141,48 @@ pub struct InferArgs {
     /// Also record the strain frames used and the estimates to this MCAP file.
     #[arg(long, value_name = "OUT.mcap")]
     pub mcap: Option<PathBuf>,
-    /// Give up when no frame arrives on the channel within this many seconds.
-    #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
-    pub connect_timeout: f64,
+    /// Give up when no frame arrives on the channel within this many seconds (default
+    /// odisi.connect_timeout_s).
+    #[arg(long, value_name = "SECONDS")]
+    pub connect_timeout: Option<f64>,
     /// Wait this long for metadata (gauge pitch) before estimating without the pitch check.
     #[arg(long, default_value_t = 5.0, value_name = "SECONDS")]
     pub metadata_timeout: f64,
+}
+
+/// The rig `infer` runs against: the configuration (`--config`, or the built-in one) with the
+/// flags applied, checked as a whole.
+pub fn rig_config(args: &InferArgs) -> anyhow::Result<Config> {
+    rig::apply(rig::load(args.config.as_deref())?, |c| {
+        if let Some(a) = &args.odisi {
+            c.odisi.address = if a.contains(':') {
+                a.clone()
+            } else {
+                format!("{a}:50000")
+            };
+        }
+        if let Some(ch) = args.channel {
+            c.odisi.channel = ch;
+        }
+        if let Some(b) = args.baud {
+            c.motor.baud = b;
+        }
+        if let Some(i) = args.id {
+            c.motor.id = i;
+        }
+        if let Some(l) = args.lead {
+            c.motor.lead_mm_per_rev = l;
+        }
+        if args.reverse {
+            c.motor.direction = actuator::units::Direction::Reversed;
+        }
+        if let Some(t) = args.connect_timeout {
+            c.odisi.connect_timeout_s = t;
+        }
+        // infer never drives the servo: the port it reads is `--motor`, and the hardware
+        // checks for the ports `record` needs do not apply.
+        c.rig.kind = crate::config::RigKind::Virtual;
+    })
 }
 
 fn seconds(name: &str, v: f64) -> anyhow::Result<Duration> {
@@ -156,12 +204,7 @@ fn positive(name: &str, v: f64) -> anyhow::Result<f64> {
 }
 
 pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
-    if !(1..=8).contains(&args.channel) {
-        return Err(exit::usage(anyhow!(
-            "--channel must be 1..8, got {}",
-            args.channel
-        )));
-    }
+    let cfg = rig_config(&args)?;
     if args.motor.is_some() && args.home_ticks.is_none() && !args.home_here {
         return Err(exit::usage(anyhow!(
             "--motor needs the home position: --home-ticks TICKS (Present Position at 0 mm) or --home-here"
@@ -180,10 +223,9 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
         .rate
         .map(|r| positive("--rate", r).map(|r| Duration::from_secs_f64(1.0 / r)))
         .transpose()?;
-    let connect_timeout = seconds("--connect-timeout", args.connect_timeout)?;
+    let connect_timeout = Duration::from_secs_f64(cfg.odisi.connect_timeout_s);
     let metadata_timeout = seconds("--metadata-timeout", args.metadata_timeout)?;
     positive("--motor-poll-hz", args.motor_poll_hz)?;
-    positive("--lead", args.lead)?;
 
     let cascade = load_cascade(&args.model)?;
     tracing::info!(
@@ -205,7 +247,7 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
         connect_timeout,
         metadata_timeout,
     };
-    let summary = rt.block_on(live(args, cascade, timing))?;
+    let summary = rt.block_on(live(args, cfg, cascade, timing))?;
     eprint!("{}", summary.text());
     Ok(exit::code(if summary.end == End::Operator {
         exit::OPERATOR
@@ -515,26 +557,9 @@ struct Motor {
     poll_period_ns: u64,
 }
 
-async fn open_motor(args: &InferArgs, path: &str) -> anyhow::Result<Motor> {
-    let screw = BallScrew {
-        lead_mm_per_rev: args.lead,
-        direction: if args.reverse {
-            Direction::Reversed
-        } else {
-            Direction::Normal
-        },
-    };
-    let cfg = DriverConfig {
-        id: args.id,
-        baud: args.baud,
-        screw,
-        ..DriverConfig::default()
-    };
-    let driver = Xm430::open(path, cfg).with_context(|| format!("opening the servo on {path}"))?;
-    let ping = driver
-        .ping()
-        .await
-        .with_context(|| format!("servo id {} on {path} at {} baud", args.id, args.baud))?;
+async fn open_motor(args: &InferArgs, cfg: &Config, path: &str) -> anyhow::Result<Motor> {
+    let screw = rig::screw(cfg);
+    let driver = rig::open_motor_read_only(cfg, path).await?;
     let home = match args.home_ticks {
         Some(t) => t,
         None => i64::from(
@@ -546,10 +571,9 @@ async fn open_motor(args: &InferArgs, path: &str) -> anyhow::Result<Motor> {
         ),
     };
     tracing::info!(
-        "servo id {} (model {}, firmware {}) on {path}: read-only, home at {home} ticks",
-        args.id,
-        ping.model_number,
-        ping.firmware
+        "servo {path}: home at {home} ticks, {} mm/rev, {:?}",
+        screw.lead_mm_per_rev,
+        screw.direction
     );
     let driver = Arc::new(driver);
     let (tx, readings) = watch::channel(None);
@@ -726,11 +750,18 @@ async fn stop_signal() -> End {
     End::Operator
 }
 
-async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::Result<Summary> {
+async fn live(
+    args: InferArgs,
+    cfg: Config,
+    mut cascade: Cascade,
+    timing: Timing,
+) -> anyhow::Result<Summary> {
+    let addr = cfg.odisi.address.clone();
+    let channel = cfg.odisi.channel;
     let started = Instant::now();
     let deadline = timing.duration.map(|d| tokio::time::Instant::now() + d);
     let motor = match &args.motor {
-        Some(path) => Some(open_motor(&args, path).await?),
+        Some(path) => Some(open_motor(&args, &cfg, path).await?),
         None => None,
     };
     let fixed_motor = args.motor_mm.map(MotorInput::Assumed);
@@ -751,9 +782,9 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
         );
     }
 
-    let client = Client::connect(&args.odisi, ClientConfig::default());
+    let client = Client::connect(&addr, rig::odisi_client_config(&cfg, None));
     let mut newest = client
-        .newest(args.channel)
+        .newest(channel)
         .ok_or_else(|| exit::usage(anyhow!("--channel must be 1..8")))?;
     let mut metadata = client.metadata();
 
@@ -768,7 +799,7 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
     tokio::pin!(sleep_until);
 
     let first = tokio::select! {
-        r = first_frame(&mut newest, timing.connect_timeout, &args.odisi, args.channel) => Ok(r),
+        r = first_frame(&mut newest, timing.connect_timeout, &addr, channel) => Ok(r),
         end = &mut stop => Err(end),
         () = &mut sleep_until => Err(End::Duration),
     };
@@ -794,22 +825,22 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
         exit::usage(anyhow!(
             "the model bundle {} does not fit channel {} of {}: {e}",
             args.model.display(),
-            args.channel,
-            args.odisi
+            channel,
+            addr
         ))
     })?;
     tracing::info!(
         "{}: channel {} streams {gauges} gauges; gauge count fits the bundle",
-        args.odisi,
-        args.channel
+        addr,
+        channel
     );
     let md_now = metadata.borrow_and_update().clone();
     let mut pitch_checked = match md_now.as_deref() {
-        Some(md) => check_metadata(&cascade, md, args.channel, gauges)?,
+        Some(md) => check_metadata(&cascade, md, channel, gauges)?,
         None => false,
     };
     if pitch_checked {
-        tracing::info!("gauge pitch of channel {} fits the bundle", args.channel);
+        tracing::info!("gauge pitch of channel {channel} fits the bundle");
     }
     let md_deadline = tokio::time::Instant::now() + timing.metadata_timeout;
     let mut md_timed_out = pitch_checked;
@@ -823,7 +854,11 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
                 software_version: env!("CARGO_PKG_VERSION").to_string(),
                 extra: BTreeMap::from([
                     ("source".to_string(), "clf-rig infer".to_string()),
-                    ("odisi".to_string(), args.odisi.clone()),
+                    ("odisi".to_string(), addr.clone()),
+                    (
+                        "rig_config_json".to_string(),
+                        serde_json::to_string(&cfg).unwrap_or_default(),
+                    ),
                     ("model".to_string(), args.model.display().to_string()),
                     ("model_name".to_string(), cascade.manifest().name.clone()),
                 ]),
@@ -876,9 +911,9 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
                         if r.is_ok() {
                             let md = metadata.borrow_and_update().clone();
                             if let Some(m) = md.as_deref() {
-                                let checked = check_metadata(&cascade, m, args.channel, gauges)?;
+                                let checked = check_metadata(&cascade, m, channel, gauges)?;
                                 if checked && !pitch_checked {
-                                    tracing::info!("gauge pitch of channel {} fits the bundle", args.channel);
+                                    tracing::info!("gauge pitch of channel {channel} fits the bundle");
                                 }
                                 pitch_checked |= checked;
                             }
@@ -891,7 +926,7 @@ async fn live(args: InferArgs, mut cascade: Cascade, timing: Timing) -> anyhow::
                         if !pitch_checked {
                             tracing::warn!(
                                 "no gauge pitch in the metadata of channel {} after {:.1} s: estimating with the gauge count checked, the pitch unchecked",
-                                args.channel,
+                                channel,
                                 timing.metadata_timeout.as_secs_f64()
                             );
                         }

@@ -5,7 +5,7 @@
 //! # Where the devices come from
 //! - `rig.kind = "hardware"`: the configured endpoints, or `--odisi`, `--motor`, `--gauge`.
 //! - `rig.kind = "virtual"` and none of those flags: the virtual rig is started **in-process**
-//!   ([`rig_sim::devices::VirtualRig`], configured by [`crate::commands::sim::virtual_rig_config`]);
+//!   ([`rig_sim::devices::VirtualRig`], configured by [`crate::rig::virtual_rig_config`]);
 //!   the obstacle is moved by the recorder itself and `/sim/truth` and
 //!   `/mocap/markers` are logged from it.
 //! - `rig.kind = "virtual"` with the endpoints of a `clf-rig sim` started by hand: pass its
@@ -43,12 +43,13 @@ use rig_sim::TestId;
 use tokio::sync::mpsc;
 
 use crate::cli::RecordArgs;
-use crate::config::{Config, Direction, Polarity, RigKind};
+use crate::config::{Config, RigKind};
 use crate::exit;
-use crate::sim_control;
 use experiment::{
     Action, Device, EventKind, Input, Outcome, Phase, ProtocolEvent, Runner, StopCause, StopReason,
 };
+use crate::signals::OperatorSignals;
+use crate::{rig, sim_control};
 use odisi::system_now_ns as now_ns;
 use rig_sim::devices::{VirtualRig, VirtualRigConfig};
 use rig_sim::wire_tap::GoalWrite;
@@ -69,7 +70,7 @@ pub struct RecordOptions {
     /// `true` is an operator stop. Tests inject simulator faults here.
     pub on_event: Option<EventHook>,
     /// Options for the in-process virtual rig (default:
-    /// [`crate::commands::sim::virtual_rig_config`] of the configuration).
+    /// [`crate::rig::virtual_rig_config`] of the configuration).
     pub virtual_rig: Option<VirtualRigConfig>,
 }
 
@@ -113,8 +114,14 @@ pub struct StopLatency {
     pub reply_to_ack_ms: f64,
 }
 
+/// The rig `record` drives: the configuration of `--config` (endpoint flags choose devices,
+/// they change no value of it).
+pub fn rig_config(args: &RecordArgs) -> anyhow::Result<Config> {
+    rig::load(Some(&args.config))
+}
+
 pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
-    let config = Config::load(&args.config).map_err(exit::usage)?;
+    let config = rig_config(&args)?;
     let tests = if args.all {
         TestId::all()
     } else {
@@ -223,8 +230,7 @@ pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> 
             )));
         }
     }
-    let (op_tx, mut op_rx) = mpsc::channel::<()>(8);
-    let signals = tokio::spawn(operator_signals(op_tx));
+    let mut signals = OperatorSignals::listen().context("installing the Ctrl-C handler")?;
     let mut dev = connect(&opts).await?;
     let mut reports = Vec::new();
     let tests = opts.tests.clone();
@@ -232,7 +238,7 @@ pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> 
         if !dev.sim.is_virtual() {
             prompt_operator(*test, i, tests.len()).await?;
         }
-        let report = run_test(&mut opts, &mut dev, *test, &mut op_rx).await?;
+        let report = run_test(&mut opts, &mut dev, *test, &mut signals).await?;
         let stop = !report.completed;
         print_summary(&report, opts.quiet)?;
         reports.push(report);
@@ -240,7 +246,7 @@ pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> 
             break;
         }
     }
-    signals.abort();
+    drop(signals);
     dev.motor_task.abort();
     let _ = dev.gauge.stop().await;
     dev.odisi.shutdown();
@@ -266,31 +272,6 @@ fn print_summary(r: &TestReport, quiet: bool) -> anyhow::Result<()> {
     }
     writeln!(std::io::stdout(), "{}", serde_json::to_string(r)?)?;
     Ok(())
-}
-
-async fn operator_signals(tx: mpsc::Sender<()>) {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        let Ok(mut term) = signal(SignalKind::terminate()) else {
-            return;
-        };
-        loop {
-            tokio::select! {
-                r = tokio::signal::ctrl_c() => if r.is_err() { return },
-                _ = term.recv() => {}
-            }
-            if tx.send(()).await.is_err() {
-                return;
-            }
-        }
-    }
-    #[cfg(not(unix))]
-    loop {
-        if tokio::signal::ctrl_c().await.is_err() || tx.send(()).await.is_err() {
-            return;
-        }
-    }
 }
 
 async fn prompt_operator(test: TestId, i: usize, n: usize) -> anyhow::Result<()> {
@@ -322,7 +303,7 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
         if cfg.rig.kind == RigKind::Virtual && !any_endpoint {
             let vo = match &opts.virtual_rig {
                 Some(vo) => vo.clone(),
-                None => crate::commands::sim::virtual_rig_config(cfg)?,
+                None => rig::virtual_rig_config(cfg)?,
             };
             let vr = VirtualRig::start(vo)
                 .await
@@ -372,108 +353,21 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
         };
 
     // Interrogator: lossless queue for the recording; it must be streaming before we go on.
-    let crc: odisi::CrcMode = cfg
-        .odisi
-        .crc
-        .parse()
-        .map_err(|e| exit::usage(anyhow::anyhow!("odisi.crc: {e}")))?;
-    let mut client = odisi::Client::connect(
-        &odisi_addr,
-        odisi::ClientConfig {
-            decoder: odisi::DecoderConfig {
-                crc_mode: crc,
-                ..odisi::DecoderConfig::default()
-            },
-            lossless_capacity: Some(65_536),
-            ..odisi::ClientConfig::default()
-        },
-    );
-    let strain = client
-        .take_lossless()
+    let mut ifc = rig::connect_interrogator(cfg, &odisi_addr, Some(rig::RECORDING_QUEUE)).await?;
+    ifc.check_gauges(cfg)?;
+    let strain = ifc
+        .lossless
+        .take()
         .ok_or_else(|| anyhow::anyhow!("the interrogator client has no lossless queue"))?;
-    let mut newest = client
-        .newest(cfg.odisi.channel)
-        .ok_or_else(|| anyhow::anyhow!("odisi.channel {} has no stream", cfg.odisi.channel))?;
-    let timeout = Duration::from_secs_f64(cfg.odisi.connect_timeout_s);
-    match tokio::time::timeout(timeout, newest.wait_for(|m| m.is_some())).await {
-        Ok(Ok(m)) => {
-            let n = m.as_ref().map_or(0, |m| m.measurement.data.len());
-            if n < cfg.odisi.first_gauge + cfg.odisi.gauge_count {
-                anyhow::bail!(
-                    "interrogator channel {} streams {n} gauges; the configuration needs {} from gauge {}",
-                    cfg.odisi.channel,
-                    cfg.odisi.gauge_count,
-                    cfg.odisi.first_gauge
-                );
-            }
-        }
-        _ => anyhow::bail!(
-            "no strain frame on channel {} from {odisi_addr} within {:.1} s",
-            cfg.odisi.channel,
-            timeout.as_secs_f64()
-        ),
-    }
-    tracing::info!("interrogator {odisi_addr}: streaming");
+    let client = ifc.client;
 
     // Motor: bring up (ping, model, mode, profile, torque on) and home here.
-    let dcfg = actuator::driver::DriverConfig {
-        id: cfg.motor.id,
-        baud: cfg.motor.baud,
-        profile_acceleration: cfg.motor.profile_acceleration,
-        screw: actuator::units::BallScrew {
-            lead_mm_per_rev: cfg.motor.lead_mm_per_rev,
-            direction: match cfg.motor.direction {
-                Direction::Normal => actuator::units::Direction::Normal,
-                Direction::Reversed => actuator::units::Direction::Reversed,
-            },
-        },
-        travel: actuator::driver::TravelLimits {
-            min_mm: cfg.safety.travel_min_mm,
-            max_mm: cfg.safety.travel_max_mm,
-        },
-        ..actuator::driver::DriverConfig::default()
-    };
-    let mut motor = actuator::driver::Xm430::open(&motor_path, dcfg)
-        .with_context(|| format!("opening the motor port {motor_path}"))?;
-    let ping = motor
-        .bring_up()
-        .await
-        .with_context(|| format!("bringing up XM430 id {} on {motor_path}", cfg.motor.id))?;
-    let home = motor.set_home_here().await.context("homing the motor")?;
-    tracing::info!(
-        "motor {motor_path}: model {} firmware {}, home at {home} ticks",
-        ping.model_number,
-        ping.firmware
-    );
-    let motor = Arc::new(motor);
+    let motor = Arc::new(rig::bring_up_motor(cfg, &motor_path).await?);
     let (mtx, motor_rx) = mpsc::channel(1024);
     let motor_task = tokio::spawn(poll_motor(motor.clone(), mtx));
 
     // Gauge: identity, unit, zero, settings check, first reading; then poll.
-    let port = gauge::open_serial(&gauge_path, cfg.gauge.baud)
-        .with_context(|| format!("opening the gauge port {gauge_path}"))?;
-    let gcfg = gauge::DriverConfig {
-        poll: if cfg.gauge.poll_hz > 0.0 {
-            gauge::PollRate::Hz(cfg.gauge.poll_hz)
-        } else {
-            gauge::PollRate::AsFastAsPossible
-        },
-        reply_timeout: Duration::from_millis(cfg.gauge.reply_timeout_ms),
-        polarity: gauge::Polarity {
-            gauge: match cfg.gauge.polarity {
-                Polarity::CompressionPositive => gauge::GaugeSign::CompressionPositive,
-                Polarity::TensionPositive => gauge::GaugeSign::TensionPositive,
-            },
-            push: gauge::PushLoads::Compression,
-        },
-        zero_on_connect: cfg.gauge.zero_on_start,
-        ..gauge::DriverConfig::default()
-    };
-    let g = gauge::Gauge::connect(port, gcfg, Arc::new(gauge::SystemClock))
-        .await
-        .with_context(|| format!("connecting to the gauge on {gauge_path}"))?;
-    tracing::info!("gauge {gauge_path}: {}", g.info().model);
-    let gauge = g.spawn();
+    let gauge = rig::connect_gauge(cfg, &gauge_path).await?;
 
     Ok(Devices {
         odisi: client,
@@ -870,7 +764,7 @@ async fn run_test(
     opts: &mut RecordOptions,
     dev: &mut Devices,
     test: TestId,
-    op_rx: &mut mpsc::Receiver<()>,
+    signals: &mut OperatorSignals,
 ) -> anyhow::Result<TestReport> {
     let path = opts.out_dir.join(format!("{test}.mcap"));
     let info = recording_info(opts, test, dev);
@@ -950,7 +844,7 @@ async fn run_test(
                     raw: r.raw,
                 }));
             }
-            Some(()) = op_rx.recv() => {
+            () = signals.next() => {
                 tracing::warn!("operator stop");
                 run.feed(Input::OperatorStop { now_ns: now_ns() }).await;
             }

@@ -10,91 +10,42 @@
 //! keeps the single endpoints line). Logs go to stderr.
 //!
 //! The rig is [`rig_sim::devices::VirtualRig`], configured from the rig configuration by
-//! [`virtual_rig_config`] (which `clf-rig record` uses for its in-process rig as well).
+//! [`crate::rig::virtual_rig_config`] (which `clf-rig record` uses for its in-process rig as
+//! well): the servo at `motor.baud` on `motor.lead_mm_per_rev`, the gauge's line at
+//! `gauge.baud`, the `[virtual_rig]` seed and strain rate.
 
 use std::io::Write;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use rig_sim::devices::{VirtualRig, VirtualRigConfig};
-use rig_sim::servo::CurrentModel;
-use rig_sim::{RigParams, TestId};
+use rig_sim::TestId;
+use rig_sim::devices::VirtualRig;
 
 use crate::cli::SimArgs;
 use crate::config::Config;
-use crate::exit;
-use crate::sim_control;
+use crate::signals::OperatorSignals;
+use crate::{exit, rig, sim_control};
 
-/// The virtual rig for a rig configuration: the `[virtual_rig]` seed and strain rate, the servo
-/// at `motor.baud` on a ball screw of `motor.lead_mm_per_rev`, the interrogator on any free port
-/// of 127.0.0.1, no obstacle at start.
-///
-/// Beyond rig-sim's defaults: the strain stream has no sequence gaps of its own (gaps are
-/// injected on the interrogator's handle), the gauge replies after 1 ms, imitates its 115 200
-/// baud line to the microsecond on its own thread and draws its noise from the rig's seed, the
-/// probe compliance is the rig model's own, and the servo's load current is the tendon torque
-/// through the XM430-W350's torque constant (about 1.3 N·m/A at 12 V: 4.1 N·m stall at 2.3 A,
-/// read off the e-manual's performance graph, an estimate) with no no-load part.
-pub fn virtual_rig_config(config: &Config) -> anyhow::Result<VirtualRigConfig> {
-    let mut params = RigParams::default();
-    params.tendon.screw_lead_mm_per_rev = config.motor.lead_mm_per_rev;
-    let compliance = params.probe.compliance_mm_per_n;
-    let seed = config.virtual_rig.seed;
-    let mut vr = VirtualRigConfig {
-        params,
-        seed,
-        odisi_bind: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
-        strain_rate_hz: config.virtual_rig.strain_rate_hz,
-        test: None,
-        gauge: gauge::sim::SimConfig {
-            wire: Some(gauge::sim::WireModel { baud: 115_200 }),
-            precise_timing: true,
-            reply_latency: std::time::Duration::from_millis(1),
-            seed,
-            // The rig model's probe compliance (the virtual rig takes it from the gauge).
-            stiffness_n_per_mm: if compliance > 0.0 {
-                1.0 / compliance
-            } else {
-                0.0
-            },
-            ..gauge::sim::SimConfig::default()
-        },
-        current: CurrentModel {
-            no_load_ma: 0.0,
-            torque_constant_nm_per_a: 1.3,
-            efficiency: 1.0,
-            lead_mm_per_rev: config.motor.lead_mm_per_rev,
-        },
-        missed_frames: false,
-        gauge_thread: true,
-        ..VirtualRigConfig::default()
-    };
-    vr.set_motor_baud(config.motor.baud)?;
-    Ok(vr)
+/// The rig `sim` simulates: the configuration (`--config`, or the built-in one) with `--seed`
+/// and `--strain-rate-hz` applied, checked as a whole.
+pub fn rig_config(args: &SimArgs) -> anyhow::Result<Config> {
+    rig::apply(rig::load(args.config.as_deref())?, |c| {
+        if let Some(seed) = args.seed {
+            c.virtual_rig.seed = seed;
+        }
+        if let Some(hz) = args.strain_rate_hz {
+            c.virtual_rig.strain_rate_hz = hz;
+        }
+    })
 }
 
 pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
-    let mut config = match &args.config {
-        Some(p) => Config::load(p).map_err(exit::usage)?,
-        None => Config::default(),
-    };
+    let config = rig_config(&args)?;
     let test: TestId = args
         .test
         .parse()
         .map_err(|e| exit::usage(anyhow::anyhow!("--test {}: {e}", args.test)))?;
-    let strain_rate_hz = args
-        .strain_rate_hz
-        .unwrap_or(config.virtual_rig.strain_rate_hz);
-    if !(strain_rate_hz.is_finite() && strain_rate_hz > 0.0 && strain_rate_hz <= 1000.0) {
-        return Err(exit::usage(anyhow::anyhow!(
-            "--strain-rate-hz must be in (0, 1000], got {strain_rate_hz}"
-        )));
-    }
-    if let Some(seed) = args.seed {
-        config.virtual_rig.seed = seed;
-    }
-    let mut options = virtual_rig_config(&config).map_err(exit::usage)?;
-    options.strain_rate_hz = strain_rate_hz;
+    let mut options = rig::virtual_rig_config(&config).map_err(exit::usage)?;
     options.odisi_bind = std::net::SocketAddr::from(([127, 0, 0, 1], args.odisi_port));
     options.test = Some(test);
     let seed = options.seed;
@@ -103,6 +54,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         .enable_all()
         .build()?;
     rt.block_on(async move {
+        let mut signals = OperatorSignals::listen().context("installing the Ctrl-C handler")?;
         let vr = VirtualRig::start(options)
             .await
             .context("starting the virtual rig")?;
@@ -126,7 +78,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         tracing::info!("virtual rig running (obstacle at {test}, seed {seed}); Ctrl-C to stop");
         let server = tokio::spawn(sim_control::serve(listener, vr.rig().clone()));
         let console = tokio::spawn(operator_console(vr.rig().clone()));
-        wait_for_stop().await;
+        signals.next().await;
         server.abort();
         console.abort();
         let stats = vr.stats();
@@ -140,28 +92,6 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         Ok::<_, anyhow::Error>(())
     })?;
     Ok(exit::code(exit::OK))
-}
-
-async fn wait_for_stop() {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        match signal(SignalKind::terminate()) {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = tokio::signal::ctrl_c() => {}
-                    _ = term.recv() => {}
-                }
-            }
-            Err(_) => {
-                let _ = tokio::signal::ctrl_c().await;
-            }
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = tokio::signal::ctrl_c().await;
-    }
 }
 
 /// Operator commands typed on stdin (rig-sim's text commands), until stdin closes.
