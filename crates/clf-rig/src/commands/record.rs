@@ -45,11 +45,11 @@ use tokio::sync::mpsc;
 use crate::cli::RecordArgs;
 use crate::config::{Config, RigKind};
 use crate::exit;
+use crate::signals::OperatorSignals;
+use crate::{rig, sim_control};
 use experiment::{
     Action, Device, EventKind, Input, Outcome, Phase, ProtocolEvent, Runner, StopCause, StopReason,
 };
-use crate::signals::OperatorSignals;
-use crate::{rig, sim_control};
 use odisi::system_now_ns as now_ns;
 use rig_sim::devices::{VirtualRig, VirtualRigConfig};
 use rig_sim::wire_tap::GoalWrite;
