@@ -813,7 +813,7 @@ async fn live(
             return Err(e);
         }
         Err(end) => {
-            let mut s = empty_summary(end, started, &client, args.channel);
+            let mut s = empty_summary(end, started, &client, channel);
             if let Some(mo) = motor {
                 s.motor_read_errors = mo.close().await;
             }
@@ -887,7 +887,7 @@ async fn live(
         motor_read_errors: 0,
         mcap: None,
         client: odisi::ClientStats::default(),
-        channel: args.channel,
+        channel,
         truth: None,
     };
     let mut stdout = std::io::stdout().lock();
