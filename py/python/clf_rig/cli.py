@@ -28,12 +28,18 @@ def _config(a: argparse.Namespace) -> Any:
 
     return TrainConfig(
         gb=GbConfig(
-            dims=tuple(a.dims), inner_folds=a.inner_folds, n_estimators=a.trees, seed=a.seed
+            dims=tuple(a.dims),
+            inner_folds=a.inner_folds,
+            n_estimators=a.trees,
+            seed=a.seed,
+            tune_stride=a.tune_stride,
         ),
         cnn=CnnConfig(
             epochs=a.epochs,
             batch_size=a.batch_size,
             learning_rate=a.lr,
+            weight_decay=a.weight_decay,
+            dropout=a.dropout,
             seed=a.seed,
             threads=a.threads,
         ),
@@ -65,11 +71,76 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--epochs", type=int, default=60)
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay (CNN)")
+    p.add_argument("--dropout", type=float, default=0.1, help="dropout of the CNN blocks")
     p.add_argument("--sigma-mm", type=float, default=2.65)
     p.add_argument("--threshold", type=float, default=0.5)
     p.add_argument("--max-nan-fraction", type=float, default=0.2)
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: torch default)")
     p.add_argument("--jobs", type=int, default=1, help="cv folds trained at once (processes)")
+
+
+def _ray_arg(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        default=None,
+        help=f"run the {what} as tasks on a Ray cluster: `auto` (the cluster this machine "
+        "belongs to), `ray://HOST:10001`, `HOST:PORT`, or `local` (start Ray here); needs "
+        "pip install './py[ray]'. Without it: local processes (--jobs)",
+    )
+
+
+def config_options(cfg: Any) -> list[str]:
+    """The ``cv``/``train`` options that give the training configuration ``cfg`` (a
+    :class:`clf_rig.train.TrainConfig` whose fields the command line can set)."""
+    from clf_rig.cnn import CnnConfig
+    from clf_rig.gb import GbConfig
+    from clf_rig.train import TrainConfig
+
+    fixed = [
+        ("gb", cfg.gb, GbConfig(), ("learning_rate", "max_depth", "subsample")),
+        ("cnn", cfg.cnn, CnnConfig(), ("force_scale_n",)),
+        ("", cfg, TrainConfig(), ("regions", "length_mm")),
+    ]
+    for prefix, got, default, keys in fixed:
+        for k in keys:
+            if getattr(got, k) != getattr(default, k):
+                name = f"{prefix}.{k}" if prefix else k
+                raise ClfError(f"{name} = {getattr(got, k)} has no command-line option")
+    if cfg.gb.seed != cfg.cnn.seed:
+        raise ClfError(f"one --seed sets both models: gb {cfg.gb.seed}, cnn {cfg.cnn.seed}")
+    opts = [
+        "--seed",
+        str(cfg.gb.seed),
+        "--dims",
+        *(str(d) for d in cfg.gb.dims),
+        "--inner-folds",
+        str(cfg.gb.inner_folds),
+        "--tune-stride",
+        str(cfg.gb.tune_stride),
+        "--trees",
+        str(cfg.gb.n_estimators),
+        "--epochs",
+        str(cfg.cnn.epochs),
+        "--batch-size",
+        str(cfg.cnn.batch_size),
+        "--lr",
+        repr(float(cfg.cnn.learning_rate)),
+        "--weight-decay",
+        repr(float(cfg.cnn.weight_decay)),
+        "--dropout",
+        repr(float(cfg.cnn.dropout)),
+        "--sigma-mm",
+        repr(float(cfg.sigma_mm)),
+        "--threshold",
+        repr(float(cfg.threshold)),
+        "--max-nan-fraction",
+        repr(float(cfg.max_nan_fraction)),
+        "--threads",
+        str(cfg.cnn.threads),
+    ]
+    return opts
 
 
 def parser() -> argparse.ArgumentParser:
@@ -111,6 +182,8 @@ def parser() -> argparse.ArgumentParser:
         help="with --labels mocap: JSON file of a mocap::ProbeCalibration (mount_layout_mm, "
         "probe_centre_mm; default: the virtual rig's)",
     )
+    _ray_arg(p, "virtual-rig runs (one task per test id)")
+    p.add_argument("--jobs", type=int, default=1, help="--simulate: test ids run at once")
     p.add_argument("--out", type=Path, required=True)
 
     p = sub.add_parser("train", help="train the cascade on every frame of a dataset")
@@ -119,7 +192,42 @@ def parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("cv", help="leave-one-test-id cross-validation with report and figures")
     _train_args(p)
+    _ray_arg(p, "folds")
     p.add_argument("--out", type=Path, required=True, help="report folder")
+
+    p = sub.add_parser(
+        "sweep",
+        help="hyper-parameter search scored by leave-one-test-id CV (Ray Tune, ASHA); writes "
+        "the best options",
+    )
+    _train_args(p)
+    _ray_arg(p, "trials")
+    p.add_argument("--trials", type=int, default=20, help="configurations tried")
+    p.add_argument(
+        "--metric",
+        default="loc_mae_mm",
+        choices=("roc_auc", "recall", "precision", "force_mae_n", "loc_mae_mm"),
+        help="the mean over folds that ranks trials (MAE: lower is better, else higher)",
+    )
+    p.add_argument(
+        "--space",
+        type=Path,
+        default=None,
+        help='JSON search space (option -> {"loguniform"|"uniform"|"randint": [lo, hi]} '
+        'or {"choice": [...]}); default: clf_rig.sweep.DEFAULT_SPACE',
+    )
+    p.add_argument(
+        "--grace-folds",
+        type=int,
+        default=None,
+        help="ASHA: folds every trial runs before it can be stopped (default: a quarter)",
+    )
+    p.add_argument(
+        "--storage",
+        default=None,
+        help="Ray Tune storage (a path shared by the nodes or a URI; default OUT/tune)",
+    )
+    p.add_argument("--out", type=Path, required=True, help="folder for sweep.json, best options")
 
     p = sub.add_parser("report", help="rewrite table and figures of a cv folder; print table")
     p.add_argument("folder", type=Path)
@@ -141,8 +249,9 @@ def parser() -> argparse.ArgumentParser:
 
 def cv_options(command: str) -> list[str]:
     """The options of a recorded ``python -m clf_rig cv DATA --out DIR ...`` command line (as in
-    a report's ``command.txt``) without its dataset, ``--out`` and ``--jobs``: the settings to
-    cross-validate another dataset the same way (``make reproduce`` uses the shipped model's)."""
+    a report's ``command.txt``) without its dataset, ``--out``, ``--jobs`` and ``--ray``: the
+    settings to cross-validate another dataset the same way (``make reproduce`` uses the shipped
+    model's)."""
     lines = command.strip().splitlines()
     words = shlex.split(lines[0]) if lines else []
     if words[:4] != ["python", "-m", "clf_rig", "cv"]:
@@ -157,11 +266,44 @@ def cv_options(command: str) -> list[str]:
     for w in args:
         if skip:
             skip = False
-        elif w in ("--out", "--jobs"):
+        elif w in ("--out", "--jobs", "--ray"):
             skip = True
-        elif not (w.startswith(("--out=", "--jobs=")) or w == data):
+        elif not (w.startswith(("--out=", "--jobs=", "--ray=")) or w == data):
             keep.append(w)
     return keep
+
+
+def _bar(desc: str, total: int) -> Any:
+    from tqdm import tqdm
+
+    return lambda it: tqdm(it, desc=desc, total=total, file=sys.stderr)
+
+
+def _executor(ray: str | None, jobs: int, threads: int) -> Any:
+    from clf_rig import executor
+
+    ex = executor.make(ray, jobs, threads)
+    print(f"running on {ex.describe()}", file=sys.stderr)
+    return ex
+
+
+def _write_partial(e: Any, out: Path, command: str) -> None:
+    """A cv whose folds partly failed: the report of the folds that finished and the failures,
+    so that nothing computed is lost."""
+    import json
+
+    from clf_rig import report
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "failed_folds.json").write_text(json.dumps(e.failures, indent=1), encoding="utf-8")
+    (out / "command.txt").write_text(command + "\n", encoding="utf-8")
+    if e.partial is not None:
+        report.write(e.partial, out)
+    print(
+        f"the {0 if e.partial is None else len(e.partial.test_ids)} folds that finished are "
+        f"in {out}; failures in {out / 'failed_folds.json'}",
+        file=sys.stderr,
+    )
 
 
 def _json_file(path: Path | None) -> Any:
@@ -206,9 +348,23 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
 
         if a.simulate and (a.labels != "truth" or a.mocap_config or a.probe_calibration):
             raise ClfError("--labels, --mocap-config and --probe-calibration need --recordings")
+        if not a.simulate and (a.ray is not None or a.jobs != 1):
+            raise ClfError("--ray and --jobs apply to --simulate")
         if a.simulate:
             params = a.sim_params.read_text(encoding="utf-8") if a.sim_params else None
-            d = sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz, params)
+            if a.ray is None and a.jobs == 1:
+                d = sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz, params)
+            else:
+                with _executor(a.ray, a.jobs, 1) as ex:
+                    d = sources.simulate(
+                        a.test_ids,
+                        a.repetitions,
+                        a.seed,
+                        a.rate_hz,
+                        params,
+                        executor=ex,
+                        progress=_bar("test ids", len(a.test_ids)),
+                    )
         else:
             d = sources.from_recordings(
                 a.recordings,
@@ -225,6 +381,34 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
             f"{' '.join(d.test_ids)} -> {a.out}",
             file=sys.stderr,
         )
+        return 0
+
+    if a.cmd == "sweep":
+        from clf_rig import executor
+
+        executor._import_ray()  # a clear error without the ray extra
+        from clf_rig import sweep
+
+        cfg = _config(a)
+        d = _load(a)
+        space = sweep.load_space(a.space) if a.space else sweep.DEFAULT_SPACE
+        res = sweep.run(
+            d,
+            cfg,
+            space,
+            trials=a.trials,
+            metric=a.metric,
+            address=a.ray,
+            local_cpus=a.jobs,
+            grace_folds=a.grace_folds,
+            out=a.out,
+            storage=a.storage,
+        )
+        opts = config_options(res.best_config)
+        if a.test_ids:
+            opts += ["--test-ids", *a.test_ids]
+        res.save(a.out, _command(argv), opts)
+        print(res.summary(shlex.quote(str(a.data)), opts))
         return 0
 
     if a.cmd in ("train", "cv"):
@@ -256,14 +440,14 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
             return 0
         from clf_rig import cv, report
 
-        res = cv.cross_validate(
-            prep,
-            cfg,
-            jobs=a.jobs,
-            progress=lambda f: tqdm(
-                f, desc="folds", total=len(prep.data.test_ids), file=sys.stderr
-            ),
-        )
+        with _executor(a.ray, a.jobs, cfg.cnn.threads) as ex:
+            try:
+                res = cv.cross_validate(
+                    prep, cfg, executor=ex, progress=_bar("folds", len(prep.data.test_ids))
+                )
+            except cv.FoldsFailed as e:
+                _write_partial(e, a.out, _command(argv))
+                raise
         report.write(res, a.out)
         (a.out / "command.txt").write_text(_command(argv) + "\n", encoding="utf-8")
         print(report.table_markdown(res))

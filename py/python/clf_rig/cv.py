@@ -20,7 +20,8 @@ from numpy.typing import NDArray
 
 from clf_rig import metrics, preprocess, targets
 from clf_rig.dataset import id_order
-from clf_rig.errors import DatasetError
+from clf_rig.errors import ClfError, DatasetError
+from clf_rig.executor import Executor, LocalExecutor, TaskFailed
 from clf_rig.train import CnnInput, Prepared, TrainConfig, fit_cascade, predict
 
 
@@ -165,17 +166,37 @@ def _fold(
     return t, cascade.classifier.dim, cols
 
 
-_WORKER: dict[str, Any] = {}
-
-
-def _init_worker(prep: Prepared, config: TrainConfig, cnn_input: CnnInput) -> None:
-    _WORKER.update(prep=prep, config=config, cnn_input=cnn_input)
-
-
-def _worker_fold(t: str) -> tuple[str, int, dict[str, NDArray]]:
-    prep = _WORKER["prep"]
+def _fold_task(
+    shared: tuple[Prepared, TrainConfig, CnnInput], t: str
+) -> tuple[int, dict[str, NDArray]]:
+    """One fold as an executor task: ``shared`` is sent once per worker (or object store)."""
+    prep, config, cnn_input = shared
     test = prep.data.test_id == t
-    return _fold(prep, _WORKER["config"], _WORKER["cnn_input"], t, ~test, test)
+    _, dim, cols = _fold(prep, config, cnn_input, t, ~test, test)
+    return dim, cols
+
+
+class FoldsFailed(ClfError):
+    """Some folds failed for good: ``failures`` names them (fold -> error) and ``partial`` is the
+    cross-validation of the folds that finished (None if none did)."""
+
+    def __init__(self, failures: dict[str, str], partial: CvResult | None) -> None:
+        self.failures = dict(failures)
+        self.partial = partial
+        done = 0 if partial is None else len(partial.test_ids)
+        detail = "; ".join(f"{t}: {e}" for t, e in failures.items())
+        super().__init__(
+            f"{len(failures)} of {len(failures) + done} folds failed ({detail}); "
+            f"the other {done} finished"
+        )
+
+
+def _result(
+    ids: list[str], results: dict[str, tuple[int, dict[str, NDArray]]], config: TrainConfig
+) -> CvResult:
+    chosen = {t: results[t][0] for t in ids}
+    cols = {k: np.concatenate([results[t][1][k] for t in ids]) for k in results[ids[0]][1]}
+    return from_predictions(ids, cols, chosen, config.to_json(), config.threshold)
 
 
 def cross_validate(
@@ -184,35 +205,23 @@ def cross_validate(
     cnn_input: CnnInput = preprocess.cnn_input,
     progress: Callable[[Any], Any] | None = None,
     jobs: int = 1,
+    executor: Executor | None = None,
 ) -> CvResult:
     """Leave-one-test-id cross-validation of the cascade on a prepared dataset.
 
-    ``jobs > 1`` trains that many folds at once in worker processes (each seeded as in a serial
-    run, so the result is the same).
+    The folds run on ``executor`` (:mod:`clf_rig.executor`: local processes or a Ray cluster);
+    without one, ``jobs`` local processes (1: this process). Each fold is seeded as in a serial
+    run, so the result is the same wherever it runs. ``progress`` wraps the stream of finished
+    folds. A fold that fails does not stop the others: :class:`FoldsFailed` names it and carries
+    the result of the rest.
     """
-    fold_list = list(folds(prep.data.test_id))
-    ids = [f[0] for f in fold_list]
-    results: dict[str, tuple[int, dict[str, NDArray]]] = {}
-    if jobs <= 1:
-        it = progress(fold_list) if progress else fold_list
-        for t, train_rows, test_rows in it:
-            _, dim, cols = _fold(prep, config, cnn_input, t, train_rows, test_rows)
-            results[t] = (dim, cols)
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(
-            max_workers=jobs,
-            mp_context=mp.get_context("spawn"),
-            initializer=_init_worker,
-            initargs=(prep, config, cnn_input),
-        ) as pool:
-            futs = [pool.submit(_worker_fold, t) for t in ids]
-            done = as_completed(futs)
-            for f in progress(done) if progress else done:
-                t, dim, cols = f.result()
-                results[t] = (dim, cols)
-    chosen = {t: results[t][0] for t in ids}
-    cols = {k: np.concatenate([results[t][1][k] for t in ids]) for k in results[ids[0]][1]}
-    return from_predictions(ids, cols, chosen, config.to_json(), config.threshold)
+    ids = [f[0] for f in folds(prep.data.test_id)]
+    ex = executor if executor is not None else LocalExecutor(jobs)
+    try:
+        results = ex.run(
+            _fold_task, (prep, config, cnn_input), [(t, t) for t in ids], "fold", progress
+        )
+    except TaskFailed as e:
+        done = [t for t in ids if t in e.results]
+        raise FoldsFailed(e.failures, _result(done, e.results, config) if done else None) from None
+    return _result(ids, results, config)

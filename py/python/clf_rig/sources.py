@@ -6,13 +6,14 @@ Both go through the native module: this module only turns the columns the bindin
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from clf_rig import _native
 from clf_rig.dataset import Dataset
 from clf_rig.errors import ClfError, DatasetError
+from clf_rig.executor import Executor
 
 
 def _native_fn(name: str, crate: str) -> Any:
@@ -118,14 +119,25 @@ def from_recordings(
     return _dataset(cols, meta)
 
 
+def _simulate_task(shared: tuple[int, int, float, str | None], test_id: str) -> Dataset:
+    repetitions, seed, rate_hz, params_json = shared
+    return simulate([test_id], repetitions, seed, rate_hz, params_json)
+
+
 def simulate(
     test_ids: Sequence[str],
     repetitions: int = 3,
     seed: int = 0,
     rate_hz: float = 20.0,
     params_json: str | None = None,
+    executor: Executor | None = None,
+    progress: Callable[[Any], Any] | None = None,
 ) -> Dataset:
     """Whole protocol runs on the virtual rig without sockets (``rig-sim`` batch mode).
+
+    With an ``executor`` (:mod:`clf_rig.executor`) each test id is one task; every random
+    stream of the rig is seeded from the seed, the test id and the repetition, so the data set
+    is the same as from one run of all ids.
 
     Labels as on the real rig: ``contact`` is the gauge reading >= 0.01 N and ``force_n`` the
     gauge reading. The location of a contact frame is the simulator's true rolling contact
@@ -135,6 +147,20 @@ def simulate(
     """
     import numpy as np
 
+    if executor is not None:
+        ids = list(dict.fromkeys(test_ids))
+        parts = executor.run(
+            _simulate_task,
+            (int(repetitions), int(seed), float(rate_hz), params_json),
+            [(t, t) for t in ids],
+            "virtual-rig run",
+            progress,
+        )
+        d = Dataset.concat([parts[t] for t in ids])
+        for k in ("frames_with_true_contact", "contact_frames_without_true_contact"):
+            d.meta[k] = sum(int(p.meta[k]) for p in parts.values())
+        d.meta["test_ids"] = ids
+        return d
     run = _native_fn("simulate_protocol", "rig-sim")
     cols = run(list(test_ids), int(repetitions), int(seed), float(rate_hz), params_json)
     contact = cols["contact"]
