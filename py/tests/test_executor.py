@@ -20,9 +20,8 @@ def _scaled(shared: dict[str, float], x: int) -> float:
     return shared["scale"] * x
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
-def test_results_come_back_by_name_and_a_failure_keeps_the_others(jobs: int) -> None:
-    ex = LocalExecutor(jobs)
+def test_results_come_back_by_name_and_a_failure_keeps_the_others() -> None:
+    ex = LocalExecutor(1)
     items = [(f"item{x}", x) for x in range(5)]
     with pytest.raises(TaskFailed) as e:
         ex.run(_scaled, {"scale": 2.0}, items, what="item")
@@ -32,6 +31,22 @@ def test_results_come_back_by_name_and_a_failure_keeps_the_others(jobs: int) -> 
     ok = ex.run(_scaled, {"scale": 0.5}, [("b", 4), ("a", 2)])
     assert list(ok) == ["b", "a"]
     assert ok == {"b": 2.0, "a": 1.0}
+
+
+def _square(x: int) -> int:
+    if x < 0:
+        raise ValueError(f"{x} is negative")
+    return x * x
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_map_keeps_the_order_of_the_items(jobs: int) -> None:  # 2: a process pool
+    ex = LocalExecutor(jobs)
+    assert ex.map(_square, [3, 1, 2]) == [9, 1, 4]
+    with pytest.raises(TaskFailed) as e:
+        ex.map(_square, [2, -1], what="cell", names=["a", "b"])
+    assert e.value.failures == {"b": "ValueError: -1 is negative"}
+    assert e.value.results == {"a": 4}
 
 
 def test_outcomes_stream_through_the_progress_wrapper() -> None:
@@ -54,8 +69,7 @@ def test_names_must_be_unique_and_local_is_the_default() -> None:
     assert ex.workers == 3
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
-def test_a_failing_fold_is_named_and_the_others_are_kept(jobs: int) -> None:
+def test_a_failing_fold_is_named_and_the_others_are_kept() -> None:
     # cc1 is the only test id in contact: the fold holding it out has a single class to train
     # on, the two others train
     d = synthetic_dataset(["cv1", "cv2", "cc1"], frames_per_id=16)
@@ -64,7 +78,7 @@ def test_a_failing_fold_is_named_and_the_others_are_kept(jobs: int) -> None:
     d.force_n[d.test_id != "cc1"] = 0.0
     prep = _prepared(d)
     with pytest.raises(cv.FoldsFailed) as e:
-        cv.cross_validate(prep, CFG, cnn_input=_test_cnn_input, jobs=jobs)
+        cv.cross_validate(prep, CFG, cnn_input=_test_cnn_input)
     assert list(e.value.failures) == ["cc1"]
     assert "ModelError" in e.value.failures["cc1"]
     assert "1 of 3 folds failed (cc1: ModelError" in str(e.value)

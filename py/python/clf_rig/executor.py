@@ -122,6 +122,23 @@ class Executor(ABC):
             )
         return {n: results[n] for n in names}
 
+    def map(
+        self,
+        fn: Callable[[A], R],
+        items: Sequence[A],
+        what: str = "task",
+        names: Sequence[str] | None = None,
+        progress: Callable[[Iterable[Outcome[R]]], Iterable[Outcome[R]]] | None = None,
+    ) -> list[R]:
+        """``[fn(item) for item in items]`` on this executor, in the order of ``items``
+        (``names``, default ``0..n-1``, name them in the log and in :class:`TaskFailed`). For
+        work whose items carry their own inputs: no shared object."""
+        keys = [str(i) for i in range(len(items))] if names is None else [str(n) for n in names]
+        if len(keys) != len(items):
+            raise ClfError(f"{len(keys)} names for {len(items)} {what}s")
+        out = self.run(_apply, None, list(zip(keys, [(fn, it) for it in items])), what, progress)
+        return [out[k] for k in keys]
+
     def close(self) -> None:  # noqa: B027 - most executors hold nothing
         """Release what the executor holds (a Ray connection it opened)."""
 
@@ -130,6 +147,11 @@ class Executor(ABC):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _apply(shared: None, fn_item: tuple[Callable[[Any], Any], Any]) -> Any:
+    fn, item = fn_item
+    return fn(item)
 
 
 def _error_text(e: BaseException) -> str:
