@@ -9,9 +9,11 @@ pub mod commands;
 pub mod config;
 pub mod exit;
 pub mod logging;
+pub mod messages;
 pub mod rig;
 pub mod signals;
 pub mod sim_control;
+pub mod writer;
 
 use std::process::ExitCode;
 

@@ -67,6 +67,8 @@ struct Spec {
     gauges: Option<usize>,
     strain: bool,
     truth: bool,
+    /// Recorded gauge pitch (NaN: the interrogator's metadata gave none).
+    pitch_mm: f32,
 }
 
 impl Default for Spec {
@@ -76,6 +78,7 @@ impl Default for Spec {
             gauges: None,
             strain: true,
             truth: true,
+            pitch_mm: 0.65,
         }
     }
 }
@@ -128,7 +131,7 @@ fn make_recording(path: &Path, spec: &Spec) -> Vec<(Vec<f32>, f64, Truth)> {
                 host_time_ns: t,
                 sequence: k as u32,
                 channel: 1,
-                gauge_pitch_mm: 0.65,
+                gauge_pitch_mm: spec.pitch_mm,
                 strain: strain.clone(),
                 ..StrainFrame::default()
             })
@@ -150,6 +153,49 @@ fn make_recording(path: &Path, spec: &Spec) -> Vec<(Vec<f32>, f64, Truth)> {
     }
     w.finish().unwrap();
     frames
+}
+
+/// A recording whose pitch is unknown (NaN, the rule of `clf_rig::messages`) replays with a
+/// warning that names it; a wrong known pitch is refused.
+#[test]
+fn replay_names_an_unknown_pitch_and_refuses_a_wrong_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = bundle_dir();
+    let m = m.to_str().unwrap();
+    for (pitch, code, said) in [
+        (f32::NAN, 0, "gauge_pitch_mm unknown"),
+        (0.0, 0, "gauge_pitch_mm unknown"),
+        (1.3, 2, "pitch"),
+    ] {
+        let rec = dir.path().join(format!("pitch-{pitch}.mcap"));
+        make_recording(
+            &rec,
+            &Spec {
+                frames: 20,
+                pitch_mm: pitch,
+                ..Spec::default()
+            },
+        );
+        let out = clf_rig(&["replay", rec.to_str().unwrap(), "--model", m, "--json"]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(code), "{pitch}: {err}");
+        assert!(err.contains(said), "{pitch}: {err}");
+    }
+    let rec = dir.path().join("known.mcap");
+    make_recording(
+        &rec,
+        &Spec {
+            frames: 20,
+            ..Spec::default()
+        },
+    );
+    let out = clf_rig(&["replay", rec.to_str().unwrap(), "--model", m, "--json"]);
+    assert_eq!(out.status.code(), Some(0));
+    assert!(
+        !stderr(&out).contains("gauge_pitch_mm unknown"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 #[test]

@@ -701,6 +701,28 @@ pub enum AnyMessage {
     ContactTruth(ContactTruth),
 }
 
+macro_rules! any_message_from {
+    ($($variant:ident($ty:ty)),* $(,)?) => {
+        $(impl From<$ty> for AnyMessage {
+            fn from(m: $ty) -> Self {
+                AnyMessage::$variant(m)
+            }
+        })*
+    };
+}
+
+any_message_from!(
+    Strain(StrainFrame),
+    OdisiMetadata(OdisiMetadata),
+    ActuatorState(ActuatorState),
+    ActuatorCommand(ActuatorCommand),
+    Force(Force),
+    Markers(Markers),
+    ProtocolEvent(ProtocolEvent),
+    ContactEstimate(ContactEstimate),
+    ContactTruth(ContactTruth),
+);
+
 impl AnyMessage {
     /// Decode a payload of `topic`.
     pub fn decode(topic: Topic, bytes: &[u8], log_time_ns: u64) -> Result<Self, CdrError> {

@@ -303,20 +303,12 @@ impl Iterator for SynthRig {
     }
 }
 
-/// Write any decoded message with the matching writer call.
+/// Write any decoded message with the matching writer call ([`RecordingWriter::write_any`]).
+///
+/// [`RecordingWriter::write_any`]: crate::writer::RecordingWriter::write_any
 pub fn write_any<W: std::io::Write + std::io::Seek>(
     w: &mut crate::writer::RecordingWriter<W>,
     m: &AnyMessage,
 ) -> crate::error::Result<()> {
-    match m {
-        AnyMessage::Strain(x) => w.write_strain(x),
-        AnyMessage::OdisiMetadata(x) => w.write(x),
-        AnyMessage::ActuatorState(x) => w.write(x),
-        AnyMessage::ActuatorCommand(x) => w.write(x),
-        AnyMessage::Force(x) => w.write(x),
-        AnyMessage::Markers(x) => w.write(x),
-        AnyMessage::ProtocolEvent(x) => w.write(x),
-        AnyMessage::ContactEstimate(x) => w.write(x),
-        AnyMessage::ContactTruth(x) => w.write(x),
-    }
+    w.write_any(m)
 }

@@ -74,7 +74,7 @@ use tokio::sync::watch;
 use crate::commands::replay::load_cascade;
 use crate::config::Config;
 use crate::sim_control::{ServerLine, TruthLine};
-use crate::{exit, rig};
+use crate::{exit, messages, rig, writer};
 
 #[derive(Debug, Args)]
 pub struct InferArgs {
@@ -675,40 +675,6 @@ fn check_metadata(
     Ok(true)
 }
 
-fn strain_message(r: &Received, md: Option<&Metadata>) -> recording::StrainFrame {
-    let m = &r.measurement;
-    let sensor = md.and_then(|md| md.sensor(m.channel));
-    let first = sensor
-        .and_then(odisi::Sensor::first_gauge_and_pitch_mm)
-        .map_or(0.0, |(first, _)| first);
-    let d = &m.device_time;
-    // f64 mm to the message's f32 fields: gauge positions are far inside f32's exact range.
-    #[allow(clippy::cast_possible_truncation)]
-    recording::StrainFrame {
-        host_time_ns: r.host_time_ns,
-        sequence: m.sequence,
-        channel: m.channel,
-        device_time: recording::DeviceTime {
-            year: u16::try_from(d.year).unwrap_or(0),
-            month: d.month,
-            day: d.day,
-            hour: d.hours,
-            minute: d.minutes,
-            second: d.seconds,
-            millisecond: d.milliseconds,
-            time_zone: d.time_zone.clone(),
-        },
-        gauge_pitch_mm: sensor.and_then(|s| s.gauge_pitch_mm).unwrap_or(0.0) as f32,
-        first_gauge_location_mm: first as f32,
-        strain: m.data.clone(),
-        quality: m
-            .quality
-            .iter()
-            .map(|&q| recording::quantise_quality(q))
-            .collect(),
-    }
-}
-
 async fn first_frame(
     newest: &mut watch::Receiver<Option<Arc<Received>>>,
     timeout: Duration,
@@ -846,7 +812,7 @@ async fn live(
     let mut md_timed_out = pitch_checked;
     let mut last_md = md_now;
 
-    let mut writer = match &args.mcap {
+    let writer = match &args.mcap {
         Some(path) => {
             let info = RecordingInfo {
                 virtual_rig: false,
@@ -864,10 +830,10 @@ async fn live(
                 ]),
                 ..RecordingInfo::default()
             };
-            Some(
-                RecordingWriter::create(path, &info, WriterOptions::default())
-                    .with_context(|| format!("creating {}", path.display()))?,
-            )
+            let w = RecordingWriter::create(path, &info, WriterOptions::default())
+                .with_context(|| format!("creating {}", path.display()))?;
+            let (handle, thread) = writer::spawn(w);
+            Some((handle, thread, path.clone()))
         }
         None => None,
     };
@@ -898,6 +864,8 @@ async fn live(
         .min_period
         .map(|p| u64::try_from(p.as_nanos()).unwrap_or(u64::MAX));
     let mut pending = Some(first);
+    // The metadata last handed to the writer (it is logged when it changes).
+    let mut md_logged: Option<Arc<Metadata>> = None;
 
     let end = loop {
         let frame = match pending.take() {
@@ -1044,20 +1012,18 @@ async fn live(
             }
             return Err(anyhow!(e).context("writing to stdout"));
         }
-        if let Some(w) = writer.as_mut() {
+        // Queued for the writer thread: encoding and compression happen there, not here.
+        if let Some((w, _, _)) = writer.as_ref() {
             let now = odisi::system_now_ns();
-            w.write_strain(&strain_message(&frame, last_md.as_deref()))?;
-            w.write(&recording::ContactEstimate {
-                host_time_ns: now.max(frame.host_time_ns),
-                frame_host_time_ns: frame.host_time_ns,
-                contact_probability: est.contact_probability,
-                contact: est.contact,
-                location_mm: est.location_mm.unwrap_or(f64::NAN),
-                refined_location_mm: est.refined_location_mm.unwrap_or(f64::NAN),
-                force_n: est.force_n.unwrap_or(f64::NAN),
-                force_distribution: est.tau.clone().unwrap_or_default(),
-            })?;
-            w.poll(now)?;
+            if let Some(md) = &last_md
+                && !md_logged.as_ref().is_some_and(|l| Arc::ptr_eq(l, md))
+            {
+                w.odisi_metadata(now, &md.raw_json);
+                md_logged = Some(md.clone());
+            }
+            w.send(messages::strain_frame(&frame, last_md.as_deref()));
+            w.send(messages::estimate(frame.host_time_ns, now, &est));
+            w.poll(now);
         }
     };
     s.end = end;
@@ -1084,11 +1050,23 @@ async fn live(
     if let Some(mo) = motor {
         s.motor_read_errors = mo.close().await;
     }
-    if let Some(w) = writer {
-        let path = w.path().to_path_buf();
-        let summary = w
-            .finish()
+    if let Some((handle, thread, path)) = writer {
+        let dropped = handle.dropped();
+        drop(handle);
+        let map = BTreeMap::from([
+            ("end".to_string(), format!("{:?}", s.end)),
+            ("estimates".to_string(), s.estimates.to_string()),
+            ("dropped".to_string(), dropped.to_string()),
+        ]);
+        let summary = thread
+            .finish("clf_rig_infer", map)
             .with_context(|| format!("finishing {}", path.display()))?;
+        if dropped > 0 {
+            tracing::warn!(
+                "{}: {dropped} messages dropped (the writer's queue was full)",
+                path.display()
+            );
+        }
         s.mcap = Some((path, summary.messages));
     }
     Ok(s)

@@ -46,7 +46,8 @@ use crate::cli::RecordArgs;
 use crate::config::{Config, RigKind};
 use crate::exit;
 use crate::signals::OperatorSignals;
-use crate::{rig, sim_control};
+use crate::writer::{self, WriterHandle};
+use crate::{messages, rig, sim_control};
 use experiment::{
     Action, Device, EventKind, Input, Outcome, Phase, ProtocolEvent, Runner, StopCause, StopReason,
 };
@@ -408,60 +409,12 @@ async fn poll_motor(motor: Arc<actuator::driver::Xm430>, tx: mpsc::Sender<MotorP
     }
 }
 
-/// What goes to the writer thread.
-enum WriteMsg {
-    Strain(recording::StrainFrame),
-    OdisiMetadata(u64, String),
-    State(recording::ActuatorState),
-    Command(recording::ActuatorCommand),
-    Force(recording::Force),
-    Markers(recording::Markers),
-    Event(recording::ProtocolEvent),
-    Truth(recording::ContactTruth),
-    Poll(u64),
-    Finish(BTreeMap<String, String>),
-}
-
-fn spawn_writer(
-    mut w: RecordingWriter,
-) -> (
-    std::sync::mpsc::SyncSender<WriteMsg>,
-    std::thread::JoinHandle<anyhow::Result<recording::WriteSummary>>,
-) {
-    let (tx, rx) = std::sync::mpsc::sync_channel::<WriteMsg>(200_000);
-    let h = std::thread::spawn(move || -> anyhow::Result<recording::WriteSummary> {
-        let mut outcome = BTreeMap::new();
-        while let Ok(m) = rx.recv() {
-            match m {
-                WriteMsg::Strain(f) => w.write_strain(&f)?,
-                WriteMsg::OdisiMetadata(t, j) => {
-                    w.write_odisi_metadata_if_changed(t, &j)?;
-                }
-                WriteMsg::State(s) => w.write(&s)?,
-                WriteMsg::Command(c) => w.write(&c)?,
-                WriteMsg::Force(f) => w.write(&f)?,
-                WriteMsg::Markers(m) => w.write(&m)?,
-                WriteMsg::Event(e) => w.write(&e)?,
-                WriteMsg::Truth(t) => w.write(&t)?,
-                WriteMsg::Poll(now) => w.poll(now)?,
-                WriteMsg::Finish(map) => {
-                    outcome = map;
-                    break;
-                }
-            }
-        }
-        w.write_metadata("clf_rig_outcome", outcome)?;
-        Ok(w.finish()?)
-    });
-    (tx, h)
-}
-
 /// The recorder's state for one test id.
 struct Run<'a> {
     test: TestId,
     runner: Runner,
     dev: &'a mut Devices,
-    out: std::sync::mpsc::SyncSender<WriteMsg>,
+    out: WriterHandle,
     dropped: u64,
     last_ticks: Option<i32>,
     last_position_mm: Option<f64>,
@@ -482,8 +435,16 @@ struct Run<'a> {
 }
 
 impl Run<'_> {
-    fn send(&mut self, m: WriteMsg) {
-        if self.out.try_send(m).is_err() {
+    /// Queue the interrogator's metadata (written when it changed).
+    fn odisi_metadata(&mut self, host_time_ns: u64, json: &str) {
+        if !self.out.odisi_metadata(host_time_ns, json) {
+            self.dropped += 1;
+        }
+    }
+
+    /// Queue a message for the file; a full queue drops it and counts it in `dropped`.
+    fn send(&mut self, m: impl Into<recording::AnyMessage>) {
+        if !self.out.send(m) {
             self.dropped += 1;
         }
     }
@@ -514,14 +475,14 @@ impl Run<'_> {
                             reply_to_ack_ms: ms(t_ack, trig),
                         });
                     }
-                    self.send(WriteMsg::Command(recording::ActuatorCommand {
+                    self.send(recording::ActuatorCommand {
                         host_time_ns: t_cmd,
                         kind: recording::CommandKind::Stop,
                         goal_position_mm: self.last_position_mm.unwrap_or(f64::NAN),
                         goal_ticks: ticks,
                         profile_velocity_mm_s: 0.0,
                         reason: cause.to_string(),
-                    }));
+                    });
                     if let Err(e) = r {
                         tracing::error!("stop command failed: {e}");
                         self.pending.push_back(Input::DeviceError {
@@ -538,14 +499,14 @@ impl Run<'_> {
                 } => {
                     let t = now_ns();
                     let r = self.move_to(position_mm, speed_mm_s).await;
-                    self.send(WriteMsg::Command(recording::ActuatorCommand {
+                    self.send(recording::ActuatorCommand {
                         host_time_ns: t,
                         kind: recording::CommandKind::GoalPosition,
                         goal_position_mm: position_mm,
                         goal_ticks: *r.as_ref().unwrap_or(&0),
                         profile_velocity_mm_s: speed_mm_s,
                         reason: why.to_string(),
-                    }));
+                    });
                     if let Err(e) = r {
                         tracing::error!("move to {position_mm:.3} mm failed: {e}");
                         self.pending.push_back(Input::DeviceError {
@@ -558,14 +519,14 @@ impl Run<'_> {
                 Action::TorqueOff { cause } => {
                     let t = now_ns();
                     let r = self.dev.motor.torque_off().await;
-                    self.send(WriteMsg::Command(recording::ActuatorCommand {
+                    self.send(recording::ActuatorCommand {
                         host_time_ns: t,
                         kind: recording::CommandKind::TorqueOff,
                         goal_position_mm: f64::NAN,
                         goal_ticks: 0,
                         profile_velocity_mm_s: 0.0,
                         reason: format!("torque off: {cause}"),
-                    }));
+                    });
                     if let Err(e) = r {
                         // A faulted servo has turned its torque off already.
                         tracing::warn!("torque off: {e}");
@@ -632,7 +593,7 @@ impl Run<'_> {
             String::new()
         };
         let phase = e.phase.to_string();
-        self.send(WriteMsg::Event(recording::ProtocolEvent {
+        self.send(recording::ProtocolEvent {
             host_time_ns: e.host_time_ns,
             kind,
             event: e.kind.name().to_string(),
@@ -640,7 +601,7 @@ impl Run<'_> {
             repetition: u8::try_from(e.repetition).unwrap_or(u8::MAX),
             phase: phase.clone(),
             reason: format!("{}{latency}", e.kind),
-        }));
+        });
         tracing::debug!(
             "{} rep {} {}: {} {}",
             e.test_id,
@@ -671,36 +632,7 @@ impl Run<'_> {
 
     fn on_strain(&mut self, r: &odisi::Received, metadata: Option<&odisi::Metadata>) -> bool {
         let m = &r.measurement;
-        // The layout was checked by the decoder (bounded, finite): no allocation per frame.
-        let (pitch, first) = metadata
-            .and_then(|md| md.sensor(m.channel))
-            .and_then(odisi::Sensor::first_gauge_and_pitch_mm)
-            .map_or((0.65, 0.0), |(first, pitch)| (pitch.unwrap_or(0.65), first));
-        #[allow(clippy::cast_possible_truncation)] // mm positions fit f32 (the message type)
-        let frame = recording::StrainFrame {
-            host_time_ns: r.host_time_ns,
-            sequence: m.sequence,
-            channel: m.channel,
-            device_time: recording::DeviceTime {
-                year: u16::try_from(m.device_time.year).unwrap_or(0),
-                month: m.device_time.month,
-                day: m.device_time.day,
-                hour: m.device_time.hours,
-                minute: m.device_time.minutes,
-                second: m.device_time.seconds,
-                millisecond: m.device_time.milliseconds,
-                time_zone: m.device_time.time_zone.clone(),
-            },
-            gauge_pitch_mm: pitch as f32,
-            first_gauge_location_mm: first as f32,
-            strain: m.data.clone(),
-            quality: m
-                .quality
-                .iter()
-                .map(|q| recording::quantise_quality(*q))
-                .collect(),
-        };
-        self.send(WriteMsg::Strain(frame));
+        self.send(messages::strain_frame(r, metadata));
         if m.channel != self.strain_channel {
             return false;
         }
@@ -770,7 +702,7 @@ async fn run_test(
     let info = recording_info(opts, test, dev);
     let writer = RecordingWriter::create(&path, &info, WriterOptions::default())
         .with_context(|| format!("creating {}", path.display()))?;
-    let (out, writer_thread) = spawn_writer(writer);
+    let (out, writer_thread) = writer::spawn(writer);
     dev.sim.set_test(test, 1).await?;
     if opts.config.gauge.zero_on_start {
         dev.gauge.zero().await.context("zeroing the gauge")?;
@@ -818,7 +750,7 @@ async fn run_test(
     };
     // The interrogator's metadata (sensor layout, status) heads every file; changes follow.
     if let Some(md) = metadata_rx.borrow_and_update().clone() {
-        run.send(WriteMsg::OdisiMetadata(now_ns(), md.raw_json.clone()));
+        run.odisi_metadata(now_ns(), &md.raw_json);
         metadata = Some(md);
     }
     let start = run.runner.start(now_ns());
@@ -837,12 +769,7 @@ async fn run_test(
                 };
                 run.feed(Input::Force { now_ns: r.host_time_ns, force_n: r.force_n }).await;
                 run.gauge_readings += 1;
-                run.send(WriteMsg::Force(recording::Force {
-                    host_time_ns: r.host_time_ns,
-                    force_n: r.force_n,
-                    unit: r.unit.token().to_string(),
-                    raw: r.raw,
-                }));
+                run.send(messages::force(&r));
             }
             () = signals.next() => {
                 tracing::warn!("operator stop");
@@ -854,18 +781,7 @@ async fn run_test(
                         run.last_ticks = Some(s.ticks);
                         run.last_position_mm = s.position_mm;
                         run.actuator_states += 1;
-                        run.send(WriteMsg::State(recording::ActuatorState {
-                            host_time_ns: s.host_time_ns,
-                            realtime_tick: s.realtime_tick,
-                            ticks: s.ticks,
-                            position_mm: s.position_mm.unwrap_or(f64::NAN),
-                            velocity_rpm: s.velocity_rpm,
-                            velocity_mm_s: s.velocity_mm_s,
-                            current_ma: s.current_ma,
-                            moving: s.moving,
-                            moving_status: s.moving_status,
-                            hardware_error: s.hardware_error,
-                        }));
+                        run.send(messages::actuator_state(&s));
                         Input::Actuator {
                             now_ns: s.host_time_ns,
                             position_mm: s.position_mm.unwrap_or(f64::NAN),
@@ -897,7 +813,7 @@ async fn run_test(
                         }
                     }
                     Some(odisi::ClientEvent::Metadata { host_time_ns, metadata: md }) => {
-                        run.send(WriteMsg::OdisiMetadata(host_time_ns, md.raw_json.clone()));
+                        run.odisi_metadata(host_time_ns, &md.raw_json);
                         metadata = Some(md);
                     }
                     Some(odisi::ClientEvent::Overflow { dropped }) => {
@@ -925,7 +841,7 @@ async fn run_test(
                 }
                 run.feed(Input::Tick { now_ns: now }).await;
                 log_sim_streams(&mut run, now, &mut marker_frame);
-                run.send(WriteMsg::Poll(now));
+                run.out.poll(now);
                 if now.saturating_sub(last_draw) >= 100_000_000 {
                     last_draw = now;
                     progress.set_message(format!(
@@ -990,14 +906,9 @@ async fn run_test(
         serde_json::to_string(&report.stop_latency).unwrap_or_default(),
     );
     map.insert("dropped".into(), report.dropped.to_string());
-    let out = run.out.clone();
     drop(run);
-    out.send(WriteMsg::Finish(map))
-        .map_err(|_| anyhow::anyhow!("the recording writer stopped early"))?;
-    drop(out);
     let summary = writer_thread
-        .join()
-        .map_err(|_| anyhow::anyhow!("the recording writer panicked"))?
+        .finish("clf_rig_outcome", map)
         .with_context(|| format!("writing {}", path.display()))?;
     tracing::debug!("{}: {} messages", path.display(), summary.messages);
     report.path = path;
@@ -1033,15 +944,15 @@ fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u64) {
     }
     for t in truth {
         run.truth_samples += 1;
-        run.send(WriteMsg::Truth(recording::ContactTruth {
+        run.send(recording::ContactTruth {
             host_time_ns: t.host_time_ns,
             contact: t.in_contact,
             location_mm: t.s_c_mm.unwrap_or(f64::NAN),
             force_n: t.axial_force_n.unwrap_or(f64::NAN),
-        }));
+        });
     }
     for m in markers {
-        run.send(WriteMsg::Markers(recording::Markers {
+        run.send(recording::Markers {
             host_time_ns: m.host_time_ns,
             frame: m.frame,
             markers: m
@@ -1053,7 +964,7 @@ fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u64) {
                     occluded: k.occluded,
                 })
                 .collect(),
-        }));
+        });
     }
 }
 

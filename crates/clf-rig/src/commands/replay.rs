@@ -45,6 +45,7 @@ use recording::{
 use serde::Serialize;
 
 use crate::exit;
+use crate::messages::known_pitch;
 
 /// Where the labels of `replay` come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
@@ -352,8 +353,15 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
 
     // Same stream check as live: gauge count and pitch of the first frame.
     if let Some(first) = strain.first() {
+        let pitch = known_pitch(first.gauge_pitch_mm);
+        if pitch.is_none() {
+            tracing::warn!(
+                "{file}: gauge_pitch_mm unknown (the interrogator's metadata gave none when it was recorded): the bundle's pitch of {} mm is not checked against it",
+                cascade.manifest().preprocessing.gauge_pitch_mm
+            );
+        }
         cascade
-            .check_stream(first.strain.len(), known_pitch(first.gauge_pitch_mm))
+            .check_stream(first.strain.len(), pitch)
             .map_err(|e| {
                 exit::usage(anyhow!(
                     "{file}: the model bundle {} does not fit this recording: {e}",
@@ -475,11 +483,6 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
         read_s,
         metrics,
     })
-}
-
-/// A recorded pitch of 0 or NaN means the interrogator's metadata gave none.
-fn known_pitch(p: f32) -> Option<f64> {
-    (p.is_finite() && p > 0.0).then_some(f64::from(p))
 }
 
 /// Load a bundle with the live settings; a bundle that is refused exits 2 (a configuration
