@@ -342,8 +342,13 @@ pub const FEEDFORWARD_1ST_GAIN: Item = item(
     1.0,
     "",
 );
-/// Bus Watchdog(98).
-pub const BUS_WATCHDOG: Item = item("Bus Watchdog", 98, 1, Rw, 0, false, 0, 127, 20.0, "ms");
+/// Bus Watchdog(98): 0 off (a write of 0 also clears the error), 1-127 armed in 20 ms units,
+/// -1 (reads as 0xFF) after it expired. Signed, so that a write of 0x80-0xFF is out of range.
+pub const BUS_WATCHDOG: Item = item("Bus Watchdog", 98, 1, Rw, 0, true, 0, 127, 20.0, "ms");
+/// Bus Watchdog(98) value after it expired (Bus Watchdog Error).
+pub const BUS_WATCHDOG_ERROR: i64 = -1;
+/// Bus Watchdog(98) time unit, ms.
+pub const BUS_WATCHDOG_UNIT_MS: u64 = 20;
 /// Goal PWM(100).
 pub const GOAL_PWM: Item = item("Goal PWM", 100, 2, Rw, 885, true, -885, 885, 0.113, "%");
 /// Goal Current(102).

@@ -23,6 +23,12 @@
 //!   packet is built (extended position mode ignores the servo's own position limits).
 //! - **Device errors** (Data Limit, Access, ...) are returned as [`Error::Device`]; a failed goal
 //!   write is followed by [`Xm430::stop`] so that the motor holds where it is.
+//! - **The servo stops when its host goes silent**: with [`DriverConfig::bus_watchdog`] set,
+//!   bring-up arms the XM430's Bus Watchdog(98) (firmware v38 or later). If no instruction
+//!   packet reaches the servo for longer than that while torque is on (the host process died,
+//!   the cable came out), the servo stops by itself and refuses goal writes with Data Range
+//!   Error until bring-up clears it. A caller that keeps polling (as `clf-rig record` does every
+//!   10-20 ms) keeps it fed.
 
 use std::time::Duration;
 
@@ -85,6 +91,10 @@ pub struct DriverConfig {
     /// Wait after a Reboot before the next request (the servo restarts; the duration is not
     /// documented by ROBOTIS, 500 ms is a conservative guess).
     pub reboot_settle: Duration,
+    /// Bus Watchdog(98) armed by [`Xm430::bring_up`]: the servo stops by itself when no
+    /// instruction reaches it for longer than this with torque on. 20 ms steps, 20-2540 ms
+    /// (rounded up to the next step). `None` (the default): left off. Needs firmware v38.
+    pub bus_watchdog: Option<Duration>,
 }
 
 impl Default for DriverConfig {
@@ -103,6 +113,7 @@ impl Default for DriverConfig {
             travel: TravelLimits::default(),
             queue: 8,
             reboot_settle: Duration::from_millis(500),
+            bus_watchdog: None,
         }
     }
 }
@@ -237,6 +248,22 @@ pub enum Error {
     /// A bad setting.
     #[error("invalid setting: {0}")]
     Config(&'static str),
+    /// A goal was refused because the servo's Bus Watchdog had expired.
+    #[error(
+        "id {id}: the Bus Watchdog expired (no instruction reached the servo within its period): the servo stopped by itself and refuses goals until bring-up clears it"
+    )]
+    WatchdogExpired {
+        /// Servo id.
+        id: u8,
+    },
+    /// A Bus Watchdog was asked of a servo whose firmware has none.
+    #[error(
+        "firmware v{firmware} has no Bus Watchdog (it needs v38 or later): update the firmware or configure the watchdog off"
+    )]
+    NoBusWatchdog {
+        /// Firmware Version(6).
+        firmware: u8,
+    },
     /// The port task has ended.
     #[error("the port task has ended")]
     Closed,
@@ -291,6 +318,50 @@ pub struct ActuatorState {
     pub moving_status: u8,
     /// Hardware Error Status(70) (0 when the alert bit is clear).
     pub hardware_error: u8,
+}
+
+/// What a servo was doing before bring-up touched it: read by [`Xm430::inspect`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServoCondition {
+    /// Torque Enable(64).
+    pub torque_enabled: bool,
+    /// Moving(122).
+    pub moving: bool,
+    /// Present Position(132), ticks.
+    pub present_ticks: i32,
+    /// Goal Position(116), ticks.
+    pub goal_ticks: i32,
+    /// Hardware Error Status(70).
+    pub hardware_error: u8,
+    /// Bus Watchdog(98) (`None` before firmware v38): -1 when it expired, i.e. the servo's last
+    /// host went silent while torque was on.
+    pub bus_watchdog: Option<i8>,
+}
+
+impl ServoCondition {
+    /// The Bus Watchdog expired.
+    #[must_use]
+    pub fn watchdog_expired(&self) -> bool {
+        self.bus_watchdog == Some(-1)
+    }
+}
+
+/// Bus Watchdog(98) units for a period: 20 ms steps, rounded up.
+///
+/// # Errors
+/// [`Error::Config`] outside 1-2540 ms.
+pub fn bus_watchdog_units(period: Duration) -> Result<u8> {
+    let ms = period.as_secs_f64() * 1e3;
+    let unit = 20.0;
+    if !(ms > 0.0 && ms <= 127.0 * unit) {
+        return Err(Error::Config(
+            "the Bus Watchdog period must be in (0, 2540] ms",
+        ));
+    }
+    // In 1..=127 after the check above.
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    let units = (ms / unit).ceil().clamp(1.0, 127.0) as u8;
+    Ok(units)
 }
 
 /// Homing against a mechanical stop: move slowly until the current shows contact.
@@ -941,12 +1012,44 @@ impl Xm430 {
             .map_err(|_| Error::Closed)
     }
 
-    /// Bring-up: ping and model check; torque off; Return Delay Time (if set), Operating Mode 4
-    /// (extended position), Drive Mode; Profile Acceleration and Velocity; torque on.
+    /// What the servo is doing now, before anything is changed: torque, motion, present and
+    /// goal position, hardware error, Bus Watchdog. For start-up checks (a servo left pushing
+    /// by a host that died).
     ///
     /// # Errors
-    /// [`Error::ModelMismatch`] and any transport or device error.
+    /// Any transport or device error.
+    pub async fn inspect(&self) -> Result<ServoCondition> {
+        let info = self.ping().await?;
+        let get = |item: &'static Item| self.read_item(item);
+        let torque = get(&ct::TORQUE_ENABLE).await?;
+        let hw = get(&ct::HARDWARE_ERROR_STATUS).await?;
+        let goal = get(&ct::GOAL_POSITION).await?;
+        let moving = get(&ct::MOVING).await?;
+        let present = get(&ct::PRESENT_POSITION).await?;
+        let watchdog = if info.firmware >= 38 {
+            Some(get(&ct::BUS_WATCHDOG).await?)
+        } else {
+            None
+        };
+        Ok(ServoCondition {
+            torque_enabled: torque != 0,
+            moving: moving != 0,
+            present_ticks: i32::try_from(present).unwrap_or(i32::MAX),
+            goal_ticks: i32::try_from(goal).unwrap_or(i32::MAX),
+            hardware_error: u8::try_from(hw).unwrap_or(u8::MAX),
+            bus_watchdog: watchdog.map(|w| i8::try_from(w).unwrap_or(-1)),
+        })
+    }
+
+    /// Bring-up: ping and model check; torque off; a Bus Watchdog Error left by an earlier host
+    /// cleared (and logged); Return Delay Time (if set), Operating Mode 4 (extended position),
+    /// Drive Mode; Profile Acceleration and Velocity; torque on; the Bus Watchdog armed (if
+    /// configured).
+    ///
+    /// # Errors
+    /// [`Error::ModelMismatch`], [`Error::NoBusWatchdog`] and any transport or device error.
     pub async fn bring_up(&mut self) -> Result<PingInfo> {
+        let watchdog = self.cfg.bus_watchdog.map(bus_watchdog_units).transpose()?;
         let info = self.ping().await?;
         if !self
             .cfg
@@ -964,7 +1067,22 @@ impl Xm430 {
                     .collect(),
             });
         }
+        if watchdog.is_some() && info.firmware < 38 {
+            return Err(Error::NoBusWatchdog {
+                firmware: info.firmware,
+            });
+        }
         self.torque_off().await?;
+        if info.firmware >= 38 {
+            if self.read_item(&ct::BUS_WATCHDOG).await? == ct::BUS_WATCHDOG_ERROR {
+                tracing::warn!(
+                    id = self.cfg.id,
+                    "the servo's Bus Watchdog had expired: its last host went silent with torque on; clearing it"
+                );
+            }
+            // 0 disarms and clears a Bus Watchdog Error (goal writes are refused until then).
+            self.write_item(&ct::BUS_WATCHDOG, 0).await?;
+        }
         if let Some(rdt) = self.cfg.return_delay_time {
             self.write_item(&ct::RETURN_DELAY_TIME, i64::from(rdt))
                 .await?;
@@ -991,6 +1109,14 @@ impl Xm430 {
         self.write_item(&ct::PROFILE_VELOCITY, i64::from(self.cfg.profile_velocity))
             .await?;
         self.write_item(&ct::TORQUE_ENABLE, 1).await?;
+        if let Some(units) = watchdog {
+            self.write_item(&ct::BUS_WATCHDOG, i64::from(units)).await?;
+            tracing::debug!(
+                id = self.cfg.id,
+                "Bus Watchdog armed: {} ms",
+                u64::from(units) * ct::BUS_WATCHDOG_UNIT_MS
+            );
+        }
         Ok(info)
     }
 
@@ -1051,6 +1177,11 @@ impl Xm430 {
         Ok(t)
     }
 
+    /// Define `ticks` (Present Position) as 0 mm.
+    pub fn set_home_ticks(&mut self, ticks: i64) {
+        self.home_ticks = Some(ticks);
+    }
+
     /// Home ticks, if homed.
     #[must_use]
     pub fn home_ticks(&self) -> Option<i64> {
@@ -1101,8 +1232,38 @@ impl Xm430 {
         Ok(ticks)
     }
 
+    /// Move to `mm` at Profile Velocity `profile_velocity` (0.229 rpm units): one write of
+    /// Profile Velocity(112) and Goal Position(116) together, so the speed cannot go stale
+    /// between the two. Checked and stopped on refusal like [`Xm430::move_to_mm`].
+    ///
+    /// # Errors
+    /// See [`Xm430::ticks_for_mm`], and any transport or device error.
+    pub async fn move_to_mm_at(&self, mm: f64, profile_velocity: u32) -> Result<i32> {
+        let ticks = self.ticks_for_mm(mm)?;
+        let mut data = [0u8; 8];
+        data[..4].copy_from_slice(&profile_velocity.to_le_bytes());
+        data[4..].copy_from_slice(&ticks.to_le_bytes());
+        let r = self.write(ct::PROFILE_VELOCITY.addr, &data).await;
+        self.after_goal(r).await.map(|()| ticks)
+    }
+
     async fn goal_ticks(&self, ticks: i32) -> Result<()> {
-        match self.write_item(&ct::GOAL_POSITION, i64::from(ticks)).await {
+        let r = self.write_item(&ct::GOAL_POSITION, i64::from(ticks)).await;
+        self.after_goal(r).await
+    }
+
+    /// A refused goal: name an expired Bus Watchdog, otherwise hold where the servo is.
+    async fn after_goal(&self, r: Result<()>) -> Result<()> {
+        match r {
+            Err(
+                e @ Error::Device {
+                    error: DeviceError::DataRange,
+                    ..
+                },
+            ) if self.read_item(&ct::BUS_WATCHDOG).await.ok() == Some(ct::BUS_WATCHDOG_ERROR) => {
+                tracing::error!(error = %e, "goal refused: the Bus Watchdog expired");
+                Err(Error::WatchdogExpired { id: self.cfg.id })
+            }
             Err(e @ Error::Device { .. }) => {
                 if let Err(stop) = self.stop().await {
                     tracing::warn!(error = %stop, "stop after a refused goal failed");

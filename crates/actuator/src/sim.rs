@@ -4,9 +4,21 @@
 //! The core owns the control table image and applies the XM430's rules: access (read-only
 //! items, EEPROM locked while torque is on) with the device error codes, value ranges, Status
 //! Return Level, broadcast rules, Reg Write/Action, Reboot (multi-turn position collapses to
-//! one turn), Clear, Factory Reset, Sync/Bulk Read/Write. Motion follows the pure
+//! one turn), Clear, Factory Reset, Sync/Bulk Read/Write, and the Bus Watchdog(98). Motion follows the pure
 //! [`crate::profile`] model from the Profile Velocity/Acceleration in the table; Present Current
 //! follows a load the virtual rig sets. Faults can be injected. Time is always an argument.
+//!
+//! # Bus Watchdog
+//! As the ROBOTIS e-Manual describes Bus Watchdog(98) (firmware v38 and later): a value of 1-127
+//! arms it in 20 ms units. While Torque Enable(64) is 1, if no instruction packet arrives for
+//! longer than that, the servo stops at once (as with Profile Velocity and Acceleration 0; the
+//! model holds the position it had at the expiry instant), the item reads -1 (0xFF, Bus Watchdog
+//! Error), and every write to a goal item (Goal PWM, Current, Velocity, Position) is refused
+//! with Data Range Error until 0 is written to Bus Watchdog(98). Torque stays on; the alert bit
+//! is not set. Any instruction packet addressed to this servo or broadcast counts as
+//! communication (one with a bad CRC never reaches the core and does not). The e-Manual does
+//! not say what a write of 1-127 does while the error stands; the model takes it as the new
+//! value (the error then ends), so a careful driver writes 0 first.
 //!
 //! The shell paces replies like the wire: a reply is written `(instruction bytes + status bytes)
 //! × 10 / baud + Return Delay Time` after the instruction arrived, so a client sees the timing of
@@ -107,6 +119,10 @@ pub struct SimSnapshot {
     pub instructions_received: u64,
     /// Replies sent.
     pub replies_sent: u64,
+    /// Bus Watchdog(98): 0 off, 1-127 armed (20 ms units), -1 expired.
+    pub bus_watchdog: i8,
+    /// Times the Bus Watchdog expired since power-up.
+    pub watchdog_expiries: u64,
 }
 
 /// What the core produced for one packet.
@@ -131,6 +147,10 @@ pub struct Xm430Core {
     corrupt: u32,
     instructions: u64,
     replies: u64,
+    /// Host time of the last instruction packet for this servo (the Bus Watchdog's reference).
+    last_instruction_ns: u64,
+    /// Times the Bus Watchdog expired.
+    watchdog_expiries: u64,
 }
 
 fn le_i64(item: &Item, table: &[u8]) -> i64 {
@@ -176,6 +196,8 @@ impl Xm430Core {
             corrupt: 0,
             instructions: 0,
             replies: 0,
+            last_instruction_ns: t_ns,
+            watchdog_expiries: 0,
             cfg,
         };
         s.load_defaults(true, true);
@@ -317,8 +339,38 @@ impl Xm430Core {
         }
     }
 
-    /// Bring time forward: overload detection and the Present* items.
+    /// The Bus Watchdog: stop and flag the error if no instruction came for longer than its
+    /// period while torque is on. The stop happens at the expiry instant, however late the
+    /// model is asked.
+    fn check_watchdog(&mut self, t_ns: u64) {
+        let units = self.get(&ct::BUS_WATCHDOG);
+        if units <= 0 || !self.torque_on() {
+            return;
+        }
+        let period_ns = u64::try_from(units).unwrap_or(0) * ct::BUS_WATCHDOG_UNIT_MS * 1_000_000;
+        let expiry = self.last_instruction_ns.saturating_add(period_ns);
+        if t_ns <= expiry {
+            return;
+        }
+        let at = self.traj.sample(expiry);
+        self.traj = Trajectory::hold(expiry, at.position);
+        put(&ct::BUS_WATCHDOG, &mut self.table, ct::BUS_WATCHDOG_ERROR);
+        self.watchdog_expiries += 1;
+    }
+
+    fn watchdog_error(&self) -> bool {
+        self.get(&ct::BUS_WATCHDOG) == ct::BUS_WATCHDOG_ERROR
+    }
+
+    /// An instruction packet for this servo arrived at `t_ns`.
+    fn communicated(&mut self, t_ns: u64) {
+        self.check_watchdog(t_ns);
+        self.last_instruction_ns = self.last_instruction_ns.max(t_ns);
+    }
+
+    /// Bring time forward: Bus Watchdog, overload detection and the Present* items.
     fn advance(&mut self, t_ns: u64) {
+        self.check_watchdog(t_ns);
         if let Some(after) = self.cfg.overload_after {
             let limit_ma = ct::CURRENT_LIMIT.to_physical(self.get(&ct::CURRENT_LIMIT));
             if self.torque_on() && self.load_ma.abs() > limit_ma {
@@ -395,6 +447,8 @@ impl Xm430Core {
             id: self.id(),
             instructions_received: self.instructions,
             replies_sent: self.replies,
+            bus_watchdog: i8::try_from(g(&ct::BUS_WATCHDOG)).unwrap_or(0),
+            watchdog_expiries: self.watchdog_expiries,
         }
     }
 
@@ -437,6 +491,17 @@ impl Xm430Core {
     fn check_limits(&self, item: &Item, v: i64) -> Result<(), DeviceError> {
         let limit = |l: &Item| self.get(l);
         let a = item.addr;
+        let goal_item = [
+            ct::GOAL_PWM.addr,
+            ct::GOAL_CURRENT.addr,
+            ct::GOAL_VELOCITY.addr,
+            ct::GOAL_POSITION.addr,
+        ]
+        .contains(&a);
+        if goal_item && self.watchdog_error() {
+            // Bus Watchdog Error: the goal items are read-only until 0 is written to 98.
+            return Err(DeviceError::DataRange);
+        }
         let bad = if a == ct::OPERATING_MODE.addr {
             (!u8::try_from(v).is_ok_and(operating_mode::is_valid)).then_some(DeviceError::DataRange)
         } else if a == ct::GOAL_POSITION.addr {
@@ -557,6 +622,7 @@ impl Xm430Core {
     /// # Errors
     /// The device error a Write instruction would report.
     pub fn write_item(&mut self, t_ns: u64, item: &Item, value: i64) -> Result<(), DeviceError> {
+        self.communicated(t_ns);
         self.advance(t_ns);
         let (b, n) = item.encode(value);
         self.write(t_ns, item.addr, b.get(..n).unwrap_or_default())
@@ -580,6 +646,7 @@ impl Xm430Core {
             return Outcome::default();
         }
         self.instructions += 1;
+        self.communicated(t_ns);
         self.advance(t_ns);
         let srl = self.get(&ct::STATUS_RETURN_LEVEL);
         let mut data = Vec::new();
@@ -1125,6 +1192,112 @@ mod tests {
         let s = c.snapshot(10_000_000_001);
         assert_eq!(s.present_position_ticks, 0);
         assert!(!s.torque_enabled);
+    }
+
+    const MS: u64 = 1_000_000;
+
+    /// Extended position mode, a slow profile, torque on and a far goal at t = 0; the Bus
+    /// Watchdog set to `units` × 20 ms.
+    fn moving_with_watchdog(units: u8) -> Xm430Core {
+        let mut c = Xm430Core::new(SimConfig::default(), 0);
+        write(&mut c, 0, 11, &[4]);
+        write(&mut c, 0, 108, &20u32.to_le_bytes());
+        write(&mut c, 0, 112, &100u32.to_le_bytes());
+        write(&mut c, 0, 64, &[1]);
+        assert_eq!(write(&mut c, 0, 98, &[units]).error, None);
+        write(&mut c, 0, 116, &100_000i32.to_le_bytes());
+        c
+    }
+
+    #[test]
+    fn bus_watchdog_stops_the_servo_when_the_host_goes_silent() {
+        // 5 units = 100 ms. Nothing after the goal write at t = 0.
+        let mut c = moving_with_watchdog(5);
+        let before = c.snapshot(99 * MS);
+        assert!(before.moving);
+        assert_eq!(before.bus_watchdog, 5);
+        // Asked late (2 s on), the servo stopped where it was at 100 ms, not later.
+        let at_expiry = c.traj.sample(100 * MS).position;
+        let after = c.snapshot(2_000 * MS);
+        assert!(!after.moving, "{after:?}");
+        assert!(
+            (after.position_exact - at_expiry).abs() < 1.0,
+            "{} vs {at_expiry}",
+            after.position_exact
+        );
+        assert!(after.position_exact < 50_000.0);
+        assert!(after.torque_enabled, "torque stays on");
+        assert_eq!(after.bus_watchdog, -1);
+        assert_eq!(after.watchdog_expiries, 1);
+        assert_eq!(after.hardware_error, 0);
+        // The error reads as 0xFF; the alert bit is not set.
+        let (f, d) = exchange(&mut c, 2_000 * MS, &Instruction::Read { addr: 98, len: 1 }).unwrap();
+        assert_eq!(d, [0xFF]);
+        assert!(!f.alert);
+        // Goal items are refused with Data Range Error; other writes go through.
+        for (addr, data) in [
+            (116u16, &100_000i32.to_le_bytes()[..]),
+            (104, &10i32.to_le_bytes()[..]),
+            (102, &10i16.to_le_bytes()[..]),
+            (100, &10i16.to_le_bytes()[..]),
+        ] {
+            assert_eq!(
+                write(&mut c, 2_000 * MS, addr, data).error,
+                Some(DeviceError::DataRange),
+                "goal item {addr}"
+            );
+        }
+        assert_eq!(write(&mut c, 2_000 * MS, 65, &[1]).error, None);
+        assert!(!c.snapshot(2_001 * MS).moving);
+        // Writing 0 clears the error; goals are accepted again.
+        assert_eq!(write(&mut c, 2_010 * MS, 98, &[0]).error, None);
+        assert_eq!(c.snapshot(2_010 * MS).bus_watchdog, 0);
+        assert_eq!(
+            write(&mut c, 2_020 * MS, 116, &100_000i32.to_le_bytes()).error,
+            None
+        );
+        // Disarmed: long silence does not stop it.
+        assert!(c.snapshot(2_500 * MS).moving);
+    }
+
+    #[test]
+    fn bus_watchdog_fed_by_any_instruction_and_idle_without_torque() {
+        let mut c = moving_with_watchdog(5);
+        // A read every 80 ms keeps it armed and moving.
+        for k in 1..=20u64 {
+            assert!(exchange(&mut c, k * 80 * MS, &Instruction::Ping).is_some());
+        }
+        let s = c.snapshot(1_650 * MS);
+        assert!(s.moving);
+        assert_eq!(s.bus_watchdog, 5);
+        // A packet for another id does not count.
+        let mut tx = Vec::new();
+        encode_instruction(7, &Instruction::Ping, &mut tx).unwrap();
+        let mut f = PacketFinder::new();
+        f.push(&tx);
+        let pkt = f.next_packet().unwrap().unwrap();
+        let mut out = Vec::new();
+        c.handle(&pkt, 1_700 * MS, &mut out);
+        assert_eq!(c.snapshot(1_750 * MS).bus_watchdog, -1);
+
+        // Torque off: not monitored.
+        let mut c = moving_with_watchdog(1);
+        write(&mut c, 0, 64, &[0]);
+        let s = c.snapshot(5_000 * MS);
+        assert_eq!(s.bus_watchdog, 1);
+        assert_eq!(s.watchdog_expiries, 0);
+        // Values outside 0-127 are refused (0xFF is the error status, not a setting).
+        for v in [0x80u8, 0xFF] {
+            assert_eq!(
+                write(&mut c, 5_000 * MS, 98, &[v]).error,
+                Some(DeviceError::DataRange)
+            );
+        }
+        // A Reboot restores the default: off.
+        let mut c = moving_with_watchdog(1);
+        assert_eq!(c.snapshot(100 * MS).bus_watchdog, -1);
+        exchange(&mut c, 100 * MS, &Instruction::Reboot);
+        assert_eq!(c.snapshot(101 * MS).bus_watchdog, 0);
     }
 
     #[test]

@@ -201,3 +201,65 @@ async fn reply_timing_follows_baud_rate_and_return_delay() {
     let e = ms(t0.elapsed());
     assert!((1.2..3.0).contains(&e), "{e} ms");
 }
+
+#[tokio::test(start_paused = true)]
+async fn bring_up_arms_the_bus_watchdog_and_clears_an_expired_one() {
+    let cfg = DriverConfig {
+        bus_watchdog: Some(Duration::from_millis(100)),
+        ..DriverConfig::default()
+    };
+    let (mut dxl, sim) = rig_with(cfg.clone(), SimConfig::default());
+    dxl.bring_up().await.unwrap();
+    assert_eq!(dxl.read_item(&ct::BUS_WATCHDOG).await.unwrap(), 5);
+    dxl.set_home_here().await.unwrap();
+    dxl.move_to_mm(10.0).await.unwrap();
+    run_for(50).await;
+    assert!(sim.snapshot().moving);
+    // The host goes quiet: the servo stops on its own 100 ms after the last packet.
+    run_for(200).await;
+    let s = sim.snapshot();
+    assert!(!s.moving, "{s:?}");
+    assert!(s.torque_enabled);
+    assert_eq!(s.bus_watchdog, -1);
+    // Goal writes are refused until the error is cleared...
+    let e = dxl.move_to_mm(10.0).await.unwrap_err();
+    assert!(matches!(e, Error::WatchdogExpired { id: 1 }), "{e}");
+    let e = dxl.move_to_mm_at(10.0, 40).await.unwrap_err();
+    assert!(matches!(e, Error::WatchdogExpired { id: 1 }), "{e}");
+    let e = dxl.write_item(&ct::GOAL_POSITION, 100).await.unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::Device {
+                error: DeviceError::DataRange,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let seen = dxl.inspect().await.unwrap();
+    assert!(seen.watchdog_expired());
+    assert!(seen.torque_enabled);
+    // ...which the next bring-up does, and arms it again.
+    dxl.bring_up().await.unwrap();
+    assert_eq!(sim.snapshot().bus_watchdog, 5);
+    // Speed and goal in one write.
+    assert_eq!(dxl.move_to_mm_at(10.0, 40).await.unwrap(), 10_240);
+    run_for(50).await;
+    let s = sim.snapshot();
+    assert!(s.moving);
+    assert_eq!(s.profile_velocity, 40);
+    assert_eq!(s.goal_position_ticks, 10_240);
+
+    // Firmware without the watchdog: refused by name, torque never turned on.
+    let (mut old, sim) = rig_with(
+        cfg,
+        SimConfig {
+            firmware: 37,
+            ..SimConfig::default()
+        },
+    );
+    let e = old.bring_up().await.unwrap_err();
+    assert!(matches!(e, Error::NoBusWatchdog { firmware: 37 }), "{e}");
+    assert!(!sim.snapshot().torque_enabled);
+}

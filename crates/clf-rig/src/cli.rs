@@ -79,6 +79,10 @@ pub struct RecordArgs {
     /// Overwrite recordings that already exist in the output folder.
     #[arg(long)]
     pub force: bool,
+    /// Home and tare even when the start-up checks find the rig loaded or the servo moving
+    /// (logged, and noted in each file's metadata).
+    #[arg(long)]
+    pub override_startup_checks: bool,
 }
 
 #[derive(Debug, Args)]

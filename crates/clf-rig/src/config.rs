@@ -184,6 +184,27 @@ pub const BOUNDS: &[Bound] = &[
         why: "Profile Acceleration(108); sets the run-on after a stop (see the run-on rule)",
     },
     Bound {
+        key: "motor.bus_watchdog_ms",
+        min: 0.0,
+        max: 2540.0,
+        unit: "ms",
+        why: "Bus Watchdog(98), steps of 20 ms: the servo stops by itself this long after its host falls silent; 0 = off (firmware before v38 only)",
+    },
+    Bound {
+        key: "startup_checks.preload_n",
+        min: 0.0,
+        max: 0.1,
+        unit: "N",
+        why: "record refuses a gauge reading more than this before taring (a loaded probe); below the stop force",
+    },
+    Bound {
+        key: "startup_checks.goal_tolerance_mm",
+        min: 0.01,
+        max: 5.0,
+        unit: "mm",
+        why: "record refuses a servo found holding torque with its goal farther than this from its position",
+    },
+    Bound {
         key: "gauge.poll_hz",
         min: 0.0,
         max: 1000.0,
@@ -315,6 +336,10 @@ pub struct MotorSection {
     /// runs on after a stop: at 100 (11.9 mm/s² on a 2 mm lead) a 0.5 mm/s approach stops within
     /// 0.011 mm.
     pub profile_acceleration: u32,
+    /// Bus Watchdog(98) period armed at bring-up, ms: 20-2540 in steps of 20 (default 200).
+    /// The servo stops by itself when no instruction reaches it for this long with torque on.
+    /// 0 leaves it off (only for firmware older than v38).
+    pub bus_watchdog_ms: u32,
 }
 
 impl Default for MotorSection {
@@ -326,6 +351,7 @@ impl Default for MotorSection {
             lead_mm_per_rev: 2.0,
             direction: actuator::units::Direction::Normal,
             profile_acceleration: 100,
+            bus_watchdog_ms: 200,
         }
     }
 }
@@ -416,6 +442,26 @@ pub struct SafetySection {
     pub return_after_abort: bool,
 }
 
+/// What `record` accepts before it homes and tares (see `clf-rig record`'s start-up checks).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StartupChecksSection {
+    /// The gauge may read at most this before it is tared, N (default 0.02).
+    pub preload_n: f64,
+    /// A servo found holding torque may have its goal at most this far from its position, mm
+    /// (default 0.5).
+    pub goal_tolerance_mm: f64,
+}
+
+impl Default for StartupChecksSection {
+    fn default() -> Self {
+        Self {
+            preload_n: 0.02,
+            goal_tolerance_mm: 0.5,
+        }
+    }
+}
+
 impl Default for SafetySection {
     fn default() -> Self {
         let p = ProtocolParams::default();
@@ -478,6 +524,8 @@ pub struct Config {
     #[serde(default)]
     pub protocol: ProtocolSection,
     pub safety: SafetySection,
+    #[serde(default)]
+    pub startup_checks: StartupChecksSection,
     #[serde(default)]
     pub output: OutputSection,
     #[serde(default)]
@@ -556,6 +604,16 @@ impl Config {
             "motor.profile_acceleration",
             f64::from(m.profile_acceleration),
         )?;
+        in_bounds("motor.bus_watchdog_ms", f64::from(m.bus_watchdog_ms))?;
+        if !m.bus_watchdog_ms.is_multiple_of(20) {
+            return Err(invalid(
+                "motor.bus_watchdog_ms",
+                format!(
+                    "must be 0 (off) or a multiple of 20 (the Bus Watchdog's unit), got {}",
+                    m.bus_watchdog_ms
+                ),
+            ));
+        }
 
         let g = &self.gauge;
         if !gauge::BAUD_RATES.contains(&g.baud) {
@@ -626,6 +684,18 @@ impl Config {
         in_bounds("safety.strain_silence_ms", s.strain_silence_ms)?;
         in_bounds("safety.travel_min_mm", s.travel_min_mm)?;
         in_bounds("safety.travel_max_mm", s.travel_max_mm)?;
+        let c = &self.startup_checks;
+        in_bounds("startup_checks.preload_n", c.preload_n)?;
+        in_bounds("startup_checks.goal_tolerance_mm", c.goal_tolerance_mm)?;
+        if c.preload_n >= p.stop_force_n {
+            return Err(invalid(
+                "startup_checks.preload_n",
+                format!(
+                    "must be below protocol.stop_force_n ({}), got {}",
+                    p.stop_force_n, c.preload_n
+                ),
+            ));
+        }
         if s.hard_force_limit_n <= p.stop_force_n {
             return Err(invalid(
                 "safety.hard_force_limit_n",
@@ -711,7 +781,33 @@ impl Config {
             travel_min_mm: s.travel_min_mm,
             travel_max_mm: s.travel_max_mm,
             return_after_abort: s.return_after_abort,
+            approach_lead_s: self.approach_lead_s(),
         }
+    }
+
+    /// How far an approach goal may lead the servo (see
+    /// [`experiment::ProtocolParams::approach_lead_s`]): two servo poll periods (one between
+    /// readings, one for the reading's age and the write) plus the servo's deceleration from the
+    /// approach speed at its Profile Acceleration, as travel time. 61 ms at 57 600 baud with the
+    /// defaults (0.5 mm/s, 11.9 mm/s²): 0.03 mm.
+    pub fn approach_lead_s(&self) -> f64 {
+        let m = &self.motor;
+        let poll = motor_poll_period(m.baud).as_secs_f64();
+        // 214.577 rev/min² per unit → rev/s² → mm/s².
+        let accel_mm_s2 = f64::from(m.profile_acceleration) * 214.577 / 3600.0 * m.lead_mm_per_rev;
+        let v = self.protocol.approach_speed_mm_s;
+        2.0 * poll + v / (2.0 * accel_mm_s2)
+    }
+}
+
+/// How often `record` reads the servo. At least the 50 Hz the recording needs, with room for
+/// commands on the bus: one state read takes ~0.5 ms on the wire at 1 Mbps (poll at 100 Hz) but
+/// ~7.5 ms at 57 600 baud (50 Hz), and each approach step adds a goal write of ~5 ms.
+pub fn motor_poll_period(baud: u32) -> std::time::Duration {
+    if baud >= 1_000_000 {
+        std::time::Duration::from_millis(10)
+    } else {
+        std::time::Duration::from_millis(20)
     }
 }
 
@@ -852,8 +948,9 @@ mod tests {
     }
 
     /// Bounded keys whose values are whole numbers.
-    const INTEGER_KEYS: [&str; 4] = [
+    const INTEGER_KEYS: [&str; 5] = [
         "odisi.gauge_count",
+        "motor.bus_watchdog_ms",
         "motor.profile_acceleration",
         "gauge.reply_timeout_ms",
         "protocol.repetitions",

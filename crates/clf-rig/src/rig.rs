@@ -65,6 +65,8 @@ pub fn motor_driver_config(config: &Config) -> actuator::driver::DriverConfig {
         profile_acceleration: config.motor.profile_acceleration,
         screw: screw(config),
         travel: travel(config),
+        bus_watchdog: (config.motor.bus_watchdog_ms > 0)
+            .then(|| Duration::from_millis(u64::from(config.motor.bus_watchdog_ms))),
         ..actuator::driver::DriverConfig::default()
     }
 }
@@ -226,8 +228,18 @@ pub async fn bring_up_motor(
     config: &Config,
     path: &str,
 ) -> anyhow::Result<actuator::driver::Xm430> {
-    let mut motor = actuator::driver::Xm430::open(path, motor_driver_config(config))
+    let motor = actuator::driver::Xm430::open(path, motor_driver_config(config))
         .with_context(|| format!("opening the motor port {path}"))?;
+    home_motor(config, motor, path).await
+}
+
+/// Bring up an opened servo (torque on, Bus Watchdog armed) and take its present position as
+/// home.
+pub async fn home_motor(
+    config: &Config,
+    mut motor: actuator::driver::Xm430,
+    path: &str,
+) -> anyhow::Result<actuator::driver::Xm430> {
     let ping = motor
         .bring_up()
         .await
@@ -291,6 +303,7 @@ mod tests {
         c.motor.baud = 1_000_000;
         c.safety.travel_min_mm = -2.0;
         c.safety.travel_max_mm = 15.0;
+        c.motor.bus_watchdog_ms = 300;
         c.odisi.crc = odisi::CrcMode::Off;
         c.gauge.baud = 38_400;
         c.gauge.polarity = gauge::GaugeSign::TensionPositive;
@@ -299,6 +312,7 @@ mod tests {
         assert_eq!(d.screw.direction, actuator::units::Direction::Reversed);
         assert_eq!((d.id, d.baud), (7, 1_000_000));
         assert_eq!((d.travel.min_mm, d.travel.max_mm), (-2.0, 15.0));
+        assert_eq!(d.bus_watchdog, Some(Duration::from_millis(300)));
         assert_eq!(
             odisi_client_config(&c, None).decoder.crc_mode,
             odisi::CrcMode::Off

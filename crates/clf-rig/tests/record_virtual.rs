@@ -24,6 +24,8 @@ kind = "virtual"
 [motor]
 baud = 1000000
 profile_acceleration = 1000
+# The in-process rig shares the test's runtime: a loaded machine must not starve the watchdog.
+bus_watchdog_ms = 1000
 [protocol]
 approach_speed_mm_s = 2.0
 return_speed_mm_s = 8.0
@@ -90,6 +92,7 @@ async fn run(
         overwrite: true,
         on_event: Some(hook),
         virtual_rig: Some(virtual_rig),
+        override_startup_checks: false,
     };
     let mut reports = record(opts).await.unwrap();
     assert_eq!(reports.len(), 1);
@@ -321,13 +324,24 @@ fn travel_limit_on_a_runaway_servo_cuts_torque() {
     interlock(
         "travel-limit",
         |v| {
-            // No obstacle, and a goal far past the limit written straight into the servo (as a
-            // second program on the bus would), fast.
+            // No obstacle, and a goal far past the limit written straight into the servo, fast,
+            // over and over (as a second program on the bus would) until torque goes off: the
+            // approach's own steps cannot hold it back.
             v.set_test(None, 1).unwrap();
-            let t = odisi::system_now_ns();
-            v.servo_handle().unwrap().with_core(|c| {
-                let _ = c.write_item(t, &actuator::control_table::PROFILE_VELOCITY, 1000);
-                let _ = c.write_item(t, &actuator::control_table::GOAL_POSITION, 40_000);
+            let servo = v.servo_handle().unwrap().clone();
+            std::thread::spawn(move || {
+                for _ in 0..2000 {
+                    let t = odisi::system_now_ns();
+                    let on = servo.with_core(|c| {
+                        let _ = c.write_item(t, &actuator::control_table::PROFILE_VELOCITY, 1000);
+                        let _ = c.write_item(t, &actuator::control_table::GOAL_POSITION, 40_000);
+                        c.snapshot(t).torque_enabled
+                    });
+                    if !on {
+                        return;
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(2));
+                }
             });
         },
         true,

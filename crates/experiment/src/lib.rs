@@ -22,6 +22,14 @@
 //! - a device error reported by a driver ([`StopReason::DeviceError`]);
 //! - an operator stop: Ctrl-C or SIGTERM ([`StopReason::Operator`]).
 //!
+//! # Motion that stops when its commander dies
+//! The approach is not one long move toward its end point: on every servo reading the runner
+//! moves the goal on to at most [`ProtocolParams::approach_lead_s`] of travel (at the approach
+//! speed) beyond the reported position. If the program carrying out the actions dies, or stops
+//! reading the servo, the servo reaches the last goal within that time and stands still, short
+//! of the obstacle's next fraction of a millimetre. (The servo's own Bus Watchdog, armed by the
+//! driver, stops every other move as well.)
+//!
 //! After an interlock the runner returns the motor to the start position when it is safe to
 //! (`return_after_abort`, and the servo is healthy) and then finishes with
 //! [`Outcome::Aborted`]. A second operator stop during that return turns the torque off at once.
@@ -62,6 +70,11 @@ pub struct ProtocolParams {
     pub travel_max_mm: f64,
     /// Drive back to the start position after an interlock when the servo is healthy.
     pub return_after_abort: bool,
+    /// How far an approach goal may lead the servo's reported position, in seconds of travel at
+    /// the approach speed: the servo runs on at most this long after its commander dies. It must
+    /// cover the time between two servo readings plus the reading's age and the servo's
+    /// deceleration, or the approach slows down (see `clf-rig record`).
+    pub approach_lead_s: f64,
 }
 
 impl Default for ProtocolParams {
@@ -82,6 +95,7 @@ impl Default for ProtocolParams {
             travel_min_mm: -1.0,
             travel_max_mm: 16.0,
             return_after_abort: true,
+            approach_lead_s: 0.06,
         }
     }
 }
@@ -453,6 +467,8 @@ pub struct Runner {
     last_strain_ns: Option<u64>,
     /// Newest reported motor position, mm.
     last_position_mm: Option<f64>,
+    /// The newest approach goal sent, mm.
+    approach_goal_mm: f64,
     abort: Option<StopReason>,
     summaries: Vec<RepetitionSummary>,
     current: RepetitionSummary,
@@ -470,6 +486,7 @@ impl Runner {
             last_force: None,
             last_strain_ns: None,
             last_position_mm: None,
+            approach_goal_mm: f64::NEG_INFINITY,
             abort: None,
             summaries: Vec::new(),
             current: RepetitionSummary::default(),
@@ -638,6 +655,8 @@ impl Runner {
                         now,
                         out,
                     );
+                } else {
+                    self.advance_approach(position_mm, out);
                 }
             }
             Phase::Stopping => {
@@ -716,13 +735,39 @@ impl Runner {
         } else if self.phase == Phase::Settling
             && secs(now.saturating_sub(self.phase_since_ns)) >= self.params.settle_s
         {
-            let target = self.params.start_position_mm + self.params.max_approach_mm;
+            let from = self
+                .last_position_mm
+                .unwrap_or(self.params.start_position_mm);
+            self.approach_goal_mm = f64::NEG_INFINITY;
+            self.advance_approach(from, out);
+            self.enter(Phase::Approach, now, out);
+        }
+    }
+
+    /// The approach goal for a servo at `position_mm`: the lead ahead, never past the end.
+    pub fn approach_goal_mm(&self, position_mm: f64) -> f64 {
+        let p = &self.params;
+        let end = p.start_position_mm + p.max_approach_mm;
+        (position_mm + p.approach_speed_mm_s * p.approach_lead_s).min(end)
+    }
+
+    /// Move the approach goal on, if the servo has moved on enough to be worth a write.
+    fn advance_approach(&mut self, position_mm: f64, out: &mut Vec<Action>) {
+        /// Smallest goal change worth a write, mm (two ticks on a 2 mm lead).
+        const MIN_STEP_MM: f64 = 1e-3;
+        if !position_mm.is_finite() {
+            return;
+        }
+        let goal = self.approach_goal_mm(position_mm);
+        let end = self.params.start_position_mm + self.params.max_approach_mm;
+        let last_step = goal >= end && self.approach_goal_mm < end;
+        if goal > self.approach_goal_mm + MIN_STEP_MM || last_step {
+            self.approach_goal_mm = goal;
             out.push(Action::MoveTo {
-                position_mm: target,
+                position_mm: goal,
                 speed_mm_s: self.params.approach_speed_mm_s,
                 why: MoveReason::Approach,
             });
-            self.enter(Phase::Approach, now, out);
         }
     }
 
@@ -996,6 +1041,104 @@ mod tests {
             })
             .count();
         assert_eq!(peaks, 3);
+    }
+
+    /// Feed the runner like `simulate` until `until` says so; then the commander "dies": the
+    /// plant runs on alone. Returns (position when it died, position 5 s later, last goal).
+    fn die_when(params: ProtocolParams, until: impl Fn(&Plant) -> bool) -> (f64, f64, f64) {
+        let mut plant = Plant::new();
+        let mut r = Runner::new(params.clone(), "cv2");
+        plant.apply(&r.start(0));
+        let dt_ns = 10 * MS;
+        let mut now = 0;
+        let mut max_lead: f64 = 0.0;
+        while !until(&plant) {
+            assert!(secs(now) < 100.0, "condition never met");
+            now += dt_ns;
+            plant.step(dt_ns as f64 * 1e-9);
+            for input in [
+                Input::Force {
+                    now_ns: now,
+                    force_n: plant.force(),
+                },
+                Input::Strain {
+                    now_ns: now,
+                    sequence: 0,
+                },
+                Input::Actuator {
+                    now_ns: now,
+                    position_mm: plant.position,
+                    moving: plant.moving(),
+                    hardware_error: 0,
+                    alert: false,
+                },
+            ] {
+                let actions = r.handle(input);
+                for a in &actions {
+                    if let Action::MoveTo {
+                        position_mm,
+                        why: MoveReason::Approach,
+                        ..
+                    } = a
+                    {
+                        max_lead = max_lead.max(position_mm - plant.position);
+                    }
+                }
+                plant.apply(&actions);
+            }
+        }
+        let lead_mm = params.approach_speed_mm_s * params.approach_lead_s;
+        assert!(
+            max_lead <= lead_mm + 1e-9,
+            "an approach goal led the servo by {max_lead} mm (> {lead_mm})"
+        );
+        let died_at = plant.position;
+        for _ in 0..500 {
+            plant.step(dt_ns as f64 * 1e-9);
+        }
+        (died_at, plant.position, plant.goal)
+    }
+
+    #[test]
+    fn approach_goal_leads_the_servo_by_one_lead_at_most() {
+        let params = ProtocolParams::default();
+        let lead_mm = params.approach_speed_mm_s * params.approach_lead_s;
+        // Dies in free travel, and in contact just below the stop force.
+        for f in [0.0, 0.05, 0.09] {
+            let (died, after, goal) = die_when(params.clone(), |p| {
+                p.position > 1.0 && p.force() >= f && p.goal > p.position
+            });
+            assert!(
+                after - died <= lead_mm + 1e-9,
+                "ran on {} mm after its commander died at {died} mm (force {f} N)",
+                after - died
+            );
+            assert!((after - goal).abs() < 1e-9, "stands at its last goal");
+        }
+        // The approach still ends at its full travel when nothing is touched.
+        let mut plant = Plant::new();
+        plant.contact_mm = 1e9;
+        let (actions, plant, _) = simulate(
+            ProtocolParams::default(),
+            plant,
+            Faults::none(),
+            None,
+            120.0,
+        );
+        assert_stop_first(&actions, "no-contact");
+        let furthest = actions
+            .iter()
+            .filter_map(|a| match a {
+                Action::MoveTo {
+                    position_mm,
+                    why: MoveReason::Approach,
+                    ..
+                } => Some(*position_mm),
+                _ => None,
+            })
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(furthest, params.start_position_mm + params.max_approach_mm);
+        assert!(plant.position.abs() <= 0.05);
     }
 
     #[test]

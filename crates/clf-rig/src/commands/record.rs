@@ -21,6 +21,21 @@
 //! reply → command issued on the host and, on the in-process virtual rig, reply → packet complete
 //! on the servo's side of the wire (`stop_latency` in the summary line and the `stop` events).
 //!
+//! # Start-up checks
+//! Before homing (home = the present position) and taring, `record` looks at what it was
+//! handed and refuses (exit 4, naming the reading) a gauge that reads more than
+//! `startup_checks.preload_n` before taring, a servo that is moving, or one holding torque with
+//! its goal more than `startup_checks.goal_tolerance_mm` from its position; an expired Bus
+//! Watchdog (the previous host died with torque on) is named as well. On refusal the servo's
+//! torque is turned off. `--override-startup-checks` goes on anyway, with a warning and a
+//! `startup_checks_overridden` entry in each file's metadata.
+//!
+//! # Motion
+//! The approach advances in short steps (see [`experiment::Runner`]): each goal is at most
+//! [`Config::approach_lead_s`] of travel ahead of the servo, written with its speed in one
+//! packet. Bring-up arms the servo's Bus Watchdog (`motor.bus_watchdog_ms`), so a recorder that
+//! dies leaves a servo that stops by itself.
+//!
 //! # Interlocks
 //! The runner's interlocks (force limit, gauge silent, strain lost, servo fault, travel limit,
 //! device errors, operator stop) all stop first. The recorder adds two device checks: the gauge
@@ -73,6 +88,8 @@ pub struct RecordOptions {
     /// Options for the in-process virtual rig (default:
     /// [`crate::rig::virtual_rig_config`] of the configuration).
     pub virtual_rig: Option<VirtualRigConfig>,
+    /// Go on when the start-up checks refuse (logged).
+    pub override_startup_checks: bool,
 }
 
 /// See [`RecordOptions::on_event`].
@@ -151,6 +168,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
         overwrite: args.force,
         on_event: None,
         virtual_rig: None,
+        override_startup_checks: args.override_startup_checks,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -179,6 +197,8 @@ struct Devices {
     motor_task: tokio::task::JoinHandle<()>,
     gauge: gauge::GaugeHandle,
     sim: SimLink,
+    /// What the start-up checks found, when they were overridden.
+    startup_overridden: Option<String>,
 }
 
 enum SimLink {
@@ -246,6 +266,11 @@ pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> 
         if stop {
             break;
         }
+    }
+    // Torque off first: the motor is left without drive (and its Bus Watchdog idle) before the
+    // poll that feeds the watchdog ends.
+    if let Err(e) = dev.motor.torque_off().await {
+        tracing::warn!("motor torque-off at the end failed: {e}");
     }
     drop(signals);
     dev.motor_task.abort();
@@ -362,13 +387,55 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
         .ok_or_else(|| anyhow::anyhow!("the interrogator client has no lossless queue"))?;
     let client = ifc.client;
 
-    // Motor: bring up (ping, model, mode, profile, torque on) and home here.
-    let motor = Arc::new(rig::bring_up_motor(cfg, &motor_path).await?);
+    // Motor: open and look, before anything is written.
+    let motor = actuator::driver::Xm430::open(&motor_path, rig::motor_driver_config(cfg))
+        .with_context(|| format!("opening the motor port {motor_path}"))?;
+    // Look before touching: what the servo does now (bring-up turns torque off).
+    let found = motor
+        .inspect()
+        .await
+        .with_context(|| format!("reading XM430 id {} on {motor_path}", cfg.motor.id))?;
+
+    // Gauge: identity, unit, settings check, first reading (not tared yet); then poll.
+    let port = gauge::open_serial(&gauge_path, cfg.gauge.baud)
+        .with_context(|| format!("opening the gauge port {gauge_path}"))?;
+    let gcfg = gauge::DriverConfig {
+        // Tared per test id, after the start-up checks have seen the untared reading.
+        zero_on_connect: false,
+        ..rig::gauge_driver_config(cfg)
+    };
+    let g = gauge::Gauge::connect(port, gcfg, Arc::new(gauge::SystemClock))
+        .await
+        .with_context(|| format!("connecting to the gauge on {gauge_path}"))?;
+    tracing::info!("gauge {gauge_path}: {}", g.info().model);
+    let preload_n = g.info().first_reading.as_ref().map(|r| r.force_n);
+
+    let findings = startup_findings(cfg, &motor.config().screw, &found, preload_n);
+    let startup_overridden = if findings.is_empty() {
+        None
+    } else {
+        let text = findings.join("; ");
+        if !opts.override_startup_checks {
+            // Dropping the motor handle turns its torque off.
+            drop(motor);
+            return Err(exit::startup(anyhow::anyhow!(
+                "start-up check refused homing and taring: {text}. Servo torque turned off; make the rig safe (unload the probe, stop whatever drives the servo) or pass --override-startup-checks"
+            )));
+        }
+        tracing::warn!("start-up checks overridden (--override-startup-checks): {text}");
+        Some(text)
+    };
+    if found.watchdog_expired() && findings.is_empty() {
+        tracing::warn!(
+            "the servo's Bus Watchdog had expired: its previous host went silent with torque on"
+        );
+    }
+
+    // Motor: bring up (ping, model, mode, profile, torque on, Bus Watchdog) and home here.
+    let motor = Arc::new(rig::home_motor(cfg, motor, &motor_path).await?);
     let (mtx, motor_rx) = mpsc::channel(1024);
     let motor_task = tokio::spawn(poll_motor(motor.clone(), mtx));
-
-    // Gauge: identity, unit, zero, settings check, first reading; then poll.
-    let gauge = rig::connect_gauge(cfg, &gauge_path).await?;
+    let gauge = g.spawn();
 
     Ok(Devices {
         odisi: client,
@@ -378,17 +445,58 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
         motor_task,
         gauge,
         sim,
+        startup_overridden,
     })
 }
 
+/// What the start-up checks object to, each naming its reading (empty: all clear).
+fn startup_findings(
+    cfg: &Config,
+    screw: &actuator::units::BallScrew,
+    found: &actuator::driver::ServoCondition,
+    preload_n: Option<f64>,
+) -> Vec<String> {
+    let s = &cfg.startup_checks;
+    let mut out = Vec::new();
+    match preload_n {
+        Some(f) if f.is_nan() || f.abs() > s.preload_n => out.push(format!(
+            "gauge reads {f:.4} N before taring, more than startup_checks.preload_n ({} N): the probe is loaded",
+            s.preload_n
+        )),
+        Some(_) => {}
+        None => out.push("gauge gave no first reading".to_string()),
+    }
+    let offset_mm = screw
+        .ticks_to_mm(i64::from(found.goal_ticks) - i64::from(found.present_ticks))
+        .abs();
+    if found.moving {
+        out.push(format!(
+            "servo is moving (Present Position {} ticks, Goal Position {} ticks)",
+            found.present_ticks, found.goal_ticks
+        ));
+    } else if found.torque_enabled && (offset_mm.is_nan() || offset_mm > s.goal_tolerance_mm) {
+        out.push(format!(
+            "servo holds torque with its goal {offset_mm:.3} mm from its position, more than startup_checks.goal_tolerance_mm ({} mm)",
+            s.goal_tolerance_mm
+        ));
+    }
+    if found.hardware_error != 0 {
+        out.push(format!(
+            "servo reports hardware error status 0x{:02X}",
+            found.hardware_error
+        ));
+    }
+    if found.watchdog_expired() && !out.is_empty() {
+        out.push(
+            "the servo's Bus Watchdog had expired: its previous host went silent with torque on"
+                .to_string(),
+        );
+    }
+    out
+}
+
 async fn poll_motor(motor: Arc<actuator::driver::Xm430>, tx: mpsc::Sender<MotorPoll>) {
-    // At least the 50 Hz the recording needs, with room for commands on the bus: one state read
-    // takes ~0.5 ms on the wire at 1 Mbps (poll at 100 Hz) but ~7.5 ms at 57 600 baud (50 Hz).
-    let period = if motor.config().baud >= 1_000_000 {
-        Duration::from_millis(10)
-    } else {
-        Duration::from_millis(20)
-    };
+    let period = crate::config::motor_poll_period(motor.config().baud);
     let mut iv = tokio::time::interval(period);
     iv.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
@@ -554,13 +662,10 @@ impl Run<'_> {
         let units = (screw.mm_s_to_rpm(speed_mm_s) / 0.229)
             .round()
             .clamp(1.0, 32_767.0);
-        #[allow(clippy::cast_possible_truncation)] // clamped to the item's range above
-        let units = units as i64;
-        self.dev
-            .motor
-            .write_item(&actuator::control_table::PROFILE_VELOCITY, units)
-            .await?;
-        Ok(self.dev.motor.move_to_mm(position_mm).await?)
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // clamped above
+        let units = units as u32;
+        // Speed and goal in one write: each approach step costs one packet.
+        Ok(self.dev.motor.move_to_mm_at(position_mm, units).await?)
     }
 
     async fn event(&mut self, e: ProtocolEvent) {
@@ -667,6 +772,9 @@ fn recording_info(opts: &RecordOptions, test: TestId, dev: &Devices) -> Recordin
         extra.insert("config_path".into(), p.display().to_string());
     }
     extra.insert("rig_name".into(), opts.config.rig.name.clone());
+    if let Some(text) = &dev.startup_overridden {
+        extra.insert("startup_checks_overridden".into(), text.clone());
+    }
     let (sim_params_json, sim_seed) = match &dev.sim {
         SimLink::InProcess(v) => (
             serde_json::to_string(v.params()).unwrap_or_default(),
