@@ -200,6 +200,7 @@ fn record_refuses_every_value_outside_its_bounds_by_name() {
     let integer = [
         "odisi.gauge_count",
         "motor.profile_acceleration",
+        "motor.bus_watchdog_ms",
         "gauge.reply_timeout_ms",
         "protocol.repetitions",
     ];
