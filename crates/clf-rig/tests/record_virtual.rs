@@ -244,16 +244,28 @@ fn interlock(kind: &str, mut inject: impl FnMut(&VirtualRig) + Send + 'static, t
     let last = ev.last().unwrap();
     assert_eq!(last.kind, EventKind::Abort);
     assert!(last.reason.contains("aborted"), "{}", last.reason);
-    // The motor was told to stop at the interlock, before anything else.
+    // The motor was told to stop at the interlock, before anything else. The event carries the
+    // time of the input that tripped it, so approach steps issued before the trip was seen may
+    // carry later times; none may follow the stop.
     let cmds = read_topic::<ActuatorCommand>(path, false)
         .unwrap()
         .into_result()
         .unwrap();
-    let first_after = cmds
+    let after: Vec<_> = cmds
         .iter()
-        .find(|c| c.host_time_ns >= abort.host_time_ns)
+        .filter(|c| c.host_time_ns >= abort.host_time_ns)
+        .collect();
+    let first_after = after
+        .iter()
+        .find(|c| c.reason != "approach")
         .expect("a command after the interlock");
     assert_eq!(first_after.kind, CommandKind::Stop, "{first_after:?}");
+    assert!(
+        !after
+            .iter()
+            .any(|c| c.reason == "approach" && c.host_time_ns > first_after.host_time_ns),
+        "an approach step after the stop: {after:#?}"
+    );
     let snap = cap
         .lock()
         .unwrap()
