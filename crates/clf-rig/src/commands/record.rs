@@ -1093,3 +1093,72 @@ fn progress_bar(quiet: bool) -> indicatif::ProgressBar {
 pub fn recording_path(dir: &Path, test: TestId) -> PathBuf {
     dir.join(format!("{test}.mcap"))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use actuator::driver::ServoCondition;
+
+    fn idle() -> ServoCondition {
+        ServoCondition {
+            torque_enabled: false,
+            moving: false,
+            present_ticks: 1000,
+            goal_ticks: 50_000,
+            hardware_error: 0,
+            bus_watchdog: Some(0),
+        }
+    }
+
+    #[test]
+    fn start_up_checks_name_each_reading() {
+        let cfg = Config::default();
+        let screw = crate::rig::motor_driver_config(&cfg).screw;
+        // A free probe and a servo at rest without torque (its old goal does not matter).
+        assert!(startup_findings(&cfg, &screw, &idle(), Some(0.004)).is_empty());
+        // Loaded probe.
+        let f = startup_findings(&cfg, &screw, &idle(), Some(0.0812));
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(f[0].contains("0.0812 N") && f[0].contains("startup_checks.preload_n"));
+        // A negative reading counts as well (the probe pulled), and so does no reading.
+        assert_eq!(
+            startup_findings(&cfg, &screw, &idle(), Some(-0.05)).len(),
+            1
+        );
+        assert_eq!(startup_findings(&cfg, &screw, &idle(), None).len(), 1);
+        // Torque on with the goal 2048 ticks (1 mm on a 2 mm lead) away: something drives it.
+        let driven = ServoCondition {
+            torque_enabled: true,
+            goal_ticks: 1000 + 2048,
+            ..idle()
+        };
+        let f = startup_findings(&cfg, &screw, &driven, Some(0.0));
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(f[0].contains("1.000 mm"), "{f:?}");
+        // ...but holding its own position is fine.
+        let holding = ServoCondition {
+            torque_enabled: true,
+            goal_ticks: 1010,
+            ..idle()
+        };
+        assert!(startup_findings(&cfg, &screw, &holding, Some(0.0)).is_empty());
+        // Moving, with a hardware error, and a lapsed watchdog named beside them.
+        let moving = ServoCondition {
+            moving: true,
+            hardware_error: 0x20,
+            bus_watchdog: Some(-1),
+            ..idle()
+        };
+        let f = startup_findings(&cfg, &screw, &moving, Some(0.0));
+        assert_eq!(f.len(), 3, "{f:?}");
+        assert!(f[0].contains("servo is moving"));
+        assert!(f[1].contains("0x20"));
+        assert!(f[2].contains("Bus Watchdog"));
+        // A lapsed watchdog alone is only logged.
+        let lapsed = ServoCondition {
+            bus_watchdog: Some(-1),
+            ..idle()
+        };
+        assert!(startup_findings(&cfg, &screw, &lapsed, Some(0.0)).is_empty());
+    }
+}
