@@ -14,6 +14,7 @@ made from these figures (fold time x tasks / cores + overhead per task).
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -37,6 +38,9 @@ def _timed(label: str, run) -> tuple[float, object]:
 
 
 def main() -> int:
+    # a Ray instance on loopback for this run: no token authentication (no ~/.ray/auth_token);
+    # read when ray is imported, which the executor does on first use
+    os.environ.setdefault("RAY_AUTH_MODE", "disabled")
     ap = cli.parser()
     sub = ap._subparsers._group_actions[0].choices["cv"]
     sub.prog = "time_ray.py"
@@ -64,7 +68,15 @@ def main() -> int:
     overhead = {}
     for cpus in (1, 2):
         t0 = time.perf_counter()
-        ex = RayExecutor("local", init_kwargs={"num_cpus": cpus, "log_to_driver": False})
+        ex = RayExecutor(
+            "local",
+            init_kwargs={
+                "num_cpus": cpus,
+                "log_to_driver": False,
+                "include_dashboard": False,
+                "_node_ip_address": "127.0.0.2",  # loopback (127.0.0.1 is replaced)
+            },
+        )
         start = time.perf_counter() - t0
         try:
             label = f"Ray, {cpus} worker{'s' if cpus > 1 else ''}"

@@ -98,6 +98,9 @@ class LocalCluster:
             os.environ,
             PYTHONPATH=python_path,
             RAY_USAGE_STATS_ENABLED="0",
+            # no token authentication (Ray turns it on when ~/.ray/auth_token exists): the
+            # cluster is on loopback and lives for one test module
+            RAY_AUTH_MODE="disabled",
             OMP_NUM_THREADS="1",
         )
         ray_bin = Path(sys.executable).with_name("ray")
@@ -136,6 +139,7 @@ class LocalCluster:
         """Both nodes up and registered with this process connected as the driver, or a
         RuntimeError with the nodes' logs (and everything stopped)."""
         os.environ.setdefault("RAY_DEDUP_LOGS", "0")  # read when ray is imported
+        os.environ["RAY_AUTH_MODE"] = "disabled"  # as the nodes (see __init__)
         import ray
 
         deadline = time.monotonic() + timeout_s

@@ -37,6 +37,7 @@ from .ray_cluster import LocalCluster
 # each start line of a retried fold must reach the log (Ray folds repeats by default; the
 # setting is read when ray is imported)
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+os.environ["RAY_AUTH_MODE"] = "disabled"  # as the test cluster's nodes (ray_cluster.py)
 pytest.importorskip("ray", reason="the ray extra (pip install './py[ray]')")
 
 pytestmark = pytest.mark.ray
@@ -50,8 +51,15 @@ IDS = ["cv1", "cv2", "cc1", "cc2"]
 
 @pytest.fixture(scope="module")
 def cluster():
-    c = LocalCluster(python_path=str(Path(clf_rig.__file__).resolve().parents[1]))
-    c.start()
+    path = str(Path(clf_rig.__file__).resolve().parents[1])
+    # a node whose agents start too slowly on a loaded machine makes its raylet give up: one
+    # more try with a fresh folder and fresh ports (each try is bounded and cleans up after
+    # itself)
+    try:
+        c = LocalCluster(python_path=path).start()
+    except RuntimeError as first:
+        print(f"the test cluster did not start, trying once more: {str(first)[:300]}")
+        c = LocalCluster(python_path=path).start()
     try:
         yield c
     finally:

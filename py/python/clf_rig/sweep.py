@@ -354,6 +354,7 @@ def _fit(
             metric="score",
             mode=mode,
             num_samples=trials,
+            reuse_actors=True,  # one worker process per CPU, not one per trial
             scheduler=ASHAScheduler(
                 time_attr="folds", max_t=n_folds, grace_period=grace, reduction_factor=2
             ),
