@@ -4,7 +4,7 @@
 temporary directory, each in its own process group with ``--block`` so that the test holds the
 PID of every process it started. ``stop()`` ends them by those PIDs (SIGTERM, which makes
 ``ray start --block`` stop the node's processes; SIGKILL of the process group after a bounded
-wait) and checks that none is left.
+wait), checks that none is left and removes the temporary directory.
 
 Addresses: the head advertises 127.0.0.2 and the second node 127.0.0.3 (both loopback; Ray
 replaces the literal 127.0.0.1 and ``localhost`` by the machine's outward address, which the
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -231,3 +232,5 @@ class LocalCluster:
         end = time.monotonic() + 10
         while self.leftovers() and time.monotonic() < end:
             time.sleep(0.2)
+        if not self.leftovers():
+            shutil.rmtree(self.dir, ignore_errors=True)
