@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Print `clf-rig infer --sim-control` JSON lines as a table, estimate next to the rig's truth.
+"""Print estimate JSON lines (`clf-rig record --infer --estimates`, `clf-rig infer`) as a table.
 
 One row every `--every` seconds of frame time, and a row whenever the estimated or the true
 contact changes. Reads stdin until it closes; with a second argument, copies every line to that

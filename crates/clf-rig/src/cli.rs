@@ -83,6 +83,14 @@ pub struct RecordArgs {
     /// (logged, and noted in each file's metadata).
     #[arg(long)]
     pub override_startup_checks: bool,
+    /// Estimate live while recording, with this model bundle, from the same interrogator
+    /// client (newest frame) and the recorder's own motor readings: every estimate goes into
+    /// the file being written as /clf/estimate.
+    #[arg(long, value_name = "MODEL")]
+    pub infer: Option<PathBuf>,
+    /// With --infer: also write one JSON line per estimate to this file (a FIFO works).
+    #[arg(long, value_name = "FILE", requires = "infer")]
+    pub estimates: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]

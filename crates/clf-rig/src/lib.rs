@@ -7,6 +7,7 @@
 pub mod cli;
 pub mod commands;
 pub mod config;
+pub mod estimate;
 pub mod exit;
 pub mod logging;
 pub mod messages;

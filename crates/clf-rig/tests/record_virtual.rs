@@ -55,11 +55,12 @@ struct Captured {
     at_finish: Option<actuator::sim::SimSnapshot>,
 }
 
-async fn run(
+async fn run_with(
     test: &str,
     repetitions: u32,
     dir: &Path,
     hook: Option<Hook>,
+    infer: bool,
 ) -> (TestReport, Arc<Mutex<Captured>>) {
     let captured = Arc::new(Mutex::new(Captured { at_finish: None }));
     let cap = captured.clone();
@@ -90,6 +91,8 @@ async fn run(
         sim_control: None,
         quiet: true,
         overwrite: true,
+        infer: infer.then(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default")),
+        estimates: infer.then(|| dir.join("estimates.jsonl")),
         on_event: Some(hook),
         virtual_rig: Some(virtual_rig),
         override_startup_checks: false,
@@ -97,6 +100,67 @@ async fn run(
     let mut reports = record(opts).await.unwrap();
     assert_eq!(reports.len(), 1);
     (reports.remove(0), captured)
+}
+
+async fn run(
+    test: &str,
+    repetitions: u32,
+    dir: &Path,
+    hook: Option<Hook>,
+) -> (TestReport, Arc<Mutex<Captured>>) {
+    run_with(test, repetitions, dir, hook, false).await
+}
+
+/// `record --infer`: estimates from the same client go into the recording as /clf/estimate
+/// (as many as the report counts, each after its frame and with a frame that is in the file)
+/// and to the JSON-lines sink, while the protocol runs as without them.
+#[test]
+fn record_with_live_estimates() {
+    let _g = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let (report, _) = rt.block_on(run_with("cv3", 1, dir.path(), None, true));
+    assert!(report.completed, "{report:?}");
+    let logged = report.estimates.expect("estimates counted");
+    let est = read_topic::<recording::ContactEstimate>(&report.path, false)
+        .unwrap()
+        .into_result()
+        .unwrap();
+    assert_eq!(est.len() as u64, logged);
+    assert!(logged > 50, "{logged} estimates");
+    let frames: std::collections::HashSet<u64> = read_topic::<StrainFrame>(&report.path, false)
+        .unwrap()
+        .into_result()
+        .unwrap()
+        .iter()
+        .map(|f| f.host_time_ns)
+        .collect();
+    let last = frames.iter().copied().max().unwrap();
+    for e in &est {
+        assert!(e.host_time_ns >= e.frame_host_time_ns);
+        // Each is of a frame in the file, or of one that arrived as the run ended.
+        assert!(
+            frames.contains(&e.frame_host_time_ns) || e.frame_host_time_ns > last,
+            "estimate of a frame not recorded"
+        );
+        assert!((0.0..=1.0).contains(&e.contact_probability));
+    }
+    // The approach pushes to 0.1 N: some estimates say contact, with a force.
+    assert!(
+        est.iter().any(|e| e.contact && e.force_n.is_finite()),
+        "no contact estimate"
+    );
+    let lines = std::fs::read_to_string(dir.path().join("estimates.jsonl")).unwrap();
+    let n = lines.lines().count() as u64;
+    assert!(n >= logged, "{n} lines, {logged} logged");
+    for l in lines.lines() {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        assert!(v["contact_probability"].is_f64());
+    }
 }
 
 /// Strain sequence numbers in the file are contiguous.

@@ -71,8 +71,8 @@ use serde::Serialize;
 use tokio::io::AsyncBufReadExt;
 use tokio::sync::watch;
 
-use crate::commands::replay::load_cascade;
 use crate::config::Config;
+use crate::estimate::load_cascade;
 use crate::sim_control::{ServerLine, TruthLine};
 use crate::{exit, messages, rig, writer};
 

@@ -55,14 +55,14 @@ use std::time::Duration;
 use anyhow::Context;
 use recording::{RecordingInfo, RecordingWriter, WriterOptions};
 use rig_sim::TestId;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 
 use crate::cli::RecordArgs;
 use crate::config::{Config, RigKind};
 use crate::exit;
 use crate::signals::OperatorSignals;
 use crate::writer::{self, WriterHandle};
-use crate::{messages, rig, sim_control};
+use crate::{estimate, messages, rig, sim_control};
 use experiment::{
     Action, Device, EventKind, Input, Outcome, Phase, ProtocolEvent, Runner, StopCause, StopReason,
 };
@@ -82,6 +82,11 @@ pub struct RecordOptions {
     pub sim_control: Option<String>,
     pub quiet: bool,
     pub overwrite: bool,
+    /// Model bundle to estimate with while recording (`--infer`): every estimate is logged as
+    /// `/clf/estimate` in the file being written.
+    pub infer: Option<PathBuf>,
+    /// With `infer`: also one JSON line per estimate to this file (`--estimates`).
+    pub estimates: Option<PathBuf>,
     /// Called on every protocol event with the in-process virtual rig (if any); returning
     /// `true` is an operator stop. Tests inject simulator faults here.
     pub on_event: Option<EventHook>,
@@ -115,6 +120,8 @@ pub struct TestReport {
     pub actuator_states: u64,
     pub truth_samples: u64,
     pub dropped: u64,
+    /// `/clf/estimate` messages logged (`--infer`; `null` without).
+    pub estimates: Option<u64>,
     /// The interlock that ended the run, if one did.
     #[serde(skip)]
     pub stopped_by: Option<StopReason>,
@@ -166,6 +173,8 @@ pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
         sim_control: args.sim_control,
         quiet: args.quiet,
         overwrite: args.force,
+        infer: args.infer,
+        estimates: args.estimates,
         on_event: None,
         virtual_rig: None,
         override_startup_checks: args.override_startup_checks,
@@ -199,6 +208,12 @@ struct Devices {
     sim: SimLink,
     /// What the start-up checks found, when they were overridden.
     startup_overridden: Option<String>,
+    /// Newest frame of the configured channel (for live estimates).
+    newest: watch::Receiver<Option<Arc<odisi::Received>>>,
+    /// Data values per frame of the first frame.
+    gauges: usize,
+    /// Newest motor position, published for live estimates.
+    motor_position: watch::Sender<estimate::MotorReading>,
 }
 
 enum SimLink {
@@ -251,15 +266,25 @@ pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> 
             )));
         }
     }
+    // A bundle that is refused stops the run before any device is touched.
+    let cascade = opts
+        .infer
+        .as_deref()
+        .map(estimate::load_cascade)
+        .transpose()?;
     let mut signals = OperatorSignals::listen().context("installing the Ctrl-C handler")?;
     let mut dev = connect(&opts).await?;
+    let live = match cascade {
+        Some(c) => Some(start_live(c, &opts, &dev)?),
+        None => None,
+    };
     let mut reports = Vec::new();
     let tests = opts.tests.clone();
     for (i, test) in tests.iter().enumerate() {
         if !dev.sim.is_virtual() {
             prompt_operator(*test, i, tests.len()).await?;
         }
-        let report = run_test(&mut opts, &mut dev, *test, &mut signals).await?;
+        let report = run_test(&mut opts, &mut dev, *test, &mut signals, live.as_ref()).await?;
         let stop = !report.completed;
         print_summary(&report, opts.quiet)?;
         reports.push(report);
@@ -273,6 +298,9 @@ pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> 
         tracing::warn!("motor torque-off at the end failed: {e}");
     }
     drop(signals);
+    if let Some(l) = live {
+        tracing::info!("{}", l.finish().text());
+    }
     dev.motor_task.abort();
     let _ = dev.gauge.stop().await;
     dev.odisi.shutdown();
@@ -386,6 +414,8 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
         .take()
         .ok_or_else(|| anyhow::anyhow!("the interrogator client has no lossless queue"))?;
     let client = ifc.client;
+    let newest = ifc.newest;
+    let gauges = ifc.gauges;
 
     // Motor: open and look, before anything is written.
     let motor = actuator::driver::Xm430::open(&motor_path, rig::motor_driver_config(cfg))
@@ -446,7 +476,43 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
         gauge,
         sim,
         startup_overridden,
+        newest,
+        gauges,
+        motor_position: watch::Sender::new(None),
     })
+}
+
+/// The estimator of `record --infer`, after the bundle is checked against the stream (gauge
+/// count, and the pitch when the metadata gives it).
+fn start_live(
+    cascade: clf_infer::Cascade,
+    opts: &RecordOptions,
+    dev: &Devices,
+) -> anyhow::Result<estimate::LiveEstimates> {
+    let channel = opts.config.odisi.channel;
+    let md = dev.odisi.metadata().borrow().clone();
+    let (pitch, _) = messages::gauge_layout(md.as_deref(), channel);
+    cascade.check_stream(dev.gauges, pitch).map_err(|e| {
+        exit::usage(anyhow::anyhow!(
+            "the model bundle does not fit channel {channel}: {e}"
+        ))
+    })?;
+    if pitch.is_none() {
+        tracing::warn!(
+            "no gauge pitch in the metadata of channel {channel}: estimating with the gauge count checked, the pitch unchecked"
+        );
+    }
+    tracing::info!(
+        "live estimates with {} on channel {channel}, logged as /clf/estimate",
+        cascade.manifest().name
+    );
+    estimate::LiveEstimates::start(
+        cascade,
+        dev.newest.clone(),
+        dev.motor_position.subscribe(),
+        crate::config::motor_poll_period(opts.config.motor.baud),
+        opts.estimates.as_deref(),
+    )
 }
 
 /// What the start-up checks object to, each naming its reading (empty: all clear).
@@ -805,6 +871,7 @@ async fn run_test(
     dev: &mut Devices,
     test: TestId,
     signals: &mut OperatorSignals,
+    live: Option<&estimate::LiveEstimates>,
 ) -> anyhow::Result<TestReport> {
     let path = opts.out_dir.join(format!("{test}.mcap"));
     let info = recording_info(opts, test, dev);
@@ -817,6 +884,10 @@ async fn run_test(
     }
     // Frames queued between test ids belong to no file.
     while dev.strain.try_recv().is_ok() {}
+    // Estimates go into this file from here on (of frames it records).
+    if let Some(l) = live {
+        l.attach(out.clone());
+    }
     while dev.gauge.readings.try_recv().is_ok() {}
     if let SimLink::Remote(c) = &mut dev.sim {
         while c.truth.try_recv().is_ok() {}
@@ -890,6 +961,9 @@ async fn run_test(
                         run.last_position_mm = s.position_mm;
                         run.actuator_states += 1;
                         run.send(messages::actuator_state(&s));
+                        run.dev
+                            .motor_position
+                            .send_replace(s.position_mm.map(|mm| (s.host_time_ns, mm)));
                         Input::Actuator {
                             now_ns: s.host_time_ns,
                             position_mm: s.position_mm.unwrap_or(f64::NAN),
@@ -996,6 +1070,7 @@ async fn run_test(
         actuator_states: run.actuator_states,
         truth_samples: run.truth_samples,
         dropped: run.dropped,
+        estimates: live.map(estimate::LiveEstimates::detach),
         stopped_by: match &outcome {
             Outcome::Completed { .. } => None,
             Outcome::Aborted { reason, .. } => Some(reason.clone()),
@@ -1014,6 +1089,9 @@ async fn run_test(
         serde_json::to_string(&report.stop_latency).unwrap_or_default(),
     );
     map.insert("dropped".into(), report.dropped.to_string());
+    if let Some(n) = report.estimates {
+        map.insert("estimates".into(), n.to_string());
+    }
     drop(run);
     let summary = writer_thread
         .finish("clf_rig_outcome", map)

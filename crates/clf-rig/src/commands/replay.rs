@@ -31,19 +31,20 @@
 //! file are timed apart as `read_s`).
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, anyhow, bail};
 use clap::{Args, ValueEnum};
-use clf_infer::{Cascade, CascadeConfig, MotorInput, ReplayAccumulator, ReplayMetrics, Truth};
+use clf_infer::{MotorInput, ReplayAccumulator, ReplayMetrics, Truth};
 use recording::{
     ActuatorState, ContactTruth, Force, LocationSource, MocapLocation, RecordingError,
     RecordingReader, RosMessage, StrainFrame, Topic, TruthLocation,
 };
 use serde::Serialize;
 
+use crate::estimate::load_cascade;
 use crate::exit;
 use crate::messages::known_pitch;
 
@@ -483,19 +484,6 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
         read_s,
         metrics,
     })
-}
-
-/// Load a bundle with the live settings; a bundle that is refused exits 2 (a configuration
-/// problem, not a device failure).
-pub fn load_cascade(dir: &Path) -> anyhow::Result<Cascade> {
-    if !dir.is_dir() {
-        return Err(exit::usage(anyhow!(
-            "model bundle {}: no such folder",
-            dir.display()
-        )));
-    }
-    Cascade::load(dir, CascadeConfig::default())
-        .map_err(|e| exit::usage(anyhow!("model bundle {} refused: {e}", dir.display())))
 }
 
 fn opt(v: Option<f64>, decimals: usize, unit: &str) -> String {

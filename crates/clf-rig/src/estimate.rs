@@ -1,0 +1,408 @@
+//! Live estimates inside another command (`record --infer MODEL`): an estimator thread on the
+//! newest strain frame and the newest motor position, and a fan-out of its estimates to sinks.
+//!
+//! * **Estimator** ([`spawn_estimator`]): its own thread (the cascade never runs on the
+//!   recorder's runtime, whose workers carry the stop path). It waits for the newest frame of
+//!   the channel (newest-only: frames that arrive while the cascade is busy are skipped, not
+//!   queued; the recording keeps every frame through its own lossless queue) and pairs it with
+//!   the newest motor reading: `measured` when it is at most two poll periods old, otherwise
+//!   `last_known` with its age (clf-infer skips the regressor beyond its age limit).
+//! * **Fan-out** ([`Fanout`]): every estimate goes, as one shared [`EstimateMsg`], to each sink's
+//!   own bounded queue with `try_send`: a slow or stalled sink loses its own messages (counted
+//!   per sink, [`Fanout::dropped`]) and never delays the estimator or another sink. The MCAP
+//!   sink (`/clf/estimate` in the file being recorded) and the JSON-lines sink
+//!   (`--estimates FILE`) are the first two; a WebSocket or ROS 2 publisher subscribes the same
+//!   way ([`Fanout::subscribe`]).
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::anyhow;
+use clf_infer::{Cascade, CascadeConfig, Estimate, MotorInput};
+use tokio::sync::{mpsc, watch};
+
+use crate::exit;
+
+/// Load a bundle with the live settings; a bundle that is refused exits 2 (a configuration
+/// problem, not a device failure).
+pub fn load_cascade(dir: &Path) -> anyhow::Result<Cascade> {
+    if !dir.is_dir() {
+        return Err(exit::usage(anyhow!(
+            "model bundle {}: no such folder",
+            dir.display()
+        )));
+    }
+    Cascade::load(dir, CascadeConfig::default())
+        .map_err(|e| exit::usage(anyhow!("model bundle {} refused: {e}", dir.display())))
+}
+
+/// One estimate as every sink receives it.
+#[derive(Debug, Clone)]
+pub struct EstimateMsg {
+    /// Host receive time of the strain frame, ns since the Unix epoch.
+    pub frame_host_time_ns: u64,
+    /// OMSP sequence number of the frame.
+    pub sequence: u32,
+    /// Host time the estimate was ready, ns since the Unix epoch.
+    pub host_time_ns: u64,
+    /// Cascade time for this frame, ns.
+    pub latency_ns: u64,
+    pub estimate: Estimate,
+}
+
+struct Sink {
+    name: &'static str,
+    tx: mpsc::Sender<Arc<EstimateMsg>>,
+    dropped: Arc<AtomicU64>,
+}
+
+/// Typed estimates to any number of sinks, each behind its own bounded queue.
+#[derive(Default)]
+pub struct Fanout {
+    sinks: Vec<Sink>,
+}
+
+impl Fanout {
+    /// A new sink called `name` with a queue of `capacity` estimates. The receiver works from
+    /// async code (`recv`) and from a thread (`blocking_recv`).
+    pub fn subscribe(
+        &mut self,
+        name: &'static str,
+        capacity: usize,
+    ) -> mpsc::Receiver<Arc<EstimateMsg>> {
+        let (tx, rx) = mpsc::channel(capacity.max(1));
+        self.sinks.push(Sink {
+            name,
+            tx,
+            dropped: Arc::new(AtomicU64::new(0)),
+        });
+        rx
+    }
+
+    /// Hand `m` to every sink without waiting; a full or closed queue counts a drop for its
+    /// sink only.
+    pub fn publish(&self, m: &Arc<EstimateMsg>) {
+        for s in &self.sinks {
+            if s.tx.try_send(m.clone()).is_err() {
+                s.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// Estimates each sink lost, by sink name.
+    pub fn dropped(&self) -> Vec<(&'static str, u64)> {
+        self.sinks
+            .iter()
+            .map(|s| (s.name, s.dropped.load(Ordering::Relaxed)))
+            .collect()
+    }
+}
+
+/// The newest motor reading: host time ns, tendon mm.
+pub type MotorReading = Option<(u64, f64)>;
+
+/// What the estimator did.
+#[derive(Debug, Default, Clone)]
+pub struct EstimatorStats {
+    pub frames: u64,
+    pub estimates: u64,
+    pub contact: u64,
+    pub refused: u64,
+    pub latencies_ns: Vec<u64>,
+    /// Estimates lost per sink.
+    pub dropped: Vec<(&'static str, u64)>,
+}
+
+impl EstimatorStats {
+    /// One line for the log.
+    pub fn text(&self) -> String {
+        let lat = clf_infer::metrics::LatencySummary::from_ns(&self.latencies_ns).map_or_else(
+            || "no estimate".to_string(),
+            |l| {
+                format!(
+                    "cascade µs p50 {:.1}, p99 {:.1}, max {:.1}",
+                    l.p50_us, l.p99_us, l.max_us
+                )
+            },
+        );
+        let dropped: Vec<String> = self
+            .dropped
+            .iter()
+            .map(|(n, d)| format!("{n} {d}"))
+            .collect();
+        format!(
+            "estimates: {} frames taken, {} estimates ({} contact), {} refused; {lat}; dropped per sink: {}",
+            self.frames,
+            self.estimates,
+            self.contact,
+            self.refused,
+            dropped.join(", ")
+        )
+    }
+}
+
+/// The running estimator.
+pub struct Estimator {
+    stop: Arc<AtomicBool>,
+    wake: watch::Sender<bool>,
+    join: std::thread::JoinHandle<EstimatorStats>,
+}
+
+impl Estimator {
+    /// Stop after the estimate in progress and return what it did.
+    pub fn finish(self) -> EstimatorStats {
+        self.stop.store(true, Ordering::Relaxed);
+        let _ = self.wake.send(true);
+        self.join.join().unwrap_or_default()
+    }
+}
+
+/// Start the estimator: `cascade` on each newest frame of `newest`, with the newest reading of
+/// `motor` (polled every `motor_period`), published to `fanout`.
+pub fn spawn_estimator(
+    mut cascade: Cascade,
+    mut newest: watch::Receiver<Option<Arc<odisi::Received>>>,
+    motor: watch::Receiver<MotorReading>,
+    motor_period: Duration,
+    fanout: Fanout,
+) -> anyhow::Result<Estimator> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let (wake, mut woken) = watch::channel(false);
+    let stopped = stop.clone();
+    let period_ns = u64::try_from(motor_period.as_nanos()).unwrap_or(u64::MAX);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()?;
+    let join = std::thread::Builder::new()
+        .name("clf-rig-estimator".into())
+        .spawn(move || {
+            let mut stats = EstimatorStats::default();
+            // Only what arrives from now on.
+            newest.mark_unchanged();
+            rt.block_on(async {
+                loop {
+                    tokio::select! {
+                        r = newest.changed() => if r.is_err() { break },
+                        _ = woken.changed() => {}
+                    }
+                    if stopped.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    let Some(frame) = newest.borrow_and_update().clone() else {
+                        continue;
+                    };
+                    stats.frames += 1;
+                    let now = odisi::system_now_ns();
+                    let motor_in = match *motor.borrow() {
+                        None => MotorInput::Missing,
+                        Some((t, mm)) => {
+                            let age_ns = now.saturating_sub(t);
+                            if age_ns <= 2 * period_ns {
+                                MotorInput::Measured(mm)
+                            } else {
+                                MotorInput::LastKnown {
+                                    position_mm: mm,
+                                    age_ns,
+                                }
+                            }
+                        }
+                    };
+                    let t0 = Instant::now();
+                    let result = cascade.estimate(&frame.measurement.data, motor_in);
+                    let latency_ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
+                    match result {
+                        Ok(estimate) => {
+                            stats.estimates += 1;
+                            stats.contact += u64::from(estimate.contact);
+                            stats.latencies_ns.push(latency_ns);
+                            fanout.publish(&Arc::new(EstimateMsg {
+                                frame_host_time_ns: frame.host_time_ns,
+                                sequence: frame.measurement.sequence,
+                                host_time_ns: odisi::system_now_ns(),
+                                latency_ns,
+                                estimate,
+                            }));
+                        }
+                        Err(e) => {
+                            stats.refused += 1;
+                            if stats.refused <= 5 || stats.refused.is_power_of_two() {
+                                tracing::warn!(
+                                    "estimator: frame {} refused ({} so far): {e}",
+                                    frame.measurement.sequence,
+                                    stats.refused
+                                );
+                            }
+                        }
+                    }
+                }
+            });
+            stats.dropped = fanout.dropped();
+            stats
+        })?;
+    Ok(Estimator { stop, wake, join })
+}
+
+/// Live estimates while recording: the estimator, its MCAP sink (into whichever file is being
+/// written, [`LiveEstimates::attach`]) and an optional JSON-lines sink.
+pub struct LiveEstimates {
+    estimator: Estimator,
+    current: Arc<std::sync::Mutex<Option<crate::writer::WriterHandle>>>,
+    written: Arc<AtomicU64>,
+    sinks: Vec<std::thread::JoinHandle<()>>,
+}
+
+/// Estimates a sink's queue holds (about 10 s at 100 Hz).
+pub const SINK_QUEUE: usize = 1024;
+
+impl LiveEstimates {
+    /// Start the estimator with an MCAP sink and, with `jsonl`, a sink writing one
+    /// [`clf_infer::EstimateLine`] per estimate to that file (flushed per line; a FIFO works).
+    pub fn start(
+        cascade: Cascade,
+        newest: watch::Receiver<Option<Arc<odisi::Received>>>,
+        motor: watch::Receiver<MotorReading>,
+        motor_period: Duration,
+        jsonl: Option<&Path>,
+    ) -> anyhow::Result<Self> {
+        let mut fanout = Fanout::default();
+        let current: Arc<std::sync::Mutex<Option<crate::writer::WriterHandle>>> = Arc::default();
+        let written = Arc::new(AtomicU64::new(0));
+        let mut sinks = Vec::new();
+
+        let mut rx = fanout.subscribe("mcap", SINK_QUEUE);
+        let (cur, count) = (current.clone(), written.clone());
+        sinks.push(
+            std::thread::Builder::new()
+                .name("clf-rig-estimate-mcap".into())
+                .spawn(move || {
+                    while let Some(m) = rx.blocking_recv() {
+                        let Ok(guard) = cur.lock() else { return };
+                        if let Some(w) = guard.as_ref()
+                            && w.send(crate::messages::estimate(
+                                m.frame_host_time_ns,
+                                m.host_time_ns,
+                                &m.estimate,
+                            ))
+                        {
+                            count.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                })?,
+        );
+
+        if let Some(path) = jsonl {
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .write(true)
+                .truncate(true)
+                .open(path)
+                .map_err(|e| anyhow!("opening {} for the estimates: {e}", path.display()))?;
+            let mut rx = fanout.subscribe("jsonl", SINK_QUEUE);
+            let shown = path.display().to_string();
+            sinks.push(
+                std::thread::Builder::new()
+                    .name("clf-rig-estimate-jsonl".into())
+                    .spawn(move || {
+                        use std::io::Write;
+                        let mut out = std::io::BufWriter::new(file);
+                        while let Some(m) = rx.blocking_recv() {
+                            let line = clf_infer::EstimateLine::new(
+                                m.frame_host_time_ns,
+                                m.sequence,
+                                m.latency_ns,
+                                &m.estimate,
+                            );
+                            let r = serde_json::to_writer(&mut out, &line)
+                                .map_err(std::io::Error::from)
+                                .and_then(|()| writeln!(out))
+                                .and_then(|()| out.flush());
+                            if let Err(e) = r {
+                                // Its reader went away: this sink stops, the others go on.
+                                tracing::warn!("estimates to {shown}: {e}; that sink stops");
+                                return;
+                            }
+                        }
+                    })?,
+            );
+        }
+        let estimator = spawn_estimator(cascade, newest, motor, motor_period, fanout)?;
+        Ok(Self {
+            estimator,
+            current,
+            written,
+            sinks,
+        })
+    }
+
+    /// Log estimates into `w` from now on.
+    pub fn attach(&self, w: crate::writer::WriterHandle) {
+        if let Ok(mut c) = self.current.lock() {
+            *c = Some(w);
+        }
+        self.written.store(0, Ordering::Relaxed);
+    }
+
+    /// Stop logging into the current file; returns how many estimates went into it.
+    pub fn detach(&self) -> u64 {
+        if let Ok(mut c) = self.current.lock() {
+            *c = None;
+        }
+        self.written.load(Ordering::Relaxed)
+    }
+
+    /// Stop the estimator and its sinks.
+    pub fn finish(self) -> EstimatorStats {
+        let stats = self.estimator.finish();
+        for s in self.sinks {
+            let _ = s.join();
+        }
+        stats
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn msg(i: u32) -> Arc<EstimateMsg> {
+        Arc::new(EstimateMsg {
+            frame_host_time_ns: u64::from(i),
+            sequence: i,
+            host_time_ns: u64::from(i),
+            latency_ns: 1,
+            estimate: Estimate {
+                contact_probability: 0.5,
+                contact: false,
+                force_n: None,
+                location_mm: None,
+                refined_location_mm: None,
+                region: None,
+                tau: None,
+                flags: clf_infer::Flags {
+                    nan_gauges: 0,
+                    motor: clf_infer::MotorStatus::Missing,
+                    regressor_skipped: false,
+                },
+            },
+        })
+    }
+
+    #[test]
+    fn a_stalled_sink_loses_only_its_own_estimates() {
+        let mut f = Fanout::default();
+        let mut fast = f.subscribe("fast", 4);
+        let _stalled = f.subscribe("stalled", 2);
+        for i in 0..10 {
+            f.publish(&msg(i));
+            // The fast sink keeps up.
+            assert_eq!(fast.try_recv().unwrap().sequence, i);
+        }
+        assert_eq!(f.dropped(), vec![("fast", 0), ("stalled", 8)]);
+        // A sink that went away counts drops and blocks nobody.
+        drop(fast);
+        f.publish(&msg(10));
+        assert_eq!(f.dropped(), vec![("fast", 1), ("stalled", 9)]);
+    }
+}
