@@ -3,6 +3,8 @@ cross-validation folds that fail (the Ray back end: test_ray.py)."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -86,3 +88,27 @@ def test_a_failing_fold_is_named_and_the_others_are_kept() -> None:
     assert part is not None
     assert part.test_ids == ["cv1", "cv2"]
     assert len(part.probability) == int(np.sum(d.test_id != "cc1"))
+
+
+def test_cv_command_writes_the_finished_folds_and_names_the_failed_one(tmp_path, capsys) -> None:
+    from clf_rig import cli
+
+    d = synthetic_dataset(["cv1", "cv2", "cc1"], frames_per_id=16)
+    d.contact[d.test_id != "cc1"] = False
+    d.location_mm[d.test_id != "cc1"] = np.nan
+    d.force_n[d.test_id != "cc1"] = 0.0
+    d.save(tmp_path / "d.npz")
+    out = tmp_path / "cv"
+    rc = cli.main(
+        ["cv", str(tmp_path / "d.npz"), "--dims", "8", "--trees", "5", "--epochs", "1",
+         "--out", str(out)]
+    )  # fmt: skip
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "FoldsFailed: 1 of 3 folds failed (cc1: ModelError" in err
+    failed = json.loads((out / "failed_folds.json").read_text())
+    assert list(failed) == ["cc1"]
+    report = json.loads((out / "report.json").read_text())
+    assert set(report) == {"cv1", "cv2", "mean"}
+    assert (out / "command.txt").read_text().startswith("python -m clf_rig cv ")
+    assert (out / "table.md").read_text().count("| cv") == 2

@@ -288,8 +288,9 @@ def _executor(ray: str | None, jobs: int, threads: int) -> Any:
 
 
 def _write_partial(e: Any, out: Path, command: str) -> None:
-    """A cv whose folds partly failed: the report of the folds that finished and the failures,
-    so that nothing computed is lost."""
+    """A cv whose folds partly failed: the results of the folds that finished
+    (``report.json``, ``cv_predictions.npz``, ``table.md``; `report DIR` draws the figures) and
+    the failures, so that nothing computed is lost."""
     import json
 
     from clf_rig import report
@@ -298,7 +299,8 @@ def _write_partial(e: Any, out: Path, command: str) -> None:
     (out / "failed_folds.json").write_text(json.dumps(e.failures, indent=1), encoding="utf-8")
     (out / "command.txt").write_text(command + "\n", encoding="utf-8")
     if e.partial is not None:
-        report.write(e.partial, out)
+        e.partial.save(out)
+        (out / "table.md").write_text(report.table_markdown(e.partial), encoding="utf-8")
     print(
         f"the {0 if e.partial is None else len(e.partial.test_ids)} folds that finished are "
         f"in {out}; failures in {out / 'failed_folds.json'}",
