@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import shlex
 from pathlib import Path
 
 import pytest
@@ -31,6 +32,23 @@ def test_dataset_out_and_jobs_are_dropped_wherever_they_are() -> None:
     )
     assert cli.cv_options(cmd) == ["--epochs", "30", "--dims", "8", "16", "--seed", "1"]
     assert cli.cv_options("python -m clf_rig cv d.npz --out r") == []
+    # where the folds ran is not a setting either
+    cmd = "python -m clf_rig cv d.npz --ray auto --epochs 3 --ray=ray://h:10001 --out r"
+    assert cli.cv_options(cmd) == ["--epochs", "3"]
+
+
+def test_config_options_give_the_same_configuration() -> None:
+    cmd = (
+        "python -m clf_rig cv d.npz --out r --dims 16 32 --epochs 7 --lr 0.002 --tune-stride 5 "
+        "--weight-decay 1e-4 --dropout 0.2 --sigma-mm 3.1 --seed 4 --trees 50"
+    )
+    a = cli.parser().parse_args(shlex.split(cmd)[3:])
+    cfg = cli._config(a)
+    assert cfg.gb.tune_stride == 5
+    assert cfg.cnn.weight_decay == 1e-4
+    assert cfg.cnn.dropout == 0.2
+    again = cli.parser().parse_args(["cv", "d.npz", "--out", "r", *cli.config_options(cfg)])
+    assert cli._config(again) == cfg
 
 
 @pytest.mark.parametrize(

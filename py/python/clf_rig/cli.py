@@ -80,14 +80,16 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=1, help="cv folds trained at once (processes)")
 
 
-def _ray_arg(p: argparse.ArgumentParser, what: str) -> None:
+def _ray_arg(
+    p: argparse.ArgumentParser, what: str, without: str = "local processes (--jobs)"
+) -> None:
     p.add_argument(
         "--ray",
         metavar="ADDRESS",
         default=None,
         help=f"run the {what} as tasks on a Ray cluster: `auto` (the cluster this machine "
         "belongs to), `ray://HOST:10001`, `HOST:PORT`, or `local` (start Ray here); needs "
-        "pip install './py[ray]'. Without it: local processes (--jobs)",
+        f"pip install './py[ray]'. Without it: {without}",
     )
 
 
@@ -201,7 +203,7 @@ def parser() -> argparse.ArgumentParser:
         "the best options",
     )
     _train_args(p)
-    _ray_arg(p, "trials")
+    _ray_arg(p, "trials", "Ray started here with --jobs CPUs")
     p.add_argument("--trials", type=int, default=20, help="configurations tried")
     p.add_argument(
         "--metric",
