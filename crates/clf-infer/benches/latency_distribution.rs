@@ -1,10 +1,13 @@
 //! Latency distribution of the whole cascade on one contact frame (p50/p90/p99/p99.9 over
 //! 10 000 runs, which criterion does not report), replay rate on one core, and the Python
-//! baseline (scikit-learn `predict_proba` + PyTorch eager, batch 1) measured in the same run.
+//! baseline on the same bundle's weights (scikit-learn `predict_proba` with PyTorch eager, and
+//! with onnxruntime, batch 1; `benches/python_baseline.py` loads the bundle, nothing is
+//! retrained) measured in the same run.
 //!
 //! `cargo bench -p clf-infer --bench latency_distribution`
 //!
-//! The Python baseline runs when an interpreter with scikit-learn and torch is found:
+//! The Python baseline runs when an interpreter with scikit-learn, torch, onnx and onnxruntime
+//! is found:
 //! `$CLF_PYTHON`, else `~/.cache/clf-rig/venv/bin/python` (built by `make venv`), else `python3`. Set `CLF_SKIP_PYTHON=1` to
 //! skip it. Criterion's own CLI flags (e.g. `--bench`) are accepted and ignored.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
@@ -86,6 +89,28 @@ fn show(name: &str, m: &Measured) {
     show_summary(&format!("{name} (all samples)"), &m.all);
     if let Some(u) = &m.undisturbed {
         show_summary(&format!("{name} (not descheduled)"), u);
+    }
+}
+
+/// The Rust cascade's speed-up over one Python path's figures (its JSON object).
+fn speedup(name: &str, py: &serde_json::Value, rust: &Measured) {
+    if let (Some(p50), Some(p99)) = (py["p50_us"].as_f64(), py["p99_us"].as_f64()) {
+        println!(
+            "Rust cascade vs python {name} (all samples): {:.1}x at p50, {:.1}x at p99",
+            p50 / rust.all.p50_us,
+            p99 / rust.all.p99_us
+        );
+    }
+    if let (Some(p50), Some(p99), Some(u)) = (
+        py["clean_p50_us"].as_f64(),
+        py["clean_p99_us"].as_f64(),
+        rust.undisturbed.as_ref(),
+    ) {
+        println!(
+            "Rust cascade vs python {name} (not descheduled): {:.1}x at p50, {:.1}x at p99",
+            p50 / u.p50_us,
+            p99 / u.p99_us
+        );
     }
 }
 
@@ -180,32 +205,24 @@ fn main() {
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("benches/python_baseline.py");
     let out = Command::new(&py)
         .arg(&script)
+        .arg("--bundle")
+        .arg(common::bundle_dir())
         .arg("--iterations")
         .arg("2000")
         .output();
     match out {
         Ok(o) if o.status.success() => {
             let text = String::from_utf8_lossy(&o.stdout);
-            print!("{text}");
+            for l in text.lines().filter(|l| !l.starts_with('{')) {
+                println!("{l}");
+            }
             let line = text.lines().find(|l| l.starts_with('{')).unwrap_or("{}");
             let v: serde_json::Value = serde_json::from_str(line).unwrap_or_default();
-            if let (Some(p50), Some(p99)) = (v["p50_us"].as_f64(), v["p99_us"].as_f64()) {
-                println!(
-                    "speed-up of the Rust cascade over the Python path (all samples): {:.1}x at p50, {:.1}x at p99",
-                    p50 / contact.all.p50_us,
-                    p99 / contact.all.p99_us
-                );
-            }
-            if let (Some(p50), Some(p99), Some(u)) = (
-                v["clean_p50_us"].as_f64(),
-                v["clean_p99_us"].as_f64(),
-                contact.undisturbed.as_ref(),
-            ) {
-                println!(
-                    "speed-up of the Rust cascade over the Python path (not descheduled): {:.1}x at p50, {:.1}x at p99",
-                    p50 / u.p50_us,
-                    p99 / u.p99_us
-                );
+            for (name, r) in [
+                ("sklearn + torch eager", &v),
+                ("sklearn + onnxruntime", &v["onnxruntime"]),
+            ] {
+                speedup(name, r, &contact);
             }
         }
         Ok(o) => println!(
