@@ -91,6 +91,12 @@ pub struct RecordArgs {
     /// With --infer: also write one JSON line per estimate to this file (a FIFO works).
     #[arg(long, value_name = "FILE", requires = "infer")]
     pub estimates: Option<PathBuf>,
+    /// Present Position (ticks) of the rig's home, 0 mm of tendon travel (as `infer
+    /// --home-ticks`; valid while the servo stays powered). The start-up checks then refuse a
+    /// servo outside the travel limits or away from the start position. Default: home is where
+    /// the servo stands.
+    #[arg(long, value_name = "TICKS", allow_hyphen_values = true)]
+    pub home_ticks: Option<i64>,
 }
 
 #[derive(Debug, Args)]

@@ -230,21 +230,28 @@ pub async fn bring_up_motor(
 ) -> anyhow::Result<actuator::driver::Xm430> {
     let motor = actuator::driver::Xm430::open(path, motor_driver_config(config))
         .with_context(|| format!("opening the motor port {path}"))?;
-    home_motor(config, motor, path).await
+    home_motor(config, motor, path, None).await
 }
 
-/// Bring up an opened servo (torque on, Bus Watchdog armed) and take its present position as
-/// home.
+/// Bring up an opened servo (torque on, Bus Watchdog armed) and set its home: `home_ticks`, or
+/// its present position.
 pub async fn home_motor(
     config: &Config,
     mut motor: actuator::driver::Xm430,
     path: &str,
+    home_ticks: Option<i64>,
 ) -> anyhow::Result<actuator::driver::Xm430> {
     let ping = motor
         .bring_up()
         .await
         .with_context(|| format!("bringing up XM430 id {} on {path}", config.motor.id))?;
-    let home = motor.set_home_here().await.context("homing the motor")?;
+    let home = match home_ticks {
+        Some(t) => {
+            motor.set_home_ticks(t);
+            t
+        }
+        None => i64::from(motor.set_home_here().await.context("homing the motor")?),
+    };
     tracing::info!(
         "motor {path}: model {} firmware {}, home at {home} ticks",
         ping.model_number,

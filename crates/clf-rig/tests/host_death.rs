@@ -242,13 +242,13 @@ fn killed_recorder_leaves_a_servo_that_stops_and_a_record_that_refuses_the_load(
     for (i, (name, when)) in moments.iter().enumerate() {
         // A run that aborts by itself before the kill moment (on a heavily loaded machine the
         // simulated servo can miss its reply deadline: a device error, handled with torque off)
-        // says nothing about a kill: try again with a fresh rig, a few times.
+        // says nothing about a kill: try again with a fresh rig, up to four times.
         let mut tries = 0;
         let (sim, a) = loop {
             let sim = start_sim(&cfg, "cv2");
             match kill_when(&sim, &cfg, dir.path(), when) {
                 Ok(a) => break (sim, a),
-                Err(e) if tries < 2 => {
+                Err(e) if tries < 4 => {
                     tries += 1;
                     eprintln!("{name}: again ({e})");
                 }
@@ -277,5 +277,13 @@ fn killed_recorder_leaves_a_servo_that_stops_and_a_record_that_refuses_the_load(
         assert!(err.contains("gauge reads"), "{err}");
         assert!(err.contains("startup_checks.preload_n"), "{err}");
         assert!(err.contains("Bus Watchdog"), "{err}");
+        // With the home given (where the servo stood before the run: 0 ticks after power-up),
+        // the servo found several mm out is refused by its position too.
+        let out = record(&sim, &cfg, dir.path(), &["--home-ticks", "0"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(4), "{err}");
+        assert!(err.contains("not at the start position"), "{err}");
     }
 }

@@ -96,6 +96,7 @@ async fn run_with(
         on_event: Some(hook),
         virtual_rig: Some(virtual_rig),
         override_startup_checks: false,
+        home_ticks: None,
     };
     let mut reports = record(opts).await.unwrap();
     assert_eq!(reports.len(), 1);

@@ -22,11 +22,12 @@
 //! on the servo's side of the wire (`stop_latency` in the summary line and the `stop` events).
 //!
 //! # Start-up checks
-//! Before homing (home = the present position) and taring, `record` looks at what it was
-//! handed and refuses (exit 4, naming the reading) a gauge that reads more than
-//! `startup_checks.preload_n` before taring, a servo that is moving, or one holding torque with
-//! its goal more than `startup_checks.goal_tolerance_mm` from its position; an expired Bus
-//! Watchdog (the previous host died with torque on) is named as well. On refusal the servo's
+//! Before homing (home = the present position, or `--home-ticks`) and taring, `record` looks at
+//! what it was handed and refuses (exit 4, naming the reading) a gauge that reads more than
+//! `startup_checks.preload_n` before taring, a servo that is moving, one holding torque with its
+//! goal more than `startup_checks.goal_tolerance_mm` from its position, a hardware error, and,
+//! with `--home-ticks`, a servo outside the travel limits or away from the start position; an
+//! expired Bus Watchdog (the previous host died with torque on) is named as well. On refusal the servo's
 //! torque is turned off. `--override-startup-checks` goes on anyway, with a warning and a
 //! `startup_checks_overridden` entry in each file's metadata.
 //!
@@ -95,6 +96,8 @@ pub struct RecordOptions {
     pub virtual_rig: Option<VirtualRigConfig>,
     /// Go on when the start-up checks refuse (logged).
     pub override_startup_checks: bool,
+    /// Present Position of the rig's home, ticks (`None`: home is where the servo stands).
+    pub home_ticks: Option<i64>,
 }
 
 /// See [`RecordOptions::on_event`].
@@ -178,6 +181,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
         on_event: None,
         virtual_rig: None,
         override_startup_checks: args.override_startup_checks,
+        home_ticks: args.home_ticks,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -440,7 +444,13 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
     tracing::info!("gauge {gauge_path}: {}", g.info().model);
     let preload_n = g.info().first_reading.as_ref().map(|r| r.force_n);
 
-    let findings = startup_findings(cfg, &motor.config().screw, &found, preload_n);
+    let findings = startup_findings(
+        cfg,
+        &motor.config().screw,
+        &found,
+        preload_n,
+        opts.home_ticks,
+    );
     let startup_overridden = if findings.is_empty() {
         None
     } else {
@@ -462,7 +472,7 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
     }
 
     // Motor: bring up (ping, model, mode, profile, torque on, Bus Watchdog) and home here.
-    let motor = Arc::new(rig::home_motor(cfg, motor, &motor_path).await?);
+    let motor = Arc::new(rig::home_motor(cfg, motor, &motor_path, opts.home_ticks).await?);
     let (mtx, motor_rx) = mpsc::channel(1024);
     let motor_task = tokio::spawn(poll_motor(motor.clone(), mtx));
     let gauge = g.spawn();
@@ -521,6 +531,7 @@ fn startup_findings(
     screw: &actuator::units::BallScrew,
     found: &actuator::driver::ServoCondition,
     preload_n: Option<f64>,
+    home_ticks: Option<i64>,
 ) -> Vec<String> {
     let s = &cfg.startup_checks;
     let mut out = Vec::new();
@@ -545,6 +556,23 @@ fn startup_findings(
             "servo holds torque with its goal {offset_mm:.3} mm from its position, more than startup_checks.goal_tolerance_mm ({} mm)",
             s.goal_tolerance_mm
         ));
+    }
+    if let Some(home) = home_ticks {
+        let mm = screw.ticks_to_mm(i64::from(found.present_ticks) - home);
+        let (lo, hi) = (cfg.safety.travel_min_mm, cfg.safety.travel_max_mm);
+        let (start, tol) = (
+            cfg.protocol.start_position_mm,
+            cfg.protocol.return_tolerance_mm,
+        );
+        if !(lo..=hi).contains(&mm) {
+            out.push(format!(
+                "servo at {mm:.3} mm from home (--home-ticks {home}) is outside the travel limits [{lo}, {hi}] mm"
+            ));
+        } else if (mm - start).abs() > tol {
+            out.push(format!(
+                "servo at {mm:.3} mm from home (--home-ticks {home}) is not at the start position {start} mm (protocol.return_tolerance_mm {tol})"
+            ));
+        }
     }
     if found.hardware_error != 0 {
         out.push(format!(
@@ -1193,24 +1221,24 @@ mod tests {
         let cfg = Config::default();
         let screw = crate::rig::motor_driver_config(&cfg).screw;
         // A free probe and a servo at rest without torque (its old goal does not matter).
-        assert!(startup_findings(&cfg, &screw, &idle(), Some(0.004)).is_empty());
+        assert!(startup_findings(&cfg, &screw, &idle(), Some(0.004), None).is_empty());
         // Loaded probe.
-        let f = startup_findings(&cfg, &screw, &idle(), Some(0.0812));
+        let f = startup_findings(&cfg, &screw, &idle(), Some(0.0812), None);
         assert_eq!(f.len(), 1, "{f:?}");
         assert!(f[0].contains("0.0812 N") && f[0].contains("startup_checks.preload_n"));
         // A negative reading counts as well (the probe pulled), and so does no reading.
         assert_eq!(
-            startup_findings(&cfg, &screw, &idle(), Some(-0.05)).len(),
+            startup_findings(&cfg, &screw, &idle(), Some(-0.05), None).len(),
             1
         );
-        assert_eq!(startup_findings(&cfg, &screw, &idle(), None).len(), 1);
+        assert_eq!(startup_findings(&cfg, &screw, &idle(), None, None).len(), 1);
         // Torque on with the goal 2048 ticks (1 mm on a 2 mm lead) away: something drives it.
         let driven = ServoCondition {
             torque_enabled: true,
             goal_ticks: 1000 + 2048,
             ..idle()
         };
-        let f = startup_findings(&cfg, &screw, &driven, Some(0.0));
+        let f = startup_findings(&cfg, &screw, &driven, Some(0.0), None);
         assert_eq!(f.len(), 1, "{f:?}");
         assert!(f[0].contains("1.000 mm"), "{f:?}");
         // ...but holding its own position is fine.
@@ -1219,7 +1247,7 @@ mod tests {
             goal_ticks: 1010,
             ..idle()
         };
-        assert!(startup_findings(&cfg, &screw, &holding, Some(0.0)).is_empty());
+        assert!(startup_findings(&cfg, &screw, &holding, Some(0.0), None).is_empty());
         // Moving, with a hardware error, and a lapsed watchdog named beside them.
         let moving = ServoCondition {
             moving: true,
@@ -1227,7 +1255,7 @@ mod tests {
             bus_watchdog: Some(-1),
             ..idle()
         };
-        let f = startup_findings(&cfg, &screw, &moving, Some(0.0));
+        let f = startup_findings(&cfg, &screw, &moving, Some(0.0), None);
         assert_eq!(f.len(), 3, "{f:?}");
         assert!(f[0].contains("servo is moving"));
         assert!(f[1].contains("0x20"));
@@ -1237,6 +1265,17 @@ mod tests {
             bus_watchdog: Some(-1),
             ..idle()
         };
-        assert!(startup_findings(&cfg, &screw, &lapsed, Some(0.0)).is_empty());
+        assert!(startup_findings(&cfg, &screw, &lapsed, Some(0.0), None).is_empty());
+        // With a home given: present 1000 ticks. At the start position (0 mm) passes...
+        assert!(startup_findings(&cfg, &screw, &idle(), Some(0.0), Some(1000)).is_empty());
+        // ...14 mm out (the approach's end) is not the start, 20 mm is beyond the travel limits.
+        let f = startup_findings(&cfg, &screw, &idle(), Some(0.0), Some(1000 - 14 * 2048));
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(
+            f[0].contains("14.000 mm") && f[0].contains("start position"),
+            "{f:?}"
+        );
+        let f = startup_findings(&cfg, &screw, &idle(), Some(0.0), Some(1000 - 20 * 2048));
+        assert!(f[0].contains("outside the travel limits"), "{f:?}");
     }
 }
