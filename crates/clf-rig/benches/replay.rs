@@ -7,7 +7,8 @@
 
 use std::path::Path;
 
-use clf_rig::commands::replay::{Labels, ReplayArgs, replay};
+use clf_rig::cli::{Labels, ReplayArgs};
+use clf_rig::commands::replay::replay;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 
 fn bench(c: &mut Criterion) {

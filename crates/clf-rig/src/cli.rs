@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use serde::Serialize;
 
 /// Acquisition and inference for a continuum robot with a distributed fiber strain sensor.
 ///
@@ -41,9 +42,9 @@ pub enum Command {
     /// Build a fixed-rate dataset (CSV or Parquet) from recordings.
     Dataset(DatasetArgs),
     /// Live contact estimates from the ODiSI stream: one JSON line per estimate on stdout.
-    Infer(crate::commands::infer::InferArgs),
+    Infer(InferArgs),
     /// Run the cascade over a recording as fast as it goes and print the paper's metrics.
-    Replay(crate::commands::replay::ReplayArgs),
+    Replay(ReplayArgs),
 }
 
 #[derive(Debug, Args)]
@@ -51,8 +52,15 @@ pub struct RecordArgs {
     /// Rig configuration (TOML), e.g. examples/virtual-rig.toml.
     #[arg(long, value_name = "FILE")]
     pub config: PathBuf,
-    /// Test id to run (cv1..cv8, cc1..cc8); repeatable.
-    #[arg(long = "test", value_name = "ID", required_unless_present = "all")]
+    /// Test ids to run (cv1..cv8, cc1..cc8): `--test cv1 --test cc5` or, as
+    /// `python -m clf_rig`, `--test-ids cv1 cc5`.
+    #[arg(
+        long = "test",
+        visible_alias = "test-ids",
+        value_name = "ID",
+        num_args = 1..,
+        required_unless_present = "all"
+    )]
     pub tests: Vec<String>,
     /// Run all 16 test ids, cv1..cv8 then cc1..cc8.
     #[arg(long, conflicts_with = "tests")]
@@ -148,8 +156,13 @@ pub struct DatasetArgs {
     /// Output table: `.csv` or `.parquet`.
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
-    /// Sample rate, Hz.
-    #[arg(long, default_value_t = 20.0)]
+    /// Sample rate, Hz (as `python -m clf_rig dataset --rate-hz`).
+    #[arg(
+        long = "rate-hz",
+        visible_alias = "rate",
+        default_value_t = 20.0,
+        value_name = "HZ"
+    )]
     pub rate: f64,
     /// Source of the contact location label.
     #[arg(long, value_enum, default_value_t = LabelSource::Truth)]
@@ -157,6 +170,133 @@ pub struct DatasetArgs {
     /// Force at and above which a sample is labelled contact, N.
     #[arg(long, default_value_t = 0.01)]
     pub contact_threshold: f64,
+}
+
+#[derive(Debug, Args)]
+pub struct InferArgs {
+    /// Model bundle folder (bundle.json, gb.json, cnn_film.onnx, golden.json).
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// Rig configuration (TOML), as `record` and `sim` read it: the interrogator's address,
+    /// channel and CRC mode, the servo's id, baud, lead and direction, and the connect timeout.
+    /// The flags below override it; without it the built-in configuration applies.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// ODiSI (or `clf-rig sim`) endpoint, HOST:PORT (port 50000 if omitted; default
+    /// odisi.address).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub odisi: Option<String>,
+    /// ODiSI channel carrying the robot's fiber (default odisi.channel).
+    #[arg(long, value_name = "N")]
+    pub channel: Option<u8>,
+    /// XM430 serial port (U2D2 or pty), read-only: position reads, never a command.
+    #[arg(long, value_name = "PATH", conflicts_with = "motor_mm")]
+    pub motor: Option<String>,
+    /// Bus baud rate of the servo (default motor.baud).
+    #[arg(long, value_name = "B")]
+    pub baud: Option<u32>,
+    /// Servo id (default motor.id).
+    #[arg(long, value_name = "I")]
+    pub id: Option<u8>,
+    /// Ball-screw lead, mm of tendon travel per output revolution (default
+    /// motor.lead_mm_per_rev).
+    #[arg(long, value_name = "MM")]
+    pub lead: Option<f64>,
+    /// Positive ticks release the tendon (reversed screw; default motor.direction).
+    #[arg(long)]
+    pub reverse: bool,
+    /// Present Position (ticks) of the rig's home, i.e. 0 mm of tendon travel.
+    #[arg(
+        long,
+        value_name = "TICKS",
+        conflicts_with = "home_here",
+        requires = "motor",
+        allow_negative_numbers = true
+    )]
+    pub home_ticks: Option<i64>,
+    /// Take the servo's present position as 0 mm.
+    #[arg(long, requires = "motor")]
+    pub home_here: bool,
+    /// Motor position poll rate, Hz.
+    #[arg(long, default_value_t = 100.0, value_name = "HZ")]
+    pub motor_poll_hz: f64,
+    /// No motor: use this tendon position, mm, for every frame (estimates flagged `assumed`).
+    #[arg(long, value_name = "MM", allow_negative_numbers = true)]
+    pub motor_mm: Option<f64>,
+    /// The virtual rig's control channel (`control` in `clf-rig sim`'s endpoints line): adds
+    /// the rig's truth to each line and truth metrics to the summary, and, without `--motor`
+    /// and `--motor-mm`, takes the tendon position from the rig's travel (flagged `last_known`).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub sim_control: Option<String>,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
+    /// At most this many estimates per second (frames in between are skipped and counted).
+    #[arg(long = "rate-hz", visible_alias = "rate", value_name = "HZ")]
+    pub rate: Option<f64>,
+    /// Also record the strain frames used and the estimates to this MCAP file.
+    #[arg(long, value_name = "OUT.mcap")]
+    pub mcap: Option<PathBuf>,
+    /// Give up when no frame arrives on the channel within this many seconds (default
+    /// odisi.connect_timeout_s).
+    #[arg(long, value_name = "SECONDS")]
+    pub connect_timeout: Option<f64>,
+    /// Wait this long for metadata (gauge pitch) before estimating without the pitch check.
+    #[arg(long, default_value_t = 5.0, value_name = "SECONDS")]
+    pub metadata_timeout: f64,
+}
+
+/// Where the labels of `replay` come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Labels {
+    /// Contact and force from `/gauge/force` (force ≥ threshold), location from `--location`.
+    Gauge,
+    /// Contact, force and location from the virtual rig's `/sim/truth`.
+    Truth,
+}
+
+/// Where the contact location label of `--labels gauge` comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Location {
+    /// `/sim/truth` `location_mm` (virtual rig).
+    Truth,
+    /// Backbone reconstruction from `/mocap/markers` (mocap crate, default rig geometry and
+    /// probe calibration, as `clf-rig dataset --labels mocap`).
+    Mocap,
+}
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The recording.
+    #[arg(value_name = "FILE.mcap")]
+    pub file: PathBuf,
+    /// Model bundle folder (bundle.json, gb.json, cnn_film.onnx, golden.json).
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Label source.
+    #[arg(long, value_enum, default_value_t = Labels::Gauge)]
+    pub labels: Labels,
+    /// Location label source for `--labels gauge` (default: /sim/truth when the file has it,
+    /// else the motion-capture markers).
+    #[arg(long, value_enum)]
+    pub location: Option<Location>,
+    /// Replay only the first N strain frames (a quick check of a long recording).
+    #[arg(long, value_name = "N")]
+    pub max_frames: Option<usize>,
+    /// ODiSI channel to replay (default: the only channel in the file, else 1).
+    #[arg(long, value_name = "N")]
+    pub channel: Option<u8>,
+    /// Gauge force at and above which a frame is labelled contact, N (`--labels gauge`).
+    #[arg(long, default_value_t = 0.01, value_name = "N")]
+    pub contact_threshold: f64,
+    /// Oldest label (force or truth) still paired with a frame, ms.
+    #[arg(long, default_value_t = 250.0, value_name = "MS")]
+    pub max_label_age_ms: f64,
 }
 
 #[cfg(test)]
@@ -187,11 +327,34 @@ mod tests {
             Command::Record(a) => assert_eq!(a.tests, ["cv3"]),
             other => panic!("{other:?}"),
         }
+        // The Python package's spelling of the same options.
+        let cli = Cli::try_parse_from([
+            "clf-rig",
+            "record",
+            "--config",
+            "c.toml",
+            "--test-ids",
+            "cv3",
+            "cc5",
+        ])
+        .unwrap();
+        match cli.command {
+            Command::Record(a) => assert_eq!(a.tests, ["cv3", "cc5"]),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]
     fn dataset_defaults() {
         let cli = Cli::try_parse_from(["clf-rig", "dataset", "a.mcap", "--out", "d.csv"]).unwrap();
+        for rate in ["--rate-hz", "--rate"] {
+            let c = Cli::try_parse_from(["clf-rig", "dataset", "a.mcap", "--out", "d", rate, "10"])
+                .unwrap();
+            match c.command {
+                Command::Dataset(a) => assert_eq!(a.rate, 10.0),
+                other => panic!("{other:?}"),
+            }
+        }
         match cli.command {
             Command::Dataset(a) => {
                 assert_eq!(a.rate, 20.0);

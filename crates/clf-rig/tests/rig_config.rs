@@ -259,3 +259,25 @@ fn the_readme_lists_every_bound() {
         panic!("README.md's safety section must contain this table:\n{table}");
     }
 }
+
+/// The layering of the binary: `cli.rs` declares every command's arguments and imports nothing
+/// from the commands; no command imports another (shared work lives in the library modules).
+#[test]
+fn commands_import_no_sibling_and_cli_imports_no_command() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let cli = std::fs::read_to_string(src.join("cli.rs")).unwrap();
+    assert!(!cli.contains("commands::"), "cli.rs imports from commands");
+    for entry in std::fs::read_dir(src.join("commands")).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        for bad in ["crate::commands", "super::"] {
+            let uses: Vec<&str> = text
+                .lines()
+                .filter(|l| l.contains(bad) && !l.trim_start().starts_with("//"))
+                // A file's own test module.
+                .filter(|l| l.trim() != "use super::*;")
+                .collect();
+            assert!(uses.is_empty(), "{}: {uses:?}", path.display());
+        }
+    }
+}

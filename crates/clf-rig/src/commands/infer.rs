@@ -60,7 +60,6 @@ use std::time::{Duration, Instant};
 
 use actuator::driver::Xm430;
 use anyhow::{Context, anyhow, bail};
-use clap::Args;
 use clf_infer::metrics::LatencySummary;
 use clf_infer::{
     Cascade, EstimateLine, MotorInput, MotorStatus, ReplayAccumulator, ReplayMetrics, Truth,
@@ -71,84 +70,11 @@ use serde::Serialize;
 use tokio::io::AsyncBufReadExt;
 use tokio::sync::watch;
 
+use crate::cli::InferArgs;
 use crate::config::Config;
 use crate::estimate::load_cascade;
 use crate::sim_control::{ServerLine, TruthLine};
 use crate::{exit, messages, rig, writer};
-
-#[derive(Debug, Args)]
-pub struct InferArgs {
-    /// Model bundle folder (bundle.json, gb.json, cnn_film.onnx, golden.json).
-    #[arg(long, value_name = "DIR")]
-    pub model: PathBuf,
-    /// Rig configuration (TOML), as `record` and `sim` read it: the interrogator's address,
-    /// channel and CRC mode, the servo's id, baud, lead and direction, and the connect timeout.
-    /// The flags below override it; without it the built-in configuration applies.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// ODiSI (or `clf-rig sim`) endpoint, HOST:PORT (port 50000 if omitted; default
-    /// odisi.address).
-    #[arg(long, value_name = "HOST:PORT")]
-    pub odisi: Option<String>,
-    /// ODiSI channel carrying the robot's fiber (default odisi.channel).
-    #[arg(long, value_name = "N")]
-    pub channel: Option<u8>,
-    /// XM430 serial port (U2D2 or pty), read-only: position reads, never a command.
-    #[arg(long, value_name = "PATH", conflicts_with = "motor_mm")]
-    pub motor: Option<String>,
-    /// Bus baud rate of the servo (default motor.baud).
-    #[arg(long, value_name = "B")]
-    pub baud: Option<u32>,
-    /// Servo id (default motor.id).
-    #[arg(long, value_name = "I")]
-    pub id: Option<u8>,
-    /// Ball-screw lead, mm of tendon travel per output revolution (default
-    /// motor.lead_mm_per_rev).
-    #[arg(long, value_name = "MM")]
-    pub lead: Option<f64>,
-    /// Positive ticks release the tendon (reversed screw; default motor.direction).
-    #[arg(long)]
-    pub reverse: bool,
-    /// Present Position (ticks) of the rig's home, i.e. 0 mm of tendon travel.
-    #[arg(
-        long,
-        value_name = "TICKS",
-        conflicts_with = "home_here",
-        requires = "motor",
-        allow_negative_numbers = true
-    )]
-    pub home_ticks: Option<i64>,
-    /// Take the servo's present position as 0 mm.
-    #[arg(long, requires = "motor")]
-    pub home_here: bool,
-    /// Motor position poll rate, Hz.
-    #[arg(long, default_value_t = 100.0, value_name = "HZ")]
-    pub motor_poll_hz: f64,
-    /// No motor: use this tendon position, mm, for every frame (estimates flagged `assumed`).
-    #[arg(long, value_name = "MM", allow_negative_numbers = true)]
-    pub motor_mm: Option<f64>,
-    /// The virtual rig's control channel (`control` in `clf-rig sim`'s endpoints line): adds
-    /// the rig's truth to each line and truth metrics to the summary, and, without `--motor`
-    /// and `--motor-mm`, takes the tendon position from the rig's travel (flagged `last_known`).
-    #[arg(long, value_name = "HOST:PORT")]
-    pub sim_control: Option<String>,
-    /// Stop after this many seconds (default: until Ctrl-C).
-    #[arg(long, value_name = "SECONDS")]
-    pub duration: Option<f64>,
-    /// At most this many estimates per second (frames in between are skipped and counted).
-    #[arg(long, value_name = "HZ")]
-    pub rate: Option<f64>,
-    /// Also record the strain frames used and the estimates to this MCAP file.
-    #[arg(long, value_name = "OUT.mcap")]
-    pub mcap: Option<PathBuf>,
-    /// Give up when no frame arrives on the channel within this many seconds (default
-    /// odisi.connect_timeout_s).
-    #[arg(long, value_name = "SECONDS")]
-    pub connect_timeout: Option<f64>,
-    /// Wait this long for metadata (gauge pitch) before estimating without the pitch check.
-    #[arg(long, default_value_t = 5.0, value_name = "SECONDS")]
-    pub metadata_timeout: f64,
-}
 
 /// The rig `infer` runs against: the configuration (`--config`, or the built-in one) with the
 /// flags applied, checked as a whole.

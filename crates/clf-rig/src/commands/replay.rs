@@ -31,12 +31,10 @@
 //! file are timed apart as `read_s`).
 
 use std::io::Write;
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, anyhow, bail};
-use clap::{Args, ValueEnum};
 use clf_infer::{MotorInput, ReplayAccumulator, ReplayMetrics, Truth};
 use recording::{
     ActuatorState, ContactTruth, Force, LocationSource, MocapLocation, RecordingError,
@@ -44,30 +42,10 @@ use recording::{
 };
 use serde::Serialize;
 
+use crate::cli::{Labels, Location, ReplayArgs};
 use crate::estimate::load_cascade;
 use crate::exit;
 use crate::messages::known_pitch;
-
-/// Where the labels of `replay` come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Labels {
-    /// Contact and force from `/gauge/force` (force ≥ threshold), location from `--location`.
-    Gauge,
-    /// Contact, force and location from the virtual rig's `/sim/truth`.
-    Truth,
-}
-
-/// Where the contact location label of `--labels gauge` comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Location {
-    /// `/sim/truth` `location_mm` (virtual rig).
-    Truth,
-    /// Backbone reconstruction from `/mocap/markers` (mocap crate, default rig geometry and
-    /// probe calibration, as `clf-rig dataset --labels mocap`).
-    Mocap,
-}
 
 impl Location {
     fn topic(self) -> &'static str {
@@ -76,38 +54,6 @@ impl Location {
             Location::Mocap => "/mocap/markers",
         }
     }
-}
-
-#[derive(Debug, Args)]
-pub struct ReplayArgs {
-    /// The recording.
-    #[arg(value_name = "FILE.mcap")]
-    pub file: PathBuf,
-    /// Model bundle folder (bundle.json, gb.json, cnn_film.onnx, golden.json).
-    #[arg(long, value_name = "DIR")]
-    pub model: PathBuf,
-    /// Print one JSON object instead of a table.
-    #[arg(long)]
-    pub json: bool,
-    /// Label source.
-    #[arg(long, value_enum, default_value_t = Labels::Gauge)]
-    pub labels: Labels,
-    /// Location label source for `--labels gauge` (default: /sim/truth when the file has it,
-    /// else the motion-capture markers).
-    #[arg(long, value_enum)]
-    pub location: Option<Location>,
-    /// Replay only the first N strain frames (a quick check of a long recording).
-    #[arg(long, value_name = "N")]
-    pub max_frames: Option<usize>,
-    /// ODiSI channel to replay (default: the only channel in the file, else 1).
-    #[arg(long, value_name = "N")]
-    pub channel: Option<u8>,
-    /// Gauge force at and above which a frame is labelled contact, N (`--labels gauge`).
-    #[arg(long, default_value_t = 0.01, value_name = "N")]
-    pub contact_threshold: f64,
-    /// Oldest label (force or truth) still paired with a frame, ms.
-    #[arg(long, default_value_t = 250.0, value_name = "MS")]
-    pub max_label_age_ms: f64,
 }
 
 /// The JSON object of `--json`: the clf-infer metrics plus what was replayed.
