@@ -130,8 +130,29 @@ fn simulate_protocol<'py>(
     Ok(d)
 }
 
+/// The virtual rig's default parameters (`rig_sim::RigParams::default()`) as a JSON object: the
+/// names and types that a parameter file or an override may set.
+#[pyfunction]
+fn rig_params_default_json() -> PyResult<String> {
+    serde_json::to_string(&RigParams::default())
+        .map_err(|e| error::SimulationError::new_err(format!("rig parameters: {e}")))
+}
+
+/// Check a JSON object of rig parameters the way `simulate_protocol` reads it (missing fields
+/// take their defaults) and validate every value (`RigParams::validate`): the error names the
+/// first bad parameter.
+#[pyfunction]
+fn rig_params_validate(params_json: &str) -> PyResult<()> {
+    let params: RigParams = serde_json::from_str(params_json).map_err(|e| {
+        error::SimulationError::new_err(format!("rig parameters are not valid JSON: {e}"))
+    })?;
+    params.validate().map_err(error::sim)
+}
+
 /// Register the rig-sim bindings.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate_protocol, m)?)?;
+    m.add_function(wrap_pyfunction!(rig_params_default_json, m)?)?;
+    m.add_function(wrap_pyfunction!(rig_params_validate, m)?)?;
     Ok(())
 }

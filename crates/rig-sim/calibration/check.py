@@ -1,9 +1,12 @@
 """Check the virtual rig's difficulty against the paper's contact-classification figures.
 
-Reads batch-mode frames (JSON lines from `examples/batch_dump.rs`), builds the paper's features
-(segment-mean downsampled strain, NaN filled linearly along the fiber), labels contact as
-gauge force >= 0.01 N, trains scikit-learn's GradientBoostingClassifier with leave-one-test-id
-cross-validation and prints ROC-AUC, precision and recall per held-out test id and their mean.
+Reads batch-mode frames (JSON lines from `examples/batch_dump.rs`), builds the cascade's own
+features through the clf_rig package (the Rust preprocessing of `clf-infer` that the bundles
+run: linear NaN fill, segment-mean downsample; a frame the cascade would refuse, more than
+`--max-nan-fraction` NaN gauges, is dropped as it would be from a training set), labels contact
+as gauge force >= 0.01 N, trains scikit-learn's GradientBoostingClassifier with leave-one-test-id
+cross-validation and prints ROC-AUC, precision and recall (clf_rig.metrics) per held-out test id
+and their mean. Needs the clf_rig package with its native module (`make python-ext`).
 
     cargo run -p rig-sim --release --example batch_dump -- --seed 1 --out /tmp/frames.jsonl
     $VENV/bin/python crates/rig-sim/calibration/check.py /tmp/frames.jsonl
@@ -18,8 +21,8 @@ import json
 import sys
 
 import numpy as np
+from clf_rig import metrics, preprocess
 from sklearn.ensemble import GradientBoostingClassifier
-from sklearn.metrics import precision_score, recall_score, roc_auc_score
 
 PAPER_AUC = {
     "cv1": 0.995,
@@ -41,26 +44,6 @@ PAPER_AUC = {
 }
 
 
-def fill_nan(x: np.ndarray) -> np.ndarray:
-    """Linear interpolation of NaN gauges along each frame (edges take the nearest value)."""
-    out = x.copy()
-    idx = np.arange(x.shape[1])
-    for row in out:
-        bad = ~np.isfinite(row)
-        if bad.all():
-            row[:] = 0.0
-        elif bad.any():
-            row[bad] = np.interp(idx[bad], idx[~bad], row[~bad])
-    return out
-
-
-def downsample(x: np.ndarray, dim: int) -> np.ndarray:
-    """Segment means over `dim` contiguous segments (np.array_split sizes)."""
-    return np.stack(
-        [seg.mean(axis=1) for seg in np.array_split(x, dim, axis=1)], axis=1
-    )
-
-
 def load(path: str):
     strain, force, tests = [], [], []
     with open(path) as f:
@@ -69,7 +52,7 @@ def load(path: str):
             strain.append([np.nan if v is None else v for v in r["strain_ue"]])
             force.append(r["gauge_force_n"])
             tests.append(r["test_id"])
-    return np.asarray(strain, dtype=np.float64), np.asarray(force), np.asarray(tests)
+    return np.asarray(strain, dtype=np.float32), np.asarray(force), np.asarray(tests)
 
 
 def main() -> int:
@@ -92,10 +75,22 @@ def main() -> int:
         help="train on every k-th frame (speed; default 1 = all)",
     )
     ap.add_argument("--json", help="also write the per-test figures here")
+    ap.add_argument(
+        "--max-nan-fraction",
+        type=float,
+        default=0.2,
+        help="frames with more NaN gauges are dropped (the bundles' default, 0.2)",
+    )
     args = ap.parse_args()
 
     strain, force, tests = load(args.frames)
-    x = downsample(fill_nan(strain), args.dim)
+    filled, ok = preprocess.fill_nan(strain, args.max_nan_fraction)
+    if not ok.all():
+        print(
+            f"{int((~ok).sum())} frames dropped (more than {args.max_nan_fraction:.0%} NaN)"
+        )
+    x = preprocess.gb_features(np.ascontiguousarray(filled[ok]), args.dim)
+    force, tests = force[ok], tests[ok]
     y = (force >= args.threshold).astype(int)
     ids = sorted(set(tests), key=lambda t: (t[:2] != "cv", int(t[2:])))
     print(
@@ -111,12 +106,12 @@ def main() -> int:
         clf.fit(x[train], y[train])
         p = clf.predict_proba(x[test])[:, 1]
         yt = y[test]
-        auc = roc_auc_score(yt, p) if 0 < yt.sum() < len(yt) else float("nan")
+        auc = metrics.roc_auc(yt, p)
         pred = (p >= 0.5).astype(int)
         rows[tid] = {
             "auc": auc,
-            "precision": precision_score(yt, pred, zero_division=0),
-            "recall": recall_score(yt, pred, zero_division=0),
+            "precision": metrics.precision(yt, pred),
+            "recall": metrics.recall(yt, pred),
             "n": len(yt),
             "positives": int(yt.sum()),
         }
@@ -131,7 +126,8 @@ def main() -> int:
         name = group or "all"
         print(
             f"mean {name:3s}: AUC {np.nanmean([r['auc'] for r in sel]):.3f}  "
-            f"precision {np.mean([r['precision'] for r in sel]):.3f}  recall {np.mean([r['recall'] for r in sel]):.3f}"
+            f"precision {np.nanmean([r['precision'] for r in sel]):.3f}  "
+            f"recall {np.nanmean([r['recall'] for r in sel]):.3f}"
         )
     if args.json:
         with open(args.json, "w") as f:

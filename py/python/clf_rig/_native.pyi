@@ -46,6 +46,8 @@ class Cascade:
 
 # --- rig-sim: batch mode of the virtual rig ----------------------------------------------------
 
+def rig_params_default_json() -> str: ...
+def rig_params_validate(params_json: str) -> None: ...
 def simulate_protocol(
     test_ids: list[str],
     repetitions: int = 3,

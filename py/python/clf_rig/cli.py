@@ -15,6 +15,7 @@ from typing import Any
 
 from clf_rig.dataset import PAPER_TEST_IDS
 from clf_rig.errors import ClfError
+from clf_rig.recipes import RECIPES
 
 
 def _command(argv: Sequence[str]) -> str:
@@ -46,12 +47,23 @@ def _config(a: argparse.Namespace) -> Any:
         sigma_mm=a.sigma_mm,
         threshold=a.threshold,
         max_nan_fraction=a.max_nan_fraction,
+        recipe=a.recipe,
     )
 
 
 def _train_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("data", type=Path, help="dataset .npz (from `dataset`)")
+    p.add_argument(
+        "--recipe",
+        choices=RECIPES,
+        default="paper",
+        help="regressor recipe: the paper's CNN-FiLM (Table IV) or clf2 (clf_rig.recipes)",
+    )
     p.add_argument("--test-ids", nargs="+", help="use only these test ids (default: all)")
+    _fit_args(p)
+
+
+def _fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--dims",
@@ -164,6 +176,15 @@ def parser() -> argparse.ArgumentParser:
         help="JSON file of virtual-rig parameters (rig_sim::RigParams)",
     )
     p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="GROUP.FIELD=VALUE",
+        help="with --simulate: override one virtual-rig parameter (repeatable; value as JSON), "
+        "e.g. --set fiber.imprint_ue_per_n=0",
+    )
+    p.add_argument(
         "--labels",
         choices=("truth", "mocap"),
         default="truth",
@@ -195,6 +216,52 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("cv", help="leave-one-test-id cross-validation with report and figures")
     _train_args(p)
     _ray_arg(p, "folds")
+    p.add_argument(
+        "--hold-out",
+        nargs="+",
+        default=None,
+        help="run only the folds of these test ids (each trained on all other ids)",
+    )
+    p.add_argument("--out", type=Path, required=True, help="report folder")
+
+    p = sub.add_parser(
+        "study",
+        help="generalisation study: CV and cross-robot scores of each recipe on several virtual "
+        "robots (clf_rig.study)",
+    )
+    p.add_argument(
+        "--datasets",
+        nargs="+",
+        default=None,
+        metavar="FAMILY:SEED",
+        help="virtual robots: a family of clf_rig.study.FAMILIES and a rig seed (default: "
+        "the calibrated rig with seeds 1, 2, 3 and every other family with seed 1)",
+    )
+    p.add_argument("--recipes", nargs="+", choices=RECIPES, default=list(RECIPES))
+    p.add_argument("--test-ids", nargs="+", default=list(PAPER_TEST_IDS), help="test ids simulated")
+    p.add_argument(
+        "--hold-out",
+        nargs="+",
+        default=None,
+        help="CV folds run (default: every test id); fewer folds, a quicker partial study",
+    )
+    p.add_argument("--repetitions", type=int, default=3)
+    p.add_argument("--rate-hz", type=float, default=20.0)
+    p.add_argument(
+        "--cross-train",
+        nargs="*",
+        default=None,
+        help="data sets (by name, e.g. calibrated-s1) trained on for the cross-robot scores, "
+        "each scored on every other data set (default: the first; none: no cross scores)",
+    )
+    p.add_argument(
+        "--data-dir",
+        type=Path,
+        default=Path("data/study"),
+        help="where the simulated data sets are written (and reused when present)",
+    )
+    _fit_args(p)
+    _ray_arg(p, "study's tasks (data sets, folds, cross pairs)")
     p.add_argument("--out", type=Path, required=True, help="report folder")
 
     p = sub.add_parser(
@@ -334,6 +401,33 @@ def _load(a: argparse.Namespace) -> Any:
     return d
 
 
+def _study(a: argparse.Namespace, argv: list[str]) -> int:
+    from dataclasses import replace
+
+    from clf_rig import study
+
+    names = a.datasets or list(study.DEFAULT_DATASETS)
+    specs = [study.DatasetSpec.parse(n) for n in names]
+    base = _config(replace(a, recipe="paper"))
+    mapper = study.process_map(a.jobs) if a.jobs > 1 else study.serial_map
+    res = study.run_study(
+        specs,
+        study.recipe_configs(base, a.recipes),
+        a.data_dir,
+        test_ids=a.test_ids,
+        hold_out=a.hold_out,
+        repetitions=a.repetitions,
+        rate_hz=a.rate_hz,
+        cross_train=a.cross_train,
+        mapper=mapper,
+        log=lambda s: print(s, file=sys.stderr),
+    )
+    study.write(res, a.out, _command(argv))
+    print(study.table_markdown(res))
+    print(f"study: {res.timings_s['total_s'] / 60:.1f} min wall -> {a.out}", file=sys.stderr)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     a = parser().parse_args(argv)
@@ -354,8 +448,11 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
             raise ClfError("--labels, --mocap-config and --probe-calibration need --recordings")
         if not a.simulate and (a.ray is not None or a.jobs != 1):
             raise ClfError("--ray and --jobs apply to --simulate")
+        if a.overrides and not a.simulate:
+            raise ClfError("--set overrides virtual-rig parameters: it needs --simulate")
         if a.simulate:
             params = a.sim_params.read_text(encoding="utf-8") if a.sim_params else None
+            params = sources.rig_params(dict(map(sources.parse_override, a.overrides)), params)
             if a.ray is None and a.jobs == 1:
                 d = sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz, params)
             else:
@@ -447,7 +544,11 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
         with _executor(a.ray, a.jobs, cfg.cnn.threads) as ex:
             try:
                 res = cv.cross_validate(
-                    prep, cfg, executor=ex, progress=_bar("folds", len(prep.data.test_ids))
+                    prep,
+                    cfg,
+                    executor=ex,
+                    progress=_bar("folds", len(a.hold_out or prep.data.test_ids)),
+                    hold_out=a.hold_out,
                 )
             except cv.FoldsFailed as e:
                 _write_partial(e, a.out, _command(argv))
@@ -456,6 +557,9 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
         (a.out / "command.txt").write_text(_command(argv) + "\n", encoding="utf-8")
         print(report.table_markdown(res))
         return 0
+
+    if a.cmd == "study":
+        return _study(a, argv)
 
     if a.cmd == "report":
         from clf_rig import cv, report

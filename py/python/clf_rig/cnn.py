@@ -11,6 +11,10 @@ Training: MSE between the output and the Gaussian-encoded force distribution, Ad
 CPU. Forces are a few hundredths of a newton, so training works on ``tau / force_scale_n`` and the
 scale is folded into the last layer's weights afterwards: the trained module maps inputs straight
 to ``tau`` in newtons with exactly the architecture above.
+
+:class:`LocalNet` is the regressor of the ``clf2`` recipe (:mod:`clf_rig.recipes`): the same
+inputs and output (one ONNX interface, one bundle format), built so that what it learns at one
+place along the fiber applies at every other.
 """
 
 from __future__ import annotations
@@ -80,6 +84,105 @@ class CnnFilm(nn.Module):
         assert isinstance(last, nn.Linear)
         last.weight.mul_(factor)
         last.bias.mul_(factor)
+
+
+class LocalNet(nn.Module):
+    """The ``clf2`` regressor. ``forward(strain [B,1,G], motor [B,1]) -> tau [B,R]``.
+
+    - A fixed first layer stacks the strain, its first and its second difference along the fiber
+      (a contact bends the rod at one point: the strain changes slope there, whatever the local
+      terms of the fiber add on top).
+    - Convolutions only, no fully connected layer over positions: every output position is the
+      same function of the strain around it (translation equivariant), so a contact at a place no
+      training contact was at gives the same response as one that was. Receptive field about
+      +-20 mm. The motor position modulates the last features by FiLM.
+    - Two 1x1 heads per position: a location logit and a force. They are averaged into the
+      regions with fixed triangular weights; ``p = softmax(logits)`` over regions; the force is
+      ``F = sum_r p_r f_r`` (read where the contact is); and ``tau = F p / max(p)``. So
+      ``max(tau) = F`` and ``argmax(tau) = argmax(p)``: the force does not shrink when the
+      location is uncertain, and the bundle's readout (max, argmax, parabola) is unchanged.
+    """
+
+    def __init__(
+        self,
+        gauge_count: int = 263,
+        regions: int = 64,
+        dropout: float = 0.1,
+        length_mm: float = 170.0,
+        pitch_mm: float = 0.65,
+        channels: int = 24,
+    ) -> None:
+        super().__init__()
+        if gauge_count < 16:
+            raise ShapeError(f"gauge count {gauge_count} is too short for LocalNet")
+        self.gauge_count = gauge_count
+        self.regions = regions
+        diff = torch.zeros(3, 1, 3)
+        diff[0, 0, 1] = 1.0
+        diff[1, 0, 1], diff[1, 0, 2] = -1.0, 1.0  # forward difference
+        diff[2, 0, 0], diff[2, 0, 1], diff[2, 0, 2] = 1.0, -2.0, 1.0
+        self.register_buffer("diff", diff)
+        c = channels
+        self.block1 = nn.Sequential(
+            nn.Conv1d(3, 16, 7, padding=3), nn.BatchNorm1d(16), nn.ReLU(), nn.MaxPool1d(2)
+        )
+        self.block2 = nn.Sequential(
+            nn.Conv1d(16, c, 5, padding=2), nn.BatchNorm1d(c), nn.ReLU(), nn.Dropout(dropout)
+        )
+        self.block3 = nn.Sequential(
+            nn.Conv1d(c, c, 5, padding=4, dilation=2), nn.BatchNorm1d(c), nn.ReLU()
+        )
+        self.channels = c
+        self.film = nn.Sequential(nn.Linear(1, 32), nn.ReLU(), nn.Linear(32, 2 * c))
+        self.head = nn.Conv1d(c, 2, 1)
+        n = gauge_count // 2
+        # position k of the pooled features covers gauges 2k, 2k+1: centre (2k + 1) * pitch
+        pos = (2.0 * np.arange(n) + 1.0) * pitch_mm
+        w = length_mm / regions
+        centres = (np.arange(regions) + 0.5) * w
+        hat = np.clip(1.0 - np.abs(centres[:, None] - pos[None, :]) / w, 0.0, None)
+        empty = hat.sum(axis=1) == 0
+        if np.any(empty):  # a region beyond the fiber: take the nearest position
+            near = np.argmin(np.abs(centres[empty, None] - pos[None, :]), axis=1)
+            hat[np.flatnonzero(empty), near] = 1.0
+        hat /= hat.sum(axis=1, keepdims=True)
+        self.register_buffer("to_regions", torch.from_numpy(hat.T.astype(np.float32)))
+
+    @torch.no_grad()
+    def scale_inputs(self, strain: torch.Tensor) -> None:
+        """Scale the three fixed input channels to unit RMS over ``strain`` (training inputs),
+        so the differences, a hundred times smaller than the strain, weigh as much."""
+        x = nn.functional.conv1d(strain, self.diff, padding=1)
+        rms = torch.sqrt(torch.mean(x * x, dim=(0, 2))).clamp_min(1e-6)
+        self.diff.div_(rms[:, None, None])
+
+    def forward(self, strain: torch.Tensor, motor: torch.Tensor) -> torch.Tensor:
+        x = nn.functional.conv1d(strain, self.diff, padding=1)
+        x = self.block3(self.block2(self.block1(x)))
+        gb = self.film(motor)
+        x = gb[:, : self.channels, None] * x + gb[:, self.channels :, None]
+        h = torch.matmul(self.head(x), self.to_regions)  # [B, 2, R]
+        p = torch.softmax(h[:, 0, :], dim=1)
+        force = torch.abs(torch.sum(p * h[:, 1, :], dim=1, keepdim=True))
+        return force * p / torch.amax(p, dim=1, keepdim=True)
+
+    def logits_and_force(
+        self, strain: torch.Tensor, motor: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The location logits over regions and the force (training)."""
+        x = nn.functional.conv1d(strain, self.diff, padding=1)
+        x = self.block3(self.block2(self.block1(x)))
+        gb = self.film(motor)
+        x = gb[:, : self.channels, None] * x + gb[:, self.channels :, None]
+        h = torch.matmul(self.head(x), self.to_regions)
+        p = torch.softmax(h[:, 0, :], dim=1)
+        return h[:, 0, :], torch.sum(p * h[:, 1, :], dim=1)
+
+    @torch.no_grad()
+    def scale_output(self, factor: float) -> None:
+        """Multiply the force (and so ``tau``) by ``factor``."""
+        self.head.weight[1].mul_(factor)
+        self.head.bias[1].mul_(factor)
 
 
 @dataclass(frozen=True)

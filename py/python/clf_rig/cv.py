@@ -10,7 +10,7 @@ contact.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -206,6 +206,7 @@ def cross_validate(
     progress: Callable[[Any], Any] | None = None,
     jobs: int = 1,
     executor: Executor | None = None,
+    hold_out: Sequence[str] | None = None,
 ) -> CvResult:
     """Leave-one-test-id cross-validation of the cascade on a prepared dataset.
 
@@ -213,9 +214,15 @@ def cross_validate(
     without one, ``jobs`` local processes (1: this process). Each fold is seeded as in a serial
     run, so the result is the same wherever it runs. ``progress`` wraps the stream of finished
     folds. A fold that fails does not stop the others: :class:`FoldsFailed` names it and carries
-    the result of the rest.
+    the result of the rest. ``hold_out`` runs only the folds of those test ids (each still
+    trained on every other id): a quicker, partial measurement.
     """
     ids = [f[0] for f in folds(prep.data.test_id)]
+    if hold_out:
+        missing = sorted(set(hold_out) - set(ids))
+        if missing:
+            raise DatasetError(f"held-out test ids not in the dataset: {', '.join(missing)}")
+        ids = [t for t in ids if t in set(hold_out)]
     ex = executor if executor is not None else LocalExecutor(jobs)
     try:
         results = ex.run(

@@ -245,7 +245,7 @@ def export_bundle(
             "motor_std_mm": s.motor_std_mm,
         },
         "regions": {"count": cfg.regions, "length_mm": cfg.length_mm},
-        "target": {"sigma_mm": cfg.sigma_mm},
+        "target": {"sigma_mm": cfg.clf2.sigma_mm if cfg.recipe == "clf2" else cfg.sigma_mm},
         "classifier": {
             "file": "gb.json",
             "sha256": sha256(out / "gb.json"),
@@ -283,13 +283,20 @@ def export_bundle(
 
 def _readme(m: dict[str, Any], command: str, cv_mean: dict[str, float] | None) -> str:
     p = m["preprocessing"]
+    recipe = m["training"]["config"].get("recipe", "paper")
+    net = (
+        "the paper's CNN-FiLM"
+        if recipe == "paper"
+        else "the clf2 LocalNet (clf_rig.recipes: convolutions only, location and force heads)"
+    )
     lines = [
         f"# Model bundle `{m['name']}`",
         "",
         "Contact cascade of clf-rig: a gradient-boosted tree classifier on segment-mean "
-        f"downsampled strain (D = {p['gb_downsample_dim']}) and a CNN-FiLM force-distribution "
-        f"regressor ({m['regions']['count']} regions over {m['regions']['length_mm']} mm, "
-        f"sigma {m['target']['sigma_mm']} mm). Format: docs/bundle-format.md (version 1).",
+        f"downsampled strain (D = {p['gb_downsample_dim']}) and a force-distribution regressor, "
+        f"recipe `{recipe}`: {net} ({m['regions']['count']} regions over "
+        f"{m['regions']['length_mm']} mm, sigma {m['target']['sigma_mm']} mm). "
+        "Format: docs/bundle-format.md (version 1).",
         "",
         "Made with:",
         "",

@@ -12,7 +12,7 @@ from typing import Any
 
 from clf_rig import _native
 from clf_rig.dataset import Dataset
-from clf_rig.errors import ClfError, DatasetError
+from clf_rig.errors import ClfError, DatasetError, SimulationError
 from clf_rig.executor import Executor
 
 
@@ -119,6 +119,67 @@ def from_recordings(
     return _dataset(cols, meta)
 
 
+def _check_names(given: Any, default: Any, where: str) -> None:
+    """Every key of ``given`` must be a parameter of ``default`` (serde would ignore a typo)."""
+    if not isinstance(given, dict):
+        raise SimulationError(f"rig parameters{where}: expected a JSON object, got {given!r}")
+    for k, v in given.items():
+        if k not in default:
+            known = ", ".join(sorted(default))
+            full = f"{where.lstrip('.')}.{k}" if where else k
+            raise SimulationError(f"unknown rig parameter {full!r} (known here: {known})")
+        if isinstance(default[k], dict):
+            _check_names(v, default[k], f"{where}.{k}")
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``group.field=value`` (value as JSON: a number, true/false, a list) -> (name, value)."""
+    import json
+
+    name, eq, value = text.partition("=")
+    if not eq or not name.strip():
+        raise SimulationError(f"a rig parameter override is group.field=value, got {text!r}")
+    try:
+        return name.strip(), json.loads(value)
+    except ValueError:
+        raise SimulationError(f"{name.strip()}: value {value!r} is not a JSON value") from None
+
+
+def rig_params(overrides: dict[str, Any] | None = None, base_json: str | None = None) -> str | None:
+    """The JSON of virtual-rig parameters: ``base_json`` (a parameter file's text, missing fields
+    take their defaults) with dotted ``overrides`` (``{"fiber.imprint_ue_per_n": 0}``) applied.
+
+    Every name must be a parameter of ``rig_sim::RigParams`` and every value passes its
+    validation (the error names the parameter); ``None`` when both are empty (the defaults).
+    """
+    import json
+
+    if not overrides and base_json is None:
+        return None
+    default = json.loads(_native_fn("rig_params_default_json", "rig-sim")())
+    try:
+        params = {} if base_json is None else json.loads(base_json)
+    except ValueError as e:
+        raise SimulationError(f"rig parameters are not valid JSON: {e}") from None
+    _check_names(params, default, "")
+    for name, value in (overrides or {}).items():
+        parts = name.split(".")
+        node, ref = params, default
+        for i, key in enumerate(parts):
+            if not isinstance(ref, dict) or key not in ref:
+                raise SimulationError(f"unknown rig parameter {name!r}")
+            if i == len(parts) - 1:
+                if isinstance(ref[key], dict):
+                    raise SimulationError(f"{name!r} is a group of parameters, not one")
+                node[key] = value
+            else:
+                node = node.setdefault(key, {})
+                ref = ref[key]
+    text = json.dumps(params, sort_keys=True)
+    _native_fn("rig_params_validate", "rig-sim")(text)
+    return text
+
+
 def _simulate_task(shared: tuple[int, int, float, str | None], test_id: str) -> Dataset:
     repetitions, seed, rate_hz, params_json = shared
     return simulate([test_id], repetitions, seed, rate_hz, params_json)
@@ -147,6 +208,8 @@ def simulate(
     """
     import numpy as np
 
+    if params_json is not None:
+        params_json = rig_params(None, params_json)
     if executor is not None:
         ids = list(dict.fromkeys(test_ids))
         parts = executor.run(

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from clf_rig import cnn, gb, preprocess, targets
+from clf_rig import cnn, gb, preprocess, recipes, targets
 from clf_rig.dataset import Dataset, id_order
 from clf_rig.errors import DatasetError, ModelError
 from clf_rig.preprocess import NormStats
@@ -34,6 +34,15 @@ class TrainConfig:
     sigma_mm: float = 2.65
     threshold: float = 0.5
     max_nan_fraction: float = 0.2
+    # the regressor's recipe (clf_rig.recipes): "paper" (Table IV) or "clf2"
+    recipe: str = "paper"
+    clf2: recipes.Clf2Config = field(default_factory=recipes.Clf2Config)
+
+    def __post_init__(self) -> None:
+        if self.recipe not in recipes.RECIPES:
+            raise ValueError(
+                f"recipe must be one of {', '.join(recipes.RECIPES)}, got {self.recipe!r}"
+            )
 
     @property
     def grid(self) -> targets.RegionGrid:
@@ -49,7 +58,8 @@ class TrainConfig:
         return cls(
             gb.GbConfig(**g),
             cnn.CnnConfig(**d["cnn"]),
-            **{k: v for k, v in d.items() if k not in ("gb", "cnn")},
+            clf2=recipes.Clf2Config(**d.get("clf2", {})),
+            **{k: v for k, v in d.items() if k not in ("gb", "cnn", "clf2")},
         )
 
 
@@ -84,7 +94,7 @@ def prepare(data: Dataset, config: TrainConfig) -> Prepared:
 @dataclass
 class Cascade:
     classifier: gb.GbModel
-    regressor: cnn.CnnFilm
+    regressor: cnn.CnnFilm | cnn.LocalNet
     stats: NormStats
     config: TrainConfig
     test_ids: list[str]
@@ -132,7 +142,7 @@ class Cascade:
         )
         with open(p / "classifier.pkl", "rb") as f:
             clf = pickle.load(f)  # our own training output, never a download
-        net = cnn.CnnFilm(int(meta["gauge_count"]), config.regions, config.cnn.dropout)
+        net = regressor_for(config, int(meta["gauge_count"]))
         net.load_state_dict(torch.load(p / "cnn_film.pt", weights_only=True))
         net.eval()
         return cls(
@@ -146,30 +156,80 @@ class Cascade:
         )
 
 
+def regressor_for(config: TrainConfig, gauge_count: int) -> cnn.CnnFilm | cnn.LocalNet:
+    """An untrained regressor of the config's recipe (to load trained weights into)."""
+    if config.recipe == "clf2":
+        return cnn.LocalNet(
+            gauge_count,
+            config.regions,
+            config.cnn.dropout,
+            config.length_mm,
+            channels=config.clf2.channels,
+        )
+    return cnn.CnnFilm(gauge_count, config.regions, config.cnn.dropout)
+
+
+def gauge_pitch_mm(data: Dataset) -> float:
+    """The dataset's gauge pitch (its metadata), else the ODiSI's 0.65 mm."""
+    p = data.meta.get("gauge_pitch_mm")
+    return float(p) if isinstance(p, (int, float)) and p > 0 else 0.65
+
+
+def fit_classifier(prep: Prepared, rows: NDArray[np.bool_], config: TrainConfig) -> gb.GbModel:
+    """The contact classifier of the cascade, on ``rows`` (the same for every recipe)."""
+    rows = np.asarray(rows, dtype=bool)
+    d = prep.data
+    feats = {k: v[rows] for k, v in prep.features.items()}
+    return gb.fit(feats, d.contact[rows], d.test_id[rows], config.gb)
+
+
 def fit_cascade(
     prep: Prepared,
     rows: NDArray[np.bool_],
     config: TrainConfig,
     cnn_input: CnnInput = preprocess.cnn_input,
     progress: Callable[[int], Any] | None = None,
+    classifier: gb.GbModel | None = None,
 ) -> Cascade:
-    """Train the classifier and the CNN-FiLM on ``rows`` of ``prep``."""
+    """Train the classifier and the regressor on ``rows`` of ``prep``.
+
+    ``classifier`` reuses one already fitted on the same rows with the same ``config.gb`` (the
+    study fits it once per fold for every recipe).
+    """
     rows = np.asarray(rows, dtype=bool)
     d = prep.data
     y = d.contact[rows]
     groups = d.test_id[rows]
-    feats = {k: v[rows] for k, v in prep.features.items()}
-    clf = gb.fit(feats, y, groups, config.gb)
+    clf = classifier if classifier is not None else fit_classifier(prep, rows, config)
     filled = prep.filled[rows]
     motor = d.motor_mm[rows]
-    stats = NormStats.fit(filled, motor)
     c = y & np.isfinite(d.location_mm[rows])
     if c.sum() < 2:
         raise ModelError(f"only {int(c.sum())} training frames in contact: cannot train the CNN")
-    xs, xm = cnn_input(np.ascontiguousarray(filled[c]), np.ascontiguousarray(motor[c]), stats)
-    tau = targets.encode(d.force_n[rows][c], d.location_mm[rows][c], config.grid, config.sigma_mm)
     epochs = progress(config.cnn.epochs) if progress else None
-    net = cnn.fit(xs, xm, tau, config.cnn, epochs)
+    if config.recipe == "clf2":
+        stats = recipes.norm_stats(filled[c], motor[c])
+        xs, xm = cnn_input(np.ascontiguousarray(filled[c]), np.ascontiguousarray(motor[c]), stats)
+        net: cnn.CnnFilm | cnn.LocalNet = recipes.fit_local(
+            xs,
+            xm,
+            d.force_n[rows][c],
+            d.location_mm[rows][c],
+            stats,
+            config.cnn,
+            config.clf2,
+            config.regions,
+            config.length_mm,
+            gauge_pitch_mm(d),
+            epochs,
+        )
+    else:
+        stats = NormStats.fit(filled, motor)
+        xs, xm = cnn_input(np.ascontiguousarray(filled[c]), np.ascontiguousarray(motor[c]), stats)
+        tau = targets.encode(
+            d.force_n[rows][c], d.location_mm[rows][c], config.grid, config.sigma_mm
+        )
+        net = cnn.fit(xs, xm, tau, config.cnn, epochs)
     return Cascade(
         clf,
         net,

@@ -1,0 +1,183 @@
+"""The generalisation study and the clf2 recipe: parameter overrides of the virtual rig, a tiny
+study end to end (simulated data sets, CV folds, cross-robot scores, table, figure), the clf2
+regressor's readout contract, and a clf2 bundle checked by the Rust cascade."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from clf_rig import _native, cli, cnn, export, recipes, sources, study, train
+from clf_rig.cnn import CnnConfig
+from clf_rig.errors import ClfError, SimulationError
+from clf_rig.gb import GbConfig
+
+from .conftest import synthetic_dataset
+
+
+def test_rig_parameter_overrides_are_checked_by_name_and_value() -> None:
+    assert sources.rig_params() is None
+    text = sources.rig_params({"fiber.imprint_ue_per_n": 0, "fiber.contact_share": 0.0})
+    assert json.loads(text) == {"fiber": {"contact_share": 0.0, "imprint_ue_per_n": 0}}
+    with pytest.raises(SimulationError, match=r"fiber\.imprint_ue_per_nn"):
+        sources.rig_params({"fiber.imprint_ue_per_nn": 0})
+    with pytest.raises(SimulationError, match="a group"):
+        sources.rig_params({"fiber": 1})
+    with pytest.raises(SimulationError, match="imprint_ue_per_n"):
+        sources.rig_params({"fiber.imprint_ue_per_n": -1.0})
+    # a parameter file's typo is refused too (serde alone would ignore it)
+    with pytest.raises(SimulationError, match=r"rod\.ei"):
+        sources.rig_params(None, json.dumps({"rod": {"ei": 1e-3}}))
+    assert sources.parse_override("gauge.filter_exponent=10") == ("gauge.filter_exponent", 10)
+    with pytest.raises(ClfError):
+        sources.parse_override("gauge.noise_n")
+
+
+def test_bending_alone_removes_the_local_peak() -> None:
+    """The study's bending-only family: with imprint and share 0 the strain at contact is the
+    global bend only, so the peak at the contact point is gone (same seed, same run)."""
+    base = sources.simulate(["cv4"], 1, seed=2)
+    bend = sources.simulate(
+        ["cv4"], 1, seed=2, params_json=sources.rig_params(study.FAMILIES["bending-only"])
+    )
+    i = int(np.argmax(base.force_n))
+    j = int(np.argmax(bend.force_n))
+    s = (np.arange(263) + 0.5) * 0.65
+    near = np.abs(s - base.location_mm[i]) < 2.0
+    # second difference along the fiber at the contact point: the imprint's sharp peak
+    d2 = lambda x: np.abs(np.diff(np.nan_to_num(x), 2)).max()  # noqa: E731
+    assert d2(base.strain[i][near]) > 3.0 * d2(bend.strain[j][near])
+
+
+def test_local_net_readout_is_force_times_location() -> None:
+    torch.manual_seed(0)
+    net = cnn.LocalNet(263, 64)
+    net.eval()
+    x = torch.randn(5, 1, 263)
+    m = torch.randn(5, 1)
+    with torch.no_grad():
+        tau = net(x, m)
+        logits, force = net.logits_and_force(x, m)
+    np.testing.assert_allclose(tau.max(dim=1).values, force.abs(), rtol=1e-6)
+    np.testing.assert_array_equal(tau.argmax(dim=1), logits.argmax(dim=1))
+    net.scale_output(0.1)
+    with torch.no_grad():
+        np.testing.assert_allclose(net(x, m).max(dim=1).values, 0.1 * force.abs(), rtol=1e-5)
+    # the region map averages the pooled positions within one region width
+    w = net.to_regions.sum(dim=0)
+    np.testing.assert_allclose(w, np.ones(64), rtol=1e-6)
+
+
+def test_clf2_normalisation_is_one_scale() -> None:
+    f = np.array([[1.0, 2.0, 3.0], [-1.0, 0.0, 5.0]], np.float32)
+    s = recipes.norm_stats(f, np.array([1.0, 3.0]))
+    np.testing.assert_array_equal(s.strain_mean, 0.0)
+    np.testing.assert_allclose(s.strain_std, np.sqrt(np.mean(f.astype(np.float64) ** 2)))
+    assert s.motor_mean_mm == 2.0
+    assert s.motor_std_mm == 1.0
+
+
+CFG2 = train.TrainConfig(
+    gb=GbConfig(dims=(8,), n_estimators=10, inner_folds=2),
+    cnn=CnnConfig(epochs=3, batch_size=32),
+    recipe="clf2",
+)
+
+
+def test_clf2_bundle_runs_in_the_rust_cascade(tmp_path) -> None:
+    d = synthetic_dataset(["cv1", "cv3", "cc2"], frames_per_id=30, seed=4)
+    prep = train.prepare(d, CFG2)
+    casc = train.fit_cascade(prep, np.ones(len(prep.data), bool), CFG2)
+    assert isinstance(casc.regressor, cnn.LocalNet)
+    casc.save(tmp_path / "trained")
+    again = train.Cascade.load(tmp_path / "trained")
+    assert again.config.recipe == "clf2"
+    xs, xm = train.preprocess.cnn_input(prep.filled[:4], prep.data.motor_mm[:4], again.stats)
+    np.testing.assert_allclose(
+        cnn.predict(again.regressor, xs, xm), cnn.predict(casc.regressor, xs, xm)
+    )
+    out = tmp_path / "bundle"
+    export.export_bundle(casc, prep.data, out, "tiny-clf2", "pytest clf2", golden_count=6)
+    manifest = json.loads((out / "bundle.json").read_text())
+    assert manifest["format_version"] == 1
+    assert len(set(manifest["preprocessing"]["strain_std"])) == 1
+    report = _native.Cascade(str(out)).verify_golden()
+    assert report["passed"], report
+
+
+def test_tiny_study_end_to_end(tmp_path) -> None:
+    """Two virtual robots (the calibrated rig and bending alone), 4 test ids x 1 repetition,
+    2 folds, both recipes, 1 epoch: every file, every row, finite scores."""
+    argv = [
+        "study",
+        "--datasets",
+        "calibrated:1",
+        "bending-only:1",
+        "--test-ids",
+        "cv2",
+        "cc2",
+        "cv6",
+        "cc6",
+        "--repetitions",
+        "1",
+        "--hold-out",
+        "cv2",
+        "cc6",
+        "--epochs",
+        "1",
+        "--dims",
+        "8",
+        "--trees",
+        "5",
+        "--inner-folds",
+        "2",
+        "--data-dir",
+        str(tmp_path / "data"),
+        "--out",
+        str(tmp_path / "study"),
+    ]
+    assert cli.main(argv) == 0
+    out = tmp_path / "study"
+    assert sorted(p.name for p in out.iterdir()) == [
+        "command.txt",
+        "results.json",
+        "study.png",
+        "table.md",
+    ]
+    res = json.loads((out / "results.json").read_text())
+    runs = {(r["kind"], r["dataset"], r["recipe"]) for r in res["rows"]}
+    assert runs == {
+        (k, ds, rec)
+        for rec in ("paper", "clf2")
+        for k, ds in (
+            ("cv", "calibrated-s1"),
+            ("cv", "bending-only-s1"),
+            ("cross", "calibrated-s1 -> bending-only-s1"),
+        )
+    }
+    for r in res["rows"]:
+        ids = {"cv2", "cc6"} if r["kind"] == "cv" else {"cv2", "cc2", "cv6", "cc6"}
+        assert set(r["per_test_id"]) == ids
+        assert r["mean"]["loc_mae_mm"] is not None
+        assert r["mean"]["loc_mae_mm"] >= 0.0
+    table = (out / "table.md").read_text()
+    assert table.count("| cv | ") == 4
+    assert table.count("| cross | ") == 2
+    assert "python -m clf_rig study --datasets calibrated:1" in table
+    assert res["timings_s"]["total_s"] > 0
+    # the data sets are kept and reused
+    assert len(list((tmp_path / "data").glob("*.npz"))) == 2
+
+
+def test_study_refuses_bad_requests(tmp_path) -> None:
+    with pytest.raises(ClfError, match="unknown study family"):
+        study.DatasetSpec.parse("wobbly:1")
+    spec = study.DatasetSpec.parse("calibrated:1")
+    cfgs = study.recipe_configs(CFG2, ["paper"])
+    with pytest.raises(ClfError, match="not simulated"):
+        study.run_study([spec], cfgs, tmp_path, test_ids=["cv1", "cv2"], hold_out=["cc8"])
+    with pytest.raises(ClfError, match="named twice"):
+        study.run_study([spec, spec], cfgs, tmp_path)
