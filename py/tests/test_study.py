@@ -43,13 +43,12 @@ def test_bending_alone_removes_the_local_peak() -> None:
     bend = sources.simulate(
         ["cv4"], 1, seed=2, params_json=sources.rig_params(study.FAMILIES["bending-only"])
     )
-    i = int(np.argmax(base.force_n))
-    j = int(np.argmax(bend.force_n))
-    s = (np.arange(263) + 0.5) * 0.65
-    near = np.abs(s - base.location_mm[i]) < 2.0
-    # second difference along the fiber at the contact point: the imprint's sharp peak
-    d2 = lambda x: np.abs(np.diff(np.nan_to_num(x), 2)).max()  # noqa: E731
-    assert d2(base.strain[i][near]) > 3.0 * d2(bend.strain[j][near])
+    for d, lo, hi in ((base, 600.0, np.inf), (bend, -np.inf, 300.0)):
+        i = int(np.argmax(d.force_n))  # the stop, about 0.10 N
+        k = round(d.location_mm[i] / 0.65 - 0.5)  # the gauge at the contact point
+        x = d.strain[i].astype(np.float64)
+        peak = x[k] - (x[k - 9] + x[k + 9]) / 2.0  # above the bend 6 mm either side
+        assert lo < peak < hi, (d.meta["params_json"], peak)
 
 
 def test_local_net_readout_is_force_times_location() -> None:

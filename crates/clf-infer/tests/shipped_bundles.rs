@@ -27,5 +27,8 @@ fn every_shipped_bundle_passes_its_golden_cases() {
         assert_eq!(report.cases, golden.cases.len());
         names.push(dir.file_name().unwrap().to_string_lossy().into_owned());
     }
-    assert!(names.iter().any(|n| n == "default"), "models/default missing: {names:?}");
+    assert!(
+        names.iter().any(|n| n == "default"),
+        "models/default missing: {names:?}"
+    );
 }

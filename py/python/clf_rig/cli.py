@@ -43,6 +43,7 @@ def _config(a: argparse.Namespace) -> Any:
             dropout=a.dropout,
             seed=a.seed,
             threads=a.threads,
+            frame_stride=a.cnn_stride,
         ),
         sigma_mm=a.sigma_mm,
         threshold=a.threshold,
@@ -82,6 +83,12 @@ def _fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trees", type=int, default=100, help="boosting stages")
     p.add_argument("--epochs", type=int, default=60)
     p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument(
+        "--cnn-stride",
+        type=int,
+        default=1,
+        help="train the regressor on every n-th frame in contact (quicker; 1: every frame)",
+    )
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay (CNN)")
     p.add_argument("--dropout", type=float, default=0.1, help="dropout of the CNN blocks")
@@ -402,13 +409,11 @@ def _load(a: argparse.Namespace) -> Any:
 
 
 def _study(a: argparse.Namespace, argv: list[str]) -> int:
-    from dataclasses import replace
-
     from clf_rig import study
 
     names = a.datasets or list(study.DEFAULT_DATASETS)
     specs = [study.DatasetSpec.parse(n) for n in names]
-    base = _config(replace(a, recipe="paper"))
+    base = _config(argparse.Namespace(**{**vars(a), "recipe": "paper"}))
     mapper = study.process_map(a.jobs) if a.jobs > 1 else study.serial_map
     res = study.run_study(
         specs,

@@ -86,19 +86,36 @@ class CnnFilm(nn.Module):
         last.bias.mul_(factor)
 
 
+class _Residual(nn.Module):
+    """``x + ReLU(BN(conv(x)))``: a dilated convolution that keeps its input."""
+
+    def __init__(self, channels: int, kernel: int, dilation: int) -> None:
+        super().__init__()
+        self.conv = nn.Conv1d(
+            channels, channels, kernel, padding=dilation * (kernel - 1) // 2, dilation=dilation
+        )
+        self.bn = nn.BatchNorm1d(channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + torch.relu(self.bn(self.conv(x)))
+
+
 class LocalNet(nn.Module):
     """The ``clf2`` regressor. ``forward(strain [B,1,G], motor [B,1]) -> tau [B,R]``.
 
-    - A fixed first layer stacks the strain, its first and its second difference along the fiber
-      (a contact bends the rod at one point: the strain changes slope there, whatever the local
-      terms of the fiber add on top).
+    - A fixed first layer stacks the strain and its first and second differences along the
+      fiber (a contact changes the strain's slope at the contact point).
     - Convolutions only, no fully connected layer over positions: every output position is the
-      same function of the strain around it (translation equivariant), so a contact at a place no
-      training contact was at gives the same response as one that was. Receptive field about
-      +-20 mm. The motor position modulates the last features by FiLM.
+      same function of the strain around it (translation equivariant), so a contact at a place
+      no training contact was at gives the response one that was would give. Two poolings bring
+      the positions to 2.6 mm (about one region); dilated residual convolutions (dilation 2, 4,
+      8) then widen the view to about +-75 mm, so that a contact is found from the bend of the
+      whole section before it (with bending alone the slope change at the point is tiny at low
+      force, while the moment the contact takes off the proximal section is large). The motor
+      position modulates the last features by FiLM.
     - Two 1x1 heads per position: a location logit and a force. They are averaged into the
       regions with fixed triangular weights; ``p = softmax(logits)`` over regions; the force is
-      ``F = sum_r p_r f_r`` (read where the contact is); and ``tau = F p / max(p)``. So
+      ``F = |sum_r p_r f_r|`` (read where the contact is); and ``tau = F p / max(p)``. So
       ``max(tau) = F`` and ``argmax(tau) = argmax(p)``: the force does not shrink when the
       location is uncertain, and the bundle's readout (max, argmax, parabola) is unchanged.
     """
@@ -111,6 +128,7 @@ class LocalNet(nn.Module):
         length_mm: float = 170.0,
         pitch_mm: float = 0.65,
         channels: int = 24,
+        dilations: tuple[int, ...] = (2, 4, 8),
     ) -> None:
         super().__init__()
         if gauge_count < 16:
@@ -123,21 +141,27 @@ class LocalNet(nn.Module):
         diff[2, 0, 0], diff[2, 0, 1], diff[2, 0, 2] = 1.0, -2.0, 1.0
         self.register_buffer("diff", diff)
         c = channels
-        self.block1 = nn.Sequential(
-            nn.Conv1d(3, 16, 7, padding=3), nn.BatchNorm1d(16), nn.ReLU(), nn.MaxPool1d(2)
-        )
-        self.block2 = nn.Sequential(
-            nn.Conv1d(16, c, 5, padding=2), nn.BatchNorm1d(c), nn.ReLU(), nn.Dropout(dropout)
-        )
-        self.block3 = nn.Sequential(
-            nn.Conv1d(c, c, 5, padding=4, dilation=2), nn.BatchNorm1d(c), nn.ReLU()
+        self.features = nn.Sequential(
+            nn.Conv1d(3, 16, 7, padding=3),
+            nn.BatchNorm1d(16),
+            nn.ReLU(),
+            nn.MaxPool1d(2),
+            nn.Conv1d(16, 16, 5, padding=2),
+            nn.BatchNorm1d(16),
+            nn.ReLU(),
+            nn.Conv1d(16, c, 5, padding=4, dilation=2),
+            nn.BatchNorm1d(c),
+            nn.ReLU(),
+            nn.MaxPool1d(2),
+            nn.Dropout(dropout),
+            *[_Residual(c, 5, d) for d in dilations],
         )
         self.channels = c
         self.film = nn.Sequential(nn.Linear(1, 32), nn.ReLU(), nn.Linear(32, 2 * c))
         self.head = nn.Conv1d(c, 2, 1)
-        n = gauge_count // 2
-        # position k of the pooled features covers gauges 2k, 2k+1: centre (2k + 1) * pitch
-        pos = (2.0 * np.arange(n) + 1.0) * pitch_mm
+        n = gauge_count // 2 // 2
+        # position k of the pooled features covers gauges 4k..4k+3: centre (4k + 2) * pitch
+        pos = (4.0 * np.arange(n) + 2.0) * pitch_mm
         w = length_mm / regions
         centres = (np.arange(regions) + 0.5) * w
         hat = np.clip(1.0 - np.abs(centres[:, None] - pos[None, :]) / w, 0.0, None)
@@ -156,27 +180,26 @@ class LocalNet(nn.Module):
         rms = torch.sqrt(torch.mean(x * x, dim=(0, 2))).clamp_min(1e-6)
         self.diff.div_(rms[:, None, None])
 
-    def forward(self, strain: torch.Tensor, motor: torch.Tensor) -> torch.Tensor:
-        x = nn.functional.conv1d(strain, self.diff, padding=1)
-        x = self.block3(self.block2(self.block1(x)))
+    def _heads(
+        self, strain: torch.Tensor, motor: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        x = self.features(nn.functional.conv1d(strain, self.diff, padding=1))
         gb = self.film(motor)
         x = gb[:, : self.channels, None] * x + gb[:, self.channels :, None]
         h = torch.matmul(self.head(x), self.to_regions)  # [B, 2, R]
         p = torch.softmax(h[:, 0, :], dim=1)
-        force = torch.abs(torch.sum(p * h[:, 1, :], dim=1, keepdim=True))
-        return force * p / torch.amax(p, dim=1, keepdim=True)
+        return h[:, 0, :], torch.sum(p * h[:, 1, :], dim=1)
+
+    def forward(self, strain: torch.Tensor, motor: torch.Tensor) -> torch.Tensor:
+        logits, force = self._heads(strain, motor)
+        p = torch.softmax(logits, dim=1)
+        return torch.abs(force)[:, None] * p / torch.amax(p, dim=1, keepdim=True)
 
     def logits_and_force(
         self, strain: torch.Tensor, motor: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The location logits over regions and the force (training)."""
-        x = nn.functional.conv1d(strain, self.diff, padding=1)
-        x = self.block3(self.block2(self.block1(x)))
-        gb = self.film(motor)
-        x = gb[:, : self.channels, None] * x + gb[:, self.channels :, None]
-        h = torch.matmul(self.head(x), self.to_regions)
-        p = torch.softmax(h[:, 0, :], dim=1)
-        return h[:, 0, :], torch.sum(p * h[:, 1, :], dim=1)
+        """The location logits over regions and the (signed) force (training)."""
+        return self._heads(strain, motor)
 
     @torch.no_grad()
     def scale_output(self, factor: float) -> None:
@@ -194,6 +217,10 @@ class CnnConfig:
     dropout: float = 0.1
     force_scale_n: float = 0.1
     seed: int = 0
+
+    # train on every n-th frame in contact (consecutive 20 Hz frames are nearly alike: a quicker
+    # fit for a study; 1 = every frame)
+    frame_stride: int = 1
 
     # torch threads; 1 is fastest on a shared 2-core machine (2 threads ran 10x slower under
     # load); 0 leaves torch's default.

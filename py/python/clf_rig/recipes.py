@@ -16,9 +16,10 @@ the CNN-FiLM of Tables I-III, MSE on Gaussian targets): ``--recipe paper`` repro
   normalised to a distribution, plus the squared force error (in units of ``force_scale_n``).
 - **augmentation**, drawn per frame each epoch: the whole strain profile shifted along the fiber
   by up to ``shift_gauges`` with the label shifted with it (gauge-to-arc-length registration),
-  a gain (fiber pickup, stiffness), a smooth offset (tare residual, re-tare, thermal), white noise
-  (interrogator), and the motor position jittered (take-up, onset bend: the motor position must not
-  identify a test id).
+  a smooth offset (tare residual, re-tare, thermal), white noise (interrogator), and the motor
+  position jittered (take-up, onset bend: the motor position must not identify a test id).
+  A gain (fiber pickup, stiffness) is available but off: on a single held-out fold it made the
+  force read low (bias -0.012 N against -0.007 N without) for no gain in localisation.
 - **schedule**: AdamW with weight decay, cosine learning rate over the epochs.
 
 Both recipes export to the same bundle format (docs/bundle-format.md, version 1): the bundle's
@@ -57,7 +58,7 @@ class Clf2Config:
     sigma_mm: float = 2.65
     force_weight: float = 10.0
     shift_gauges: int = 4
-    gain: float = 0.2  # gain drawn log-uniform in [1/(1+g), 1+g]
+    gain: float = 0.0  # gain drawn log-uniform in [1/(1+g), 1+g] (0: off; it blurs the force)
     offset_ue: float = 20.0  # smooth offset: constant and end-to-end ramp, each N(0, offset)
     noise_ue: float = 4.0
     motor_jitter_mm: float = 0.5

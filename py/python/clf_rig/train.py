@@ -204,6 +204,10 @@ def fit_cascade(
     filled = prep.filled[rows]
     motor = d.motor_mm[rows]
     c = y & np.isfinite(d.location_mm[rows])
+    if config.cnn.frame_stride > 1:
+        keep = np.zeros_like(c)
+        keep[np.flatnonzero(c)[:: config.cnn.frame_stride]] = True
+        c = keep
     if c.sum() < 2:
         raise ModelError(f"only {int(c.sum())} training frames in contact: cannot train the CNN")
     epochs = progress(config.cnn.epochs) if progress else None
