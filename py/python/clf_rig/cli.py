@@ -115,14 +115,18 @@ def _ray_arg(
 def config_options(cfg: Any) -> list[str]:
     """The ``cv``/``train`` options that give the training configuration ``cfg`` (a
     :class:`clf_rig.train.TrainConfig` whose fields the command line can set)."""
+    from dataclasses import fields
+
     from clf_rig.cnn import CnnConfig
     from clf_rig.gb import GbConfig
+    from clf_rig.recipes import Clf2Config
     from clf_rig.train import TrainConfig
 
     fixed = [
         ("gb", cfg.gb, GbConfig(), ("learning_rate", "max_depth", "subsample")),
         ("cnn", cfg.cnn, CnnConfig(), ("force_scale_n",)),
         ("", cfg, TrainConfig(), ("regions", "length_mm")),
+        ("clf2", cfg.clf2, Clf2Config(), tuple(f.name for f in fields(Clf2Config))),
     ]
     for prefix, got, default, keys in fixed:
         for k in keys:
@@ -160,6 +164,10 @@ def config_options(cfg: Any) -> list[str]:
         repr(float(cfg.max_nan_fraction)),
         "--threads",
         str(cfg.cnn.threads),
+        "--recipe",
+        cfg.recipe,
+        "--cnn-stride",
+        str(cfg.cnn.frame_stride),
     ]
     return opts
 
@@ -414,19 +422,19 @@ def _study(a: argparse.Namespace, argv: list[str]) -> int:
     names = a.datasets or list(study.DEFAULT_DATASETS)
     specs = [study.DatasetSpec.parse(n) for n in names]
     base = _config(argparse.Namespace(**{**vars(a), "recipe": "paper"}))
-    mapper = study.process_map(a.jobs) if a.jobs > 1 else study.serial_map
-    res = study.run_study(
-        specs,
-        study.recipe_configs(base, a.recipes),
-        a.data_dir,
-        test_ids=a.test_ids,
-        hold_out=a.hold_out,
-        repetitions=a.repetitions,
-        rate_hz=a.rate_hz,
-        cross_train=a.cross_train,
-        mapper=mapper,
-        log=lambda s: print(s, file=sys.stderr),
-    )
+    with _executor(a.ray, a.jobs, base.cnn.threads) as ex:
+        res = study.run_study(
+            specs,
+            study.recipe_configs(base, a.recipes),
+            a.data_dir,
+            test_ids=a.test_ids,
+            hold_out=a.hold_out,
+            repetitions=a.repetitions,
+            rate_hz=a.rate_hz,
+            cross_train=a.cross_train,
+            mapper=lambda fn, items: ex.map(fn, items, "study task"),
+            log=lambda s: print(s, file=sys.stderr),
+        )
     study.write(res, a.out, _command(argv))
     print(study.table_markdown(res))
     print(f"study: {res.timings_s['total_s'] / 60:.1f} min wall -> {a.out}", file=sys.stderr)

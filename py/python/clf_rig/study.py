@@ -11,7 +11,8 @@ the held-out test ids, plus the refined localisation MAE.
 The work is a list of independent tasks (:class:`DatasetTask`, :class:`FoldTask`,
 :class:`CrossTask`), each run by a plain top-level function (:func:`make_dataset`,
 :func:`run_fold`, :func:`run_cross`) on arguments that pickle, so any executor that maps a
-function over a list can run a study (``mapper``: serial, a process pool, or a cluster's).
+function over a list can run a study (``mapper``: serial, or ``Executor.map`` of
+:mod:`clf_rig.executor`: local processes or a Ray cluster).
 Within a fold the contact classifier is fitted once and shared by every recipe (it does not
 depend on the recipe).
 
@@ -247,19 +248,6 @@ Mapper = Callable[[Callable[[Any], Any], Sequence[Any]], Iterable[Any]]
 
 def serial_map(fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterable[Any]:
     return map(fn, items)
-
-
-def process_map(jobs: int) -> Mapper:
-    """A mapper over ``jobs`` worker processes (results in the order of the items)."""
-
-    def run(fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterable[Any]:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            yield from pool.map(fn, items)
-
-    return run
 
 
 def score(cols: Cols, threshold: float) -> dict[str, Any]:
