@@ -480,6 +480,7 @@ def write(res: StudyResult, out: str | Path, command: str) -> list[Path]:
         "Means over the held-out test ids (the paper's five metrics; refined loc.: the parabola "
         "readout of the same output).",
         "",
+        "",
     ]
     files = [o / "table.md", o / "results.json", o / "command.txt"]
     (o / "table.md").write_text("\n".join(head) + table_markdown(res) + "\n", encoding="utf-8")
