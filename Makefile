@@ -16,8 +16,11 @@ PY_SOURCES = $(shell git ls-files '*.py' '*.pyi')
 
 test: test-rust test-python
 
+# The ROS 2 publisher (cargo feature `ros2` of clf-rig) is built and tested with everything else.
+FEATURES := --features clf-rig/ros2
+
 test-rust:
-	$(CARGO) test --workspace --locked
+	$(CARGO) test --workspace --locked $(FEATURES)
 
 # Python tests: the vendors' own readers and SDKs against our simulators and files
 # (tests/python), then the clf_rig package (py/tests, under its own pytest configuration, which
@@ -25,6 +28,7 @@ test-rust:
 # profile into the workspace's target/, sharing the artifacts `cargo test` just built.
 test-python: python-ext
 	$(CARGO) build --locked -p actuator -p gauge -p odisi -p recording --examples
+	$(CARGO) build --locked -p clf-rig $(FEATURES)
 	$(PY) -m pytest -q tests/python
 	cd py && $(PY) -m pytest -q tests
 
@@ -46,6 +50,7 @@ clean-venv:
 lint: venv
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets --locked -- -D warnings
+	$(CARGO) clippy --workspace --all-targets --locked $(FEATURES) -- -D warnings
 	$(PY) -m ruff check $(PY_SOURCES)
 	$(PY) -m ruff format --check $(PY_SOURCES)
 

@@ -27,7 +27,7 @@ command -v "$PYTHON" >/dev/null || { echo "demo: needs $PYTHON (the table is Pyt
 [ -f "$MODEL/bundle.json" ] || { echo "demo: no model bundle in $MODEL" >&2; exit 1; }
 
 echo "== building clf-rig (release; about 11 min from scratch on 2 cores, seconds when warm)"
-"$CARGO" build --release --locked -p clf-rig
+"$CARGO" build --release --locked -p clf-rig --features ros2
 
 OUT=${DEMO_OUT:-$(mktemp -d -t clf-rig-demo.XXXXXX)}
 mkdir -p "$OUT"

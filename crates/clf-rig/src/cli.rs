@@ -244,6 +244,22 @@ pub struct InferArgs {
     /// Wait this long for metadata (gauge pitch) before estimating without the pitch check.
     #[arg(long, default_value_t = 5.0, value_name = "SECONDS")]
     pub metadata_timeout: f64,
+    #[command(flatten)]
+    pub ros2: Ros2Args,
+}
+
+/// The ROS 2 options of `infer` (and of `record` once it estimates).
+#[derive(Debug, Clone, Default, Args)]
+pub struct Ros2Args {
+    /// Publish each estimate on the ROS 2 graph: /clf/estimate (clf_msgs/msg/ContactEstimate),
+    /// reliable, keep last 10. The domain is ROS_DOMAIN_ID; ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+    /// (or ROS_LOCALHOST_ONLY=1) keeps it on this machine.
+    #[arg(long)]
+    pub ros2: bool,
+    /// With --ros2, also publish the device streams this command reads (/odisi/strain,
+    /// /actuator/state, /gauge/force) with the sensor-data QoS (best effort, keep last 5).
+    #[arg(long, requires = "ros2")]
+    pub ros2_streams: bool,
 }
 
 /// Where the labels of `replay` come from.

@@ -12,6 +12,7 @@ pub mod exit;
 pub mod logging;
 pub mod messages;
 pub mod rig;
+pub mod ros2;
 pub mod signals;
 pub mod sim_control;
 pub mod writer;

@@ -5,7 +5,9 @@ use std::io::IsTerminal;
 
 use tracing_subscriber::EnvFilter;
 
-/// Install the global subscriber. `verbosity` counts `-v` minus `-q`.
+/// Install the global subscriber. `verbosity` counts `-v` minus `-q`. The DDS stack's own logs
+/// (`rustdds`, `ros2_client`: per-sample warnings about peers, shutdown noise) are off unless
+/// `RUST_LOG` asks for them; the ROS 2 publisher reports its own errors and counts.
 pub fn init(verbosity: i8) {
     let level = match verbosity {
         i8::MIN..=-2 => "error",
@@ -16,7 +18,7 @@ pub fn init(verbosity: i8) {
     };
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| {
         EnvFilter::new(format!(
-            "{level},tract_core=warn,tract_hir=warn,tract_onnx=warn,tract_linalg=warn"
+            "{level},tract_core=warn,tract_hir=warn,tract_onnx=warn,tract_linalg=warn,rustdds=off,ros2_client=off"
         ))
     });
     let _ = tracing_subscriber::fmt()

@@ -47,7 +47,9 @@
 //!   never as `measured`.
 //! * **Output**: one JSON line per estimate on stdout (`clf_infer::EstimateLine`), flushed per
 //!   line; `--mcap OUT.mcap` also records each strain frame used (`/odisi/strain`) and each
-//!   estimate with its force distribution (`/clf/estimate`).
+//!   estimate with its force distribution (`/clf/estimate`); `--ros2` publishes each estimate on
+//!   the ROS 2 graph (`/clf/estimate`, and with `--ros2-streams` the strain frames used,
+//!   `/odisi/strain`) through a queue that never makes the estimator wait ([`crate::ros2`]).
 //! * **End**: `--duration`, Ctrl-C or SIGTERM (exit 130), or stdout closed; the summary (frames
 //!   seen, estimates, refused, dropped, rate-skipped, latency percentiles) goes to stderr.
 
@@ -217,6 +219,8 @@ struct Summary {
     /// The channel read (frames on others are shown as a defect).
     channel: u8,
     truth: Option<TruthStats>,
+    /// The ROS 2 publisher's lines (`--ros2`).
+    ros2: Option<String>,
 }
 
 /// Truth-based scores of a run with `--sim-control`.
@@ -468,6 +472,9 @@ impl Summary {
         if let Some((p, n)) = &self.mcap {
             s.push_str(&format!("  recorded {n} messages to {}\n", p.display()));
         }
+        if let Some(r) = &self.ros2 {
+            s.push_str(r);
+        }
         s
     }
 }
@@ -652,6 +659,8 @@ async fn live(
     let channel = cfg.odisi.channel;
     let started = Instant::now();
     let deadline = timing.duration.map(|d| tokio::time::Instant::now() + d);
+    // First, so that a bad ROS 2 environment is refused before any device is opened.
+    let ros2 = crate::ros2::start(&args.ros2)?;
     let motor = match &args.motor {
         Some(path) => Some(open_motor(&args, &cfg, path).await?),
         None => None,
@@ -781,6 +790,7 @@ async fn live(
         client: odisi::ClientStats::default(),
         channel,
         truth: None,
+        ros2: None,
     };
     let mut stdout = std::io::stdout().lock();
     let mut last_seq: Option<u32> = None;
@@ -890,6 +900,7 @@ async fn live(
         let t0 = Instant::now();
         let result = cascade.estimate(&m.data, motor_in);
         let latency_ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        let made_ns = odisi::system_now_ns().max(frame.host_time_ns);
         let est = match result {
             Ok(e) => e,
             Err(e) => {
@@ -910,6 +921,13 @@ async fn live(
         *s.motor.entry(status_name(est.flags.motor)).or_default() += 1;
         s.latencies_ns.push(latency_ns);
         let line = EstimateLine::new(frame.host_time_ns, m.sequence, latency_ns, &est);
+        // The ROS 2 sink first: it only queues, and a controller waits for it.
+        if let Some(r) = &ros2 {
+            r.offer(messages::estimate(frame.host_time_ns, made_ns, &est));
+            if r.publishes(recording::Topic::Strain) {
+                r.offer(messages::strain_frame(&frame, last_md.as_deref()));
+            }
+        }
         let json = if truth_feed.is_some() {
             match &frame_truth {
                 Some(t) => {
@@ -948,7 +966,7 @@ async fn live(
                 md_logged = Some(md.clone());
             }
             w.send(messages::strain_frame(&frame, last_md.as_deref()));
-            w.send(messages::estimate(frame.host_time_ns, now, &est));
+            w.send(messages::estimate(frame.host_time_ns, made_ns, &est));
             w.poll(now);
         }
     };
@@ -976,6 +994,7 @@ async fn live(
     if let Some(mo) = motor {
         s.motor_read_errors = mo.close().await;
     }
+    s.ros2 = ros2.map(crate::ros2::Ros2Output::finish);
     if let Some((handle, thread, path)) = writer {
         let dropped = handle.dropped();
         drop(handle);
@@ -1016,6 +1035,7 @@ fn empty_summary(end: End, started: Instant, client: &Client, channel: u8) -> Su
         client: client.stats(),
         channel,
         truth: None,
+        ros2: None,
     }
 }
 

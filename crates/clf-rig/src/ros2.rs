@@ -1,0 +1,144 @@
+//! `--ros2` and `--ros2-streams`: the estimates (and the device streams) on the ROS 2 graph.
+//!
+//! The publisher is a sink beside stdout and the MCAP file: the command offers each message to a
+//! bounded queue (never waiting; a full queue drops its oldest message and counts it) and a
+//! thread of its own publishes over DDS/RTPS through [`clf_ros2`]. The DDS domain and the
+//! interfaces come from the ROS 2 environment (`ROS_DOMAIN_ID`, `ROS_AUTOMATIC_DISCOVERY_RANGE`,
+//! `ROS_LOCALHOST_ONLY`). Built only with the cargo feature `ros2` (which `make test` and
+//! `make demo` enable); without it `--ros2` is refused with a message that says so.
+
+pub use crate::cli::Ros2Args;
+
+#[cfg(feature = "ros2")]
+mod imp {
+    use anyhow::anyhow;
+    use clf_infer::metrics::LatencySummary;
+    use clf_ros2::{Offer, Ros2Options, Ros2Publisher, Ros2Sink, RosEnv};
+    use recording::{AnyMessage, Topic};
+
+    use super::Ros2Args;
+    use crate::exit;
+
+    /// The running publisher.
+    pub struct Ros2Output {
+        publisher: Ros2Publisher,
+        sink: Ros2Sink,
+    }
+
+    /// Start the publisher when `--ros2` was given.
+    pub fn start(args: &Ros2Args) -> anyhow::Result<Option<Ros2Output>> {
+        if !args.ros2 {
+            return Ok(None);
+        }
+        let env = RosEnv::from_env().map_err(|e| exit::usage(anyhow!(e)))?;
+        let publisher = Ros2Publisher::start(Ros2Options::new(env, args.ros2_streams))?;
+        for t in publisher.topics() {
+            tracing::info!(
+                "ROS 2: node {} publishes {} as DDS topic {} ({}), {:?} keep last {}",
+                publisher.node(),
+                t.topic.name(),
+                t.dds_topic,
+                t.dds_type,
+                t.qos.delivery,
+                t.qos.depth
+            );
+        }
+        tracing::info!(
+            "ROS 2: domain {} ({})",
+            env.domain_id,
+            match env.range {
+                clf_ros2::DiscoveryRange::Subnet => "every interface",
+                clf_ros2::DiscoveryRange::Localhost => "loopback only",
+            }
+        );
+        let sink = publisher.sink();
+        Ok(Some(Ros2Output { publisher, sink }))
+    }
+
+    impl Ros2Output {
+        /// Whether messages of `topic` are published.
+        pub fn publishes(&self, topic: Topic) -> bool {
+            self.sink.publishes(topic)
+        }
+
+        /// Queue a message; never waits (the queue counts what it drops).
+        pub fn offer(&self, msg: impl Into<AnyMessage>) {
+            let _: Offer = self.sink.offer(msg.into());
+        }
+
+        /// Publish what is queued, leave the graph; the summary lines.
+        pub fn finish(self) -> String {
+            let r = self.publisher.finish();
+            let mut s = format!(
+                "  ros2: node {} on domain {}{}\n",
+                r.node,
+                r.domain_id,
+                match r.range {
+                    clf_ros2::DiscoveryRange::Subnet => "",
+                    clf_ros2::DiscoveryRange::Localhost => " (loopback only)",
+                }
+            );
+            for t in &r.topics {
+                let lat = LatencySummary::from_ns(&t.latency_ns).map_or_else(
+                    || "-".to_string(),
+                    |l| {
+                        format!(
+                            "p50 {:.1}, p99 {:.1}, max {:.1}",
+                            l.p50_us, l.p99_us, l.max_us
+                        )
+                    },
+                );
+                s.push_str(&format!(
+                    "    {} ({}): published {}, dropped from the queue {}, refused by DDS {}, subscribers up to {}; message to publish µs: {lat}\n",
+                    t.info.topic.name(),
+                    t.info.dds_type,
+                    t.published,
+                    t.queue.dropped,
+                    t.write_failed,
+                    t.max_subscribers,
+                ));
+                if let Some(e) = &t.first_error {
+                    s.push_str(&format!("      first refusal: {e}\n"));
+                }
+            }
+            s
+        }
+    }
+}
+
+#[cfg(not(feature = "ros2"))]
+mod imp {
+    use anyhow::anyhow;
+    use recording::{AnyMessage, Topic};
+
+    use super::Ros2Args;
+    use crate::exit;
+
+    /// Never constructed in a build without ROS 2.
+    pub enum Ros2Output {}
+
+    pub fn start(args: &Ros2Args) -> anyhow::Result<Option<Ros2Output>> {
+        if args.ros2 {
+            return Err(exit::usage(anyhow!(
+                "--ros2: this clf-rig was built without ROS 2 support; build it with `cargo build --release -p clf-rig --features ros2`"
+            )));
+        }
+        Ok(None)
+    }
+
+    impl Ros2Output {
+        pub fn publishes(&self, _topic: Topic) -> bool {
+            match *self {}
+        }
+
+        pub fn offer(&self, _msg: impl Into<AnyMessage>) {
+            match *self {}
+        }
+
+        pub fn finish(self) -> String {
+            match self {}
+        }
+    }
+}
+
+pub use imp::{Ros2Output, start};
