@@ -521,61 +521,72 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> LiveRun:
     )
 
 
+def estimate_equals_line(s: Any, line: dict[str, Any]) -> bool:
+    """A received ContactEstimate carries exactly the values of infer's JSON line."""
+    return (
+        s.frame_host_time_ns == line["time_ns"]
+        and s.contact_probability == line["contact_probability"]
+        and s.contact is line["contact"]
+        and same_float(s.location_mm, nan_or(line["location_mm"]))
+        and same_float(s.refined_location_mm, nan_or(line["refined_location_mm"]))
+        and same_float(s.force_n, nan_or(line["force_n"]))
+        and (len(s.force_distribution) > 0)
+        == (line["contact"] and not line["regressor_skipped"])
+        and s.host_time_ns >= s.frame_host_time_ns
+    )
+
+
 def test_estimates_over_dds_equal_the_json_lines(live: LiveRun) -> None:
     assert len(live.lines) >= 100, live.stderr[-2000:]
-    by_frame = {line["time_ns"]: line for line in live.lines}
-    assert len(by_frame) == len(live.lines)
     received = live.estimates
     assert len(received) >= 50, (len(received), live.stderr[-2000:])
+    # Both are in publication order (DDS reliable delivery keeps it). A frame time may name
+    # two lines (frames read together share their host receive time), so each sample is
+    # paired with the next line that has its frame time and its values.
+    matched: list[int] = []
+    i = 0
     for s in received:
-        line = by_frame.get(s.frame_host_time_ns)
-        assert line is not None, (
-            f"estimate for frame {s.frame_host_time_ns} not in the JSON"
+        j = i
+        while j < len(live.lines) and not estimate_equals_line(s, live.lines[j]):
+            j += 1
+        same_time = [
+            line for line in live.lines if line["time_ns"] == s.frame_host_time_ns
+        ]
+        assert j < len(live.lines), (
+            f"no JSON line after line {i} equals the estimate {s}; "
+            f"lines of its frame time: {same_time}"
         )
-        where = f"sequence {line['sequence']}"
-        assert s.contact_probability == line["contact_probability"], where
-        assert s.contact is line["contact"], where
-        assert same_float(s.location_mm, nan_or(line["location_mm"])), where
-        assert same_float(s.refined_location_mm, nan_or(line["refined_location_mm"])), (
-            where
-        )
-        assert same_float(s.force_n, nan_or(line["force_n"])), where
-        assert (len(s.force_distribution) > 0) == (
-            line["contact"] and not line["regressor_skipped"]
-        ), where
-        assert s.host_time_ns >= s.frame_host_time_ns, where
+        matched.append(j)
+        i = j + 1
     # Reliable: once the subscriber was matched, no estimate went missing (the first ones
     # were published before discovery completed, as DDS volatile durability allows).
-    times = [line["time_ns"] for line in live.lines]
-    first = times.index(received[0].frame_host_time_ns)
-    got = {s.frame_host_time_ns for s in received}
-    missing = [t for t in times[first:] if t not in got]
+    missing = (matched[-1] - matched[0] + 1) - len(matched)
     ros = ros2_topic_line(live.stderr, "/clf/estimate")
-    assert len(missing) <= ros["queue_dropped"] + ros["refused"], (
-        len(missing),
-        len(times) - first,
+    assert missing <= ros["queue_dropped"] + ros["refused"], (
+        missing,
+        len(matched),
         ros,
     )
+    assert len(live.lines) - matched[-1] <= 5, (len(live.lines), matched[-1])
     assert ros["published"] == len(live.lines)
     assert ros["subscribers"] >= 1
 
 
 def test_dds_samples_are_the_mcap_messages(live: LiveRun) -> None:
     """The DDS payloads and the MCAP payloads come from one encoder: same values."""
-    recorded: dict[str, dict[int, Any]] = {"/clf/estimate": {}, "/odisi/strain": {}}
+    estimates: dict[tuple[int, int], Any] = {}
+    strain: dict[int, Any] = {}
     with live.mcap.open("rb") as f:
         for _schema, channel, _message, msg in make_reader(
             f, decoder_factories=[DecoderFactory()]
-        ).iter_decoded_messages():
-            key = (
-                msg.frame_host_time_ns
-                if channel.topic == "/clf/estimate"
-                else msg.sequence
-            )
-            recorded[channel.topic][key] = msg
-    assert len(recorded["/clf/estimate"]) == len(live.lines)
+        ).iter_decoded_messages(topics=["/clf/estimate", "/odisi/strain"]):
+            if channel.topic == "/clf/estimate":
+                estimates[(msg.frame_host_time_ns, msg.host_time_ns)] = msg
+            else:
+                strain[msg.sequence] = msg
+    assert len(estimates) == len(live.lines)
     for s in live.estimates:
-        m = recorded["/clf/estimate"][s.frame_host_time_ns]
+        m = estimates[(s.frame_host_time_ns, s.host_time_ns)]
         for name in s.__annotations__:
             a, b = getattr(s, name), getattr(m, name)
             if isinstance(a, float):
@@ -587,7 +598,7 @@ def test_dds_samples_are_the_mcap_messages(live: LiveRun) -> None:
     assert len(live.strain) >= 20, (len(live.strain), live.stderr[-2000:])
     json_seqs = {line["sequence"]: line["time_ns"] for line in live.lines}
     for s in live.strain:
-        m = recorded["/odisi/strain"][s.sequence]
+        m = strain[s.sequence]
         assert s.host_time_ns == json_seqs[s.sequence] == m.host_time_ns
         assert s.channel == m.channel == 1
         assert len(s.strain) == len(m.strain) == 263
