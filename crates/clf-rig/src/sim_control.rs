@@ -11,6 +11,8 @@
 //! server streams, to every connected client, `{"truth":{...}}` for every ground-truth sample of
 //! the mechanics (about 1 kHz while the gauge is polled) and `{"markers":{...}}` at 100 Hz.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use rig_sim::TestId;
@@ -202,13 +204,34 @@ pub async fn serve(listener: TcpListener, rig: SharedRig) {
     }
 }
 
-/// The client `clf-rig record` uses against a `clf-rig sim` started by hand.
+/// The one client of the control channel: `clf-rig record` against a `clf-rig sim` started
+/// by hand (requests, truth and markers) and `clf-rig infer --sim-control` (truth only).
 pub struct Client {
     write: tokio::net::tcp::OwnedWriteHalf,
     replies: mpsc::Receiver<ServerLine>,
     pub truth: mpsc::Receiver<TruthLine>,
     pub markers: mpsc::Receiver<MarkerLine>,
-    task: tokio::task::JoinHandle<u64>,
+    /// What arrived so far.
+    pub counts: Arc<ClientCounts>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+/// Lines a [`Client`] received, dropped (its queue full) or could not parse, and why its
+/// stream ended.
+#[derive(Debug, Default)]
+pub struct ClientCounts {
+    pub truth: AtomicU64,
+    pub markers: AtomicU64,
+    pub dropped: AtomicU64,
+    pub unparsed: AtomicU64,
+    pub ended: std::sync::Mutex<Option<String>>,
+}
+
+impl ClientCounts {
+    /// Why the stream ended, if it did.
+    pub fn ended(&self) -> Option<String> {
+        self.ended.lock().ok().and_then(|e| e.clone())
+    }
 }
 
 impl Drop for Client {
@@ -218,53 +241,76 @@ impl Drop for Client {
 }
 
 impl Client {
+    /// Connect and check the server answers (a `ping`).
     pub async fn connect(addr: &str) -> anyhow::Result<Self> {
-        let sock = TcpStream::connect(addr).await?;
+        let mut c = Self::open(addr, Duration::from_secs(5)).await?;
+        c.request(&Request::Ping).await?;
+        Ok(c)
+    }
+
+    /// Connect (within `timeout`) and start reading the streams; no request is sent.
+    pub async fn open(addr: &str, timeout: Duration) -> anyhow::Result<Self> {
+        let sock = tokio::time::timeout(timeout, TcpStream::connect(addr))
+            .await
+            .map_err(|_| {
+                anyhow::anyhow!("connecting to the virtual rig's control channel {addr}: timed out")
+            })?
+            .map_err(|e| {
+                anyhow::anyhow!("connecting to the virtual rig's control channel {addr}: {e}")
+            })?;
         sock.set_nodelay(true)?;
         let (r, write) = sock.into_split();
         let (rtx, replies) = mpsc::channel(16);
         let (ttx, truth) = mpsc::channel(65_536);
         let (mtx, markers) = mpsc::channel(4_096);
+        let counts = Arc::new(ClientCounts::default());
+        let n = counts.clone();
         let task = tokio::spawn(async move {
-            let mut dropped = 0u64;
-            let mut bad = 0u64;
             let mut lines = BufReader::new(r).lines();
-            while let Ok(Some(line)) = lines.next_line().await {
+            let why = loop {
+                let line = match lines.next_line().await {
+                    Ok(Some(line)) => line,
+                    Ok(None) => break "closed by the rig".to_string(),
+                    Err(e) => break e.to_string(),
+                };
                 match serde_json::from_str::<ServerLine>(&line) {
                     Ok(ServerLine::Truth(t)) => {
+                        n.truth.fetch_add(1, Ordering::Relaxed);
                         if ttx.try_send(t).is_err() {
-                            dropped += 1;
+                            n.dropped.fetch_add(1, Ordering::Relaxed);
                         }
                     }
                     Ok(ServerLine::Markers(m)) => {
+                        n.markers.fetch_add(1, Ordering::Relaxed);
                         if mtx.try_send(m).is_err() {
-                            dropped += 1;
+                            n.dropped.fetch_add(1, Ordering::Relaxed);
                         }
                     }
                     Ok(reply) => {
                         if rtx.send(reply).await.is_err() {
-                            break;
+                            break "the client was dropped".to_string();
                         }
                     }
                     Err(e) => {
-                        bad += 1;
+                        let bad = n.unparsed.fetch_add(1, Ordering::Relaxed) + 1;
                         if bad == 1 || bad.is_multiple_of(1000) {
                             tracing::warn!("control line not understood ({bad} so far): {e}");
                         }
                     }
                 }
+            };
+            if let Ok(mut e) = n.ended.lock() {
+                *e = Some(why);
             }
-            dropped
         });
-        let mut c = Self {
+        Ok(Self {
             write,
             replies,
             truth,
             markers,
+            counts,
             task,
-        };
-        c.request(&Request::Ping).await?;
-        Ok(c)
+        })
     }
 
     /// Send a request and wait for its reply.

@@ -192,10 +192,7 @@ impl LocationTrack {
                 break;
             }
             // Latest at or before the tick.
-            let idx = self
-                .history
-                .partition_point(|(t, _)| *t <= tick)
-                .checked_sub(1);
+            let idx = crate::latest_at_or_before(self.history.make_contiguous(), tick, |(t, _)| *t);
             let value = match idx.and_then(|i| self.history.get(i)) {
                 None => None,
                 Some((t, data)) => match self.cache {
@@ -414,8 +411,7 @@ impl<T: Clone> Series<T> {
 
     /// Latest value at or before `tick`, with its time.
     fn at(&self, tick: u64) -> Option<(u64, &T)> {
-        let n = self.t.partition_point(|&t| t <= tick);
-        let i = n.checked_sub(1)?;
+        let i = crate::latest_at_or_before(&self.t, tick, |&t| t)?;
         Some((*self.t.get(i)?, self.v.get(i)?))
     }
 }

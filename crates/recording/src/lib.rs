@@ -36,3 +36,14 @@ pub mod export;
 pub use export::{TargetColumns, write_csv, write_parquet};
 pub mod mocap_location;
 pub use mocap_location::MocapLocation;
+
+/// The pairing rule of every stream sampled at another's times (the dataset builder's ticks,
+/// `replay`'s and `infer`'s frames): the index of the latest item at or before `t_ns` in
+/// `items`, sorted by `time_ns`; `None` when every item is later. Nothing is interpolated.
+pub fn latest_at_or_before<T>(
+    items: &[T],
+    t_ns: u64,
+    time_ns: impl Fn(&T) -> u64,
+) -> Option<usize> {
+    items.partition_point(|x| time_ns(x) <= t_ns).checked_sub(1)
+}

@@ -69,13 +69,12 @@ use clf_infer::{
 use odisi::{Client, Metadata, Received};
 use recording::{RecordingInfo, RecordingWriter, WriterOptions};
 use serde::Serialize;
-use tokio::io::AsyncBufReadExt;
 use tokio::sync::watch;
 
 use crate::cli::InferArgs;
 use crate::config::Config;
 use crate::estimate::load_cascade;
-use crate::sim_control::{ServerLine, TruthLine};
+use crate::sim_control::{self, TruthLine};
 use crate::{exit, messages, rig, writer};
 
 /// The rig `infer` runs against: the configuration (`--config`, or the built-in one) with the
@@ -279,79 +278,22 @@ impl TruthStats {
     }
 }
 
-/// The rig's recent truth samples, oldest first, filled by a reader task.
+/// The rig's recent truth samples, oldest first, from the control-channel client.
 struct TruthFeed {
-    samples: Arc<std::sync::Mutex<TruthRing>>,
-    task: tokio::task::JoinHandle<()>,
-}
-
-#[derive(Default)]
-struct TruthRing {
+    client: sim_control::Client,
     lines: std::collections::VecDeque<TruthLine>,
-    received: u64,
-    unparsed: u64,
-    ended: Option<String>,
 }
 
 /// Truth samples kept: about 4 s of the rig's ~1 kHz stream.
 const TRUTH_KEEP: usize = 4096;
 
-impl TruthRing {
-    /// The newest sample at or before `t_ns`.
-    fn at_or_before(&self, t_ns: u64) -> Option<&TruthLine> {
-        let i = self.lines.partition_point(|l| l.host_time_ns <= t_ns);
-        i.checked_sub(1).and_then(|i| self.lines.get(i))
-    }
-
-    fn push_line(&mut self, line: &str) {
-        match serde_json::from_str::<ServerLine>(line) {
-            Ok(ServerLine::Truth(t)) => {
-                self.received += 1;
-                // Keep the ring sorted by time (the rig's samples come in order).
-                if self
-                    .lines
-                    .back()
-                    .is_some_and(|b| b.host_time_ns > t.host_time_ns)
-                {
-                    return;
-                }
-                if self.lines.len() >= TRUTH_KEEP {
-                    self.lines.pop_front();
-                }
-                self.lines.push_back(t);
-            }
-            Ok(_) => {}
-            Err(_) => self.unparsed += 1,
-        }
-    }
-}
-
 async fn open_truth(addr: &str, timeout: Duration) -> anyhow::Result<TruthFeed> {
-    let sock = tokio::time::timeout(timeout, tokio::net::TcpStream::connect(addr))
-        .await
-        .map_err(|_| anyhow!("connecting to the virtual rig's control channel {addr}: timed out"))?
-        .with_context(|| format!("connecting to the virtual rig's control channel {addr}"))?;
+    let client = sim_control::Client::open(addr, timeout).await?;
     tracing::info!("virtual rig control channel {addr}: reading its ground truth");
-    let samples = Arc::new(std::sync::Mutex::new(TruthRing::default()));
-    let ring = samples.clone();
-    let task = tokio::spawn(async move {
-        let mut lines = tokio::io::BufReader::new(sock).lines();
-        let why = loop {
-            match lines.next_line().await {
-                Ok(Some(l)) => {
-                    if let Ok(mut r) = ring.lock() {
-                        r.push_line(&l);
-                    }
-                }
-                Ok(None) => break "closed by the rig".to_string(),
-                Err(e) => break e.to_string(),
-            }
-        };
-        if let Ok(mut r) = ring.lock() {
-            r.ended = Some(why);
-        }
-    });
-    Ok(TruthFeed { samples, task })
+    Ok(TruthFeed {
+        client,
+        lines: std::collections::VecDeque::with_capacity(TRUTH_KEEP),
+    })
 }
 
 /// The truth that goes with one frame, as it appears in the JSON line.
@@ -369,9 +311,31 @@ struct FrameTruth {
 }
 
 impl TruthFeed {
-    fn at(&self, frame_ns: u64) -> Option<FrameTruth> {
-        let r = self.samples.lock().ok()?;
-        let t = r.at_or_before(frame_ns)?;
+    /// Take what the client received, keeping the ring sorted by time (the rig's samples come
+    /// in order) and at most [`TRUTH_KEEP`] long.
+    fn drain(&mut self) {
+        while let Ok(t) = self.client.truth.try_recv() {
+            if self
+                .lines
+                .back()
+                .is_some_and(|b| b.host_time_ns > t.host_time_ns)
+            {
+                continue;
+            }
+            if self.lines.len() >= TRUTH_KEEP {
+                self.lines.pop_front();
+            }
+            self.lines.push_back(t);
+        }
+        // infer does not use the markers.
+        while self.client.markers.try_recv().is_ok() {}
+    }
+
+    fn at(&mut self, frame_ns: u64) -> Option<FrameTruth> {
+        self.drain();
+        let lines = self.lines.make_contiguous();
+        let i = recording::latest_at_or_before(lines, frame_ns, |l| l.host_time_ns)?;
+        let t = lines.get(i)?;
         let age_ns = frame_ns.saturating_sub(t.host_time_ns);
         #[allow(clippy::cast_precision_loss)]
         Some(FrameTruth {
@@ -385,14 +349,16 @@ impl TruthFeed {
     }
 
     fn counts(&self) -> (u64, u64, Option<String>) {
-        self.samples
-            .lock()
-            .map(|r| (r.received, r.unparsed, r.ended.clone()))
-            .unwrap_or_default()
+        let c = &self.client.counts;
+        (
+            c.truth.load(std::sync::atomic::Ordering::Relaxed),
+            c.unparsed.load(std::sync::atomic::Ordering::Relaxed),
+            c.ended(),
+        )
     }
 
     fn close(self) {
-        self.task.abort();
+        drop(self.client);
     }
 }
 
@@ -666,7 +632,7 @@ async fn live(
         None => None,
     };
     let fixed_motor = args.motor_mm.map(MotorInput::Assumed);
-    let truth_feed = match &args.sim_control {
+    let mut truth_feed = match &args.sim_control {
         Some(addr) => Some(open_truth(addr, timing.connect_timeout).await?),
         None => None,
     };
@@ -882,7 +848,7 @@ async fn live(
             }
             continue;
         }
-        let frame_truth = truth_feed.as_ref().and_then(|t| t.at(frame.host_time_ns));
+        let frame_truth = truth_feed.as_mut().and_then(|t| t.at(frame.host_time_ns));
         let motor_in = match (&motor, fixed_motor) {
             (Some(mo), _) => mo.input(odisi::system_now_ns()),
             (None, Some(f)) => f,

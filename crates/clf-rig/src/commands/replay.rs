@@ -94,22 +94,21 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     Ok(exit::code(exit::OK))
 }
 
-/// Latest value at or before a time in a time-sorted series, walked forward.
+/// Latest value at or before a time in a time-sorted series ([`recording::latest_at_or_before`]).
 struct Track<T> {
     items: Vec<(u64, T)>,
-    next: usize,
+    /// Index of the item the last lookup found.
+    last: Option<usize>,
 }
 
 impl<T> Track<T> {
     fn new(items: Vec<(u64, T)>) -> Self {
-        Self { items, next: 0 }
+        Self { items, last: None }
     }
 
     fn at(&mut self, t: u64) -> Option<&(u64, T)> {
-        while self.items.get(self.next).is_some_and(|(ti, _)| *ti <= t) {
-            self.next += 1;
-        }
-        self.next.checked_sub(1).and_then(|i| self.items.get(i))
+        self.last = recording::latest_at_or_before(&self.items, t, |(ti, _)| *ti);
+        self.last.and_then(|i| self.items.get(i))
     }
 }
 
@@ -129,7 +128,9 @@ impl RawTrack {
         let Some(&(lt, _)) = self.track.at(t) else {
             return Ok(None);
         };
-        let idx = self.track.next - 1;
+        let Some(idx) = self.track.last else {
+            return Ok(None);
+        };
         if let Some((i, v)) = self.cache
             && i == idx
         {
