@@ -5,6 +5,7 @@ one for the whole module (starting Ray costs seconds).
 - a worker killed while its fold runs: Ray runs the fold again, the result is the same and the
   log shows the retry;
 - ``dataset --simulate`` split into one task per test id equals the single run;
+- a tiny ``study`` with ``--ray`` equals the local study;
 - a 4-trial ``sweep`` writes its best options, and ``cv`` with them reproduces its score.
 
 Data: the synthetic strain of conftest.py (a bump at the contact location), preprocessed by the
@@ -203,3 +204,22 @@ def test_sweep_writes_best_options_that_cv_reproduces(cluster, data, tmp_path) -
     report = json.loads((again / "report.json").read_text())
     for k, v in best["means"].items():
         assert report["mean"][k] == v, k
+
+
+def test_study_on_the_cluster_equals_the_local_run(cluster, tmp_path) -> None:
+    """A tiny study (one virtual robot, 3 test ids x 1 repetition, one fold, the paper's
+    recipe) with and without --ray: the same scores."""
+    base = [
+        "study", "--datasets", "calibrated:1", "--test-ids", "cv2", "cc2", "cv6",
+        "--repetitions", "1", "--hold-out", "cv2", "--recipes", "paper", "--epochs", "1",
+        "--dims", "8", "--trees", "5", "--inner-folds", "2",
+    ]  # fmt: skip
+    for name, extra in (("local", []), ("ray", ["--ray", cluster.address])):
+        argv = [*base, *extra, "--data-dir", str(tmp_path / name / "data")]
+        assert cli.main([*argv, "--out", str(tmp_path / name / "study")]) == 0
+    rows = {
+        name: json.loads((tmp_path / name / "study" / "results.json").read_text())["rows"]
+        for name in ("local", "ray")
+    }
+    assert len(rows["local"]) == 1
+    assert rows["ray"] == rows["local"]
