@@ -9,12 +9,22 @@
 use std::fmt;
 use std::str::FromStr;
 
-use crc::{CRC_16_ARC, CRC_16_UMTS, Crc, Table};
+use crc_fast::{CrcAlgorithm, Digest};
 
 /// CRC-16/ARC: reflected, init 0, xorout 0, check `0xBB3D`. The usual meaning of "CRC-16-ANSI".
-static ARC: Crc<u16, Table<16>> = Crc::<u16, Table<16>>::new(&CRC_16_ARC);
-/// CRC-16/BUYPASS (the `crc` crate's `CRC_16_UMTS`): unreflected, init 0, check `0xFEE8`.
-static BUYPASS: Crc<u16, Table<16>> = Crc::<u16, Table<16>>::new(&CRC_16_UMTS);
+const ARC: CrcAlgorithm = CrcAlgorithm::Crc16Arc;
+/// CRC-16/BUYPASS (the catalogue's CRC-16/UMTS): unreflected, init 0, check `0xFEE8`.
+const BUYPASS: CrcAlgorithm = CrcAlgorithm::Crc16Umts;
+
+/// The 16-bit checksum of `parts` in order, by carry-less multiplication where the CPU has it.
+fn crc16(algorithm: CrcAlgorithm, parts: &[&[u8]]) -> u16 {
+    let mut digest = Digest::new(algorithm);
+    for p in parts {
+        digest.update(p);
+    }
+    // A CRC-16 digest holds 16 bits.
+    (digest.finalize() & 0xFFFF) as u16
+}
 
 /// Which CRC variant is checked, and over which bytes. In a configuration file it is written by
 /// its settings name ([`CrcMode::name`]), e.g. `"arc_with_crlf"`.
@@ -62,18 +72,17 @@ impl CrcMode {
     /// Returns `None` for [`CrcMode::Off`].
     pub fn compute(self, json: &[u8]) -> Option<u16> {
         let (crc, crlf) = match self {
-            CrcMode::ArcWithCrlf => (&ARC, true),
-            CrcMode::ArcNoCrlf => (&ARC, false),
-            CrcMode::BuypassWithCrlf => (&BUYPASS, true),
-            CrcMode::BuypassNoCrlf => (&BUYPASS, false),
+            CrcMode::ArcWithCrlf => (ARC, true),
+            CrcMode::ArcNoCrlf => (ARC, false),
+            CrcMode::BuypassWithCrlf => (BUYPASS, true),
+            CrcMode::BuypassNoCrlf => (BUYPASS, false),
             CrcMode::Off => return None,
         };
-        let mut digest = crc.digest();
-        digest.update(json);
-        if crlf {
-            digest.update(b"\r\n");
-        }
-        Some(digest.finalize())
+        Some(if crlf {
+            crc16(crc, &[json, b"\r\n"])
+        } else {
+            crc16(crc, &[json])
+        })
     }
 }
 
@@ -145,8 +154,25 @@ pub(crate) mod tests {
 
     #[test]
     fn check_values_of_the_catalogue() {
-        assert_eq!(ARC.checksum(b"123456789"), 0xBB3D);
-        assert_eq!(BUYPASS.checksum(b"123456789"), 0xFEE8);
+        assert_eq!(crc16(ARC, &[b"123456789"]), 0xBB3D);
+        assert_eq!(crc16(BUYPASS, &[b"123456789"]), 0xFEE8);
+    }
+
+    /// The SIMD CRC against the catalogue's table implementation, at every length around the
+    /// SIMD block sizes and split anywhere.
+    #[test]
+    fn fast_crc_equals_the_table_crc() {
+        use crc::{CRC_16_ARC, CRC_16_UMTS, Crc};
+        let table = [Crc::<u16>::new(&CRC_16_ARC), Crc::<u16>::new(&CRC_16_UMTS)];
+        let data: Vec<u8> = (0..3000u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+        for (alg, reference) in [ARC, BUYPASS].into_iter().zip(&table) {
+            for n in (0..300).chain([511, 512, 513, 1023, 1024, 1025, 2999, 3000]) {
+                let d = &data[..n];
+                assert_eq!(crc16(alg, &[d]), reference.checksum(d), "{alg:?} len {n}");
+                let (a, b) = d.split_at(n / 3);
+                assert_eq!(crc16(alg, &[a, b]), reference.checksum(d), "{alg:?} split {n}");
+            }
+        }
     }
 
     #[test]
@@ -165,7 +191,7 @@ pub(crate) mod tests {
         assert_ne!(CrcMode::ArcNoCrlf.compute(VECTOR.as_bytes()), Some(0xB8C8));
         assert_eq!(
             CrcMode::ArcNoCrlf.compute(VECTOR.as_bytes()),
-            Some(ARC.checksum(VECTOR.as_bytes()))
+            Some(crc16(ARC, &[VECTOR.as_bytes()]))
         );
     }
 
