@@ -139,6 +139,41 @@ fn bench_decode<M: CriterionMeasurement>(c: &mut Criterion<M>, clock: &str) {
         });
     }
     g.finish();
+    // Where the time goes: the checksum alone and the JSON fast path alone, on the same bytes.
+    let mut g = c.benchmark_group(format!("decode_parts_{clock}"));
+    for gauges in [263usize, 10_000] {
+        let bytes = frame(gauges);
+        // `{..}` + `\r\n` + 4 hex + NUL
+        let json = &bytes[..bytes.len() - 7];
+        assert!(odisi::__fast_measurement_accepts(json));
+        g.throughput(Throughput::Bytes(json.len() as u64));
+        g.bench_function(format!("crc_{gauges}_gauges"), |b| {
+            b.iter(|| CrcMode::ArcWithCrlf.compute(black_box(json)))
+        });
+        // The same CRC by the catalogue's slice-by-16 table (the previous implementation).
+        let table = crc::Crc::<u16, crc::Table<16>>::new(&crc::CRC_16_ARC);
+        assert_eq!(
+            CrcMode::ArcWithCrlf.compute(json),
+            Some({
+                let mut d = table.digest();
+                d.update(json);
+                d.update(b"\r\n");
+                d.finalize()
+            })
+        );
+        g.bench_function(format!("crc_table16_{gauges}_gauges"), |b| {
+            b.iter(|| {
+                let mut d = table.digest();
+                d.update(black_box(json));
+                d.update(b"\r\n");
+                d.finalize()
+            })
+        });
+        g.bench_function(format!("json_fast_path_{gauges}_gauges"), |b| {
+            b.iter(|| odisi::__fast_measurement_accepts(black_box(json)))
+        });
+    }
+    g.finish();
 }
 
 fn python_baseline() {

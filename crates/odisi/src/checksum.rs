@@ -164,13 +164,19 @@ pub(crate) mod tests {
     fn fast_crc_equals_the_table_crc() {
         use crc::{CRC_16_ARC, CRC_16_UMTS, Crc};
         let table = [Crc::<u16>::new(&CRC_16_ARC), Crc::<u16>::new(&CRC_16_UMTS)];
-        let data: Vec<u8> = (0..3000u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+        let data: Vec<u8> = (0..3000u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect();
         for (alg, reference) in [ARC, BUYPASS].into_iter().zip(&table) {
             for n in (0..300).chain([511, 512, 513, 1023, 1024, 1025, 2999, 3000]) {
                 let d = &data[..n];
                 assert_eq!(crc16(alg, &[d]), reference.checksum(d), "{alg:?} len {n}");
                 let (a, b) = d.split_at(n / 3);
-                assert_eq!(crc16(alg, &[a, b]), reference.checksum(d), "{alg:?} split {n}");
+                assert_eq!(
+                    crc16(alg, &[a, b]),
+                    reference.checksum(d),
+                    "{alg:?} split {n}"
+                );
             }
         }
     }

@@ -190,9 +190,8 @@ impl<'a> P<'a> {
             return Some(out);
         }
         loop {
-            // Inline fast paths for `-?d+(.d+)?` (eight bytes at a time where 17 bytes are
-            // left, else digit by digit); anything else goes through the general one.
-            let v = match self.swar_f32().or_else(|| self.simple_f32()) {
+            // Inline fast path for `-?d+(.d+)?`; anything else goes through the general one.
+            let v = match self.simple_f32() {
                 Some(v) => v,
                 None => self.f32_or_null()?,
             };
@@ -222,49 +221,6 @@ impl<'a> P<'a> {
                 _ => return None,
             }
         }
-    }
-
-    /// `-?[1-9]?d*(.d+)?` with at most 7 integer and 7 fraction digits, without exponent,
-    /// read eight bytes at a time without a branch per digit and converted exactly through f64
-    /// (the same value as [`P::simple_f32`]); `None` (nothing consumed) for anything else,
-    /// and when fewer than 17 bytes are left (the caller then uses the digit-by-digit path).
-    #[inline(always)]
-    fn swar_f32(&mut self) -> Option<f32> {
-        let s = self.b.get(self.i..)?;
-        let neg = s.first() == Some(&b'-');
-        let k = usize::from(neg);
-        // 16 bytes after the sign: an integer part of up to 7 digits, the point, up to 7
-        // fraction digits and the byte after them are inside.
-        if s.len() < k + 17 {
-            return None;
-        }
-        let lo = load8(s, k)?;
-        let n_int = digit_run(lo);
-        // No digit, 8 or more (maybe more than 7), or a leading zero: not this path.
-        if n_int == 0 || n_int == 8 || (n_int > 1 && lo as u8 == b'0') {
-            return None;
-        }
-        let mut end = k + n_int;
-        let (frac, n_frac) = if s.get(end) == Some(&b'.') {
-            let f = load8(s, end + 1)?;
-            let n = digit_run(f);
-            if n == 0 || n == 8 {
-                return None;
-            }
-            end += 1 + n;
-            (swar_value(f, n), n)
-        } else {
-            (0, 0)
-        };
-        if matches!(s.get(end), Some(b'e' | b'E')) {
-            return None;
-        }
-        // At most 14 digits < 2^53, and 10^7 is exact: one correctly rounded division.
-        let mant = swar_value(lo, n_int) * POW10_U64.get(n_frac)? + frac;
-        let v = mant as f64 / *POW10.get(n_frac)?;
-        self.i += end;
-        let v = v as f32;
-        Some(f32::from_bits(v.to_bits() | (u32::from(neg) << 31)))
     }
 
     /// `-?[1-9]?d*(.d+)?` with at most 15 significant digits, without exponent, converted
@@ -368,40 +324,6 @@ const POW10_U64: [u64; 9] = [
     10_000_000,
     100_000_000,
 ];
-
-/// The 8 bytes at `s[at..]` as a little-endian word (byte `at` lowest).
-#[inline(always)]
-fn load8(s: &[u8], at: usize) -> Option<u64> {
-    let mut raw = [0u8; 8];
-    raw.copy_from_slice(s.get(at..at + 8)?);
-    Some(u64::from_le_bytes(raw))
-}
-
-/// How many of the word's bytes, from the lowest, are ASCII digits before the first other
-/// byte (0..=8).
-#[inline(always)]
-fn digit_run(v: u64) -> usize {
-    // A byte is a digit iff its high nibble is 3 and adding 6 keeps it there. A carry out of
-    // a byte (only from 0xFA..=0xFF, not digits) reaches only bytes after the first non-digit.
-    let hi = (v & 0xF0F0_F0F0_F0F0_F0F0)
-        | ((v.wrapping_add(0x0606_0606_0606_0606) & 0xF0F0_F0F0_F0F0_F0F0) >> 4);
-    ((hi ^ 0x3333_3333_3333_3333).trailing_zeros() / 8) as usize
-}
-
-/// The value of the first `n` (1..=8) bytes of the word, all ASCII digits, lowest byte the
-/// most significant digit.
-#[inline(always)]
-fn swar_value(v: u64, n: usize) -> u64 {
-    // Keep the n leading digits as the low digits of an 8-digit number (a borrow from a
-    // non-digit byte only reaches the bytes shifted out).
-    let d = v
-        .wrapping_sub(0x3030_3030_3030_3030)
-        .checked_shl(8 * (8 - n) as u32)
-        .unwrap_or(0);
-    let d = (d & 0x0F0F_0F0F_0F0F_0F0F).wrapping_mul(2561) >> 8;
-    let d = (d & 0x00FF_00FF_00FF_00FF).wrapping_mul(6_553_601) >> 16;
-    (d & 0x0000_FFFF_0000_FFFF).wrapping_mul(42_949_672_960_001) >> 32
-}
 
 /// Appends the run of ASCII digits at `s[*k..]` to `mant` (wrapping: the caller rejects more
 /// than 19 digits), eight at a time where 8 bytes are available (SWAR, no branch per digit).
@@ -690,54 +612,44 @@ mod tests {
         assert!(accepted > 250, "the fast path took only {accepted} of 300");
     }
 
-    /// The eight-bytes-at-a-time path gives the digit-by-digit path's value and length, or
-    /// defers; it takes every plain number of up to 7 + 7 digits.
+    /// What the encoder writes for a measurement (as the simulator and the benches send it)
+    /// takes the fast path, every number through the inline number path.
     #[test]
-    fn swar_path_matches_the_digit_loop() {
-        let mut x: u64 = 0x2545_F491_4F6C_DD1D;
-        let mut next = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x
+    fn encoded_measurements_take_the_fast_path() {
+        let data: Vec<f32> = (0..263u16)
+            .map(|k| 1234.5 * (f32::from(k) * 0.1).sin() - 17.25)
+            .collect();
+        let m = crate::message::Measurement {
+            channel: 1,
+            sequence: 7,
+            device_time: crate::message::DeviceTime {
+                year: 2026,
+                month: 12,
+                day: 13,
+                hours: 8,
+                minutes: 30,
+                seconds: 1,
+                milliseconds: 250,
+                time_zone: "UTC-0".into(),
+            },
+            serial: "SIM0001".into(),
+            product: "ODiSI 6000".into(),
+            version: 2,
+            quality: vec![0.75; data.len()],
+            data,
         };
-        let mut forms: Vec<String> = [
-            "0", "-0", "0.0", "-0.0", "7", "12.5", "-3.25", "9999999", "9999999.9999999",
-            "-1234567.7654321", "12345678", "1.23456789", "0.1234567", "00.5", "01", "-", "1.",
-            ".5", "1e5", "1.5e3", "-2E-2", "null", "1.2.3", "-.5", "--1", "1a", "0x1",
-        ]
-        .iter()
-        .map(|s| (*s).to_owned())
-        .collect();
-        for _ in 0..20_000 {
-            let bits = next();
-            let int = (bits >> 8) % 10u64.pow(1 + (bits % 8) as u32);
-            let nf = ((bits >> 4) % 9) as usize;
-            let frac = (bits >> 32) % 10u64.pow(nf as u32);
-            let sign = if bits & 1 == 1 { "-" } else { "" };
-            forms.push(if nf == 0 {
-                format!("{sign}{int}")
-            } else {
-                format!("{sign}{int}.{frac:0nf$}")
-            });
+        let mut json = Vec::new();
+        crate::message::measurement_json(&m, &mut json);
+        assert!(agree(&json), "{}", String::from_utf8_lossy(&json));
+        let text = String::from_utf8_lossy(&json).into_owned();
+        let start = text.find("\"data\": [").unwrap() + 9;
+        let mut p = P { b: &json, i: start };
+        let mut inline = 0;
+        for _ in 0..200 {
+            inline += usize::from(p.simple_f32().is_some());
+            p.i += usize::from(p.b[p.i] == b',') + usize::from(p.b[p.i + 1] == b' ');
         }
-        let mut taken = 0;
-        for f in &forms {
-            for tail in [", 1.5, 2.25, 3.125]", ",-1.5,-2.25,-3.125]", " ]                "] {
-                let text = format!("{f}{tail}");
-                let mut a = P { b: text.as_bytes(), i: 0 };
-                let mut b = P { b: text.as_bytes(), i: 0 };
-                let Some(v) = a.swar_f32() else {
-                    assert_eq!(a.i, 0, "{text}: consumed while deferring");
-                    continue;
-                };
-                taken += 1;
-                let w = b.simple_f32().unwrap_or_else(|| panic!("{text}: only the SWAR path"));
-                assert_eq!(v.to_bits(), w.to_bits(), "{text}");
-                assert_eq!(a.i, b.i, "{text}");
-            }
-        }
-        assert!(taken > 35_000, "the SWAR path took only {taken}");
+        assert_eq!(inline, 200, "{}", &text[start..start + 200]);
     }
 
     #[test]
