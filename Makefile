@@ -12,7 +12,7 @@ VENV_STAMP := $(VENV)/.clf-rig-requirements-$(REQ_HASH)
 # Python files ruff checks (the package, the vendor cross-checks, scripts beside the crates).
 PY_SOURCES = $(shell git ls-files '*.py' '*.pyi')
 
-.PHONY: test test-rust test-python lint fmt venv python-ext clean-venv demo reproduce
+.PHONY: test test-rust test-python lint fmt venv python-ext clean-venv demo reproduce bench
 
 test: test-rust test-python
 
@@ -57,6 +57,13 @@ lint: venv
 fmt: venv
 	$(CARGO) fmt --all
 	$(PY) -m ruff format $(PY_SOURCES)
+
+# Every bench (release build; the headline bench first: OMSP bytes in, estimate line out, beside
+# the paper-style Python path), then one table of figure, goal, Python in the same run and the
+# machine: reports/bench/table.md, each bench's output beside it. BENCH_ONLY="headline ..."
+# runs some of them (names in scripts/bench_table.py).
+bench: venv
+	CARGO=$(CARGO) CLF_PYTHON=$(PY) ODISI_BENCH_PYTHON=$(PY) $(PY) scripts/bench_table.py $(if $(BENCH_ONLY),--only $(BENCH_ONLY))
 
 # The whole system on the virtual rig: release build, `clf-rig sim`, `clf-rig record` of one
 # test id, `clf-rig infer` live with models/default next to the rig's truth, then a summary.
