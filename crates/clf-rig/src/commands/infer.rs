@@ -74,6 +74,7 @@ use tokio::sync::watch;
 use crate::cli::InferArgs;
 use crate::config::Config;
 use crate::estimate::load_cascade;
+use crate::signals::OperatorSignals;
 use crate::sim_control::{self, TruthLine};
 use crate::{exit, messages, rig, writer};
 
@@ -599,19 +600,9 @@ async fn first_frame(
     }
 }
 
-async fn stop_signal() -> End {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        if let Ok(mut term) = signal(SignalKind::terminate()) {
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-            return End::Operator;
-        }
-    }
-    let _ = tokio::signal::ctrl_c().await;
+/// The first operator stop (Ctrl-C or SIGTERM) ends the run.
+async fn stop_signal(mut signals: OperatorSignals) -> End {
+    signals.next().await;
     End::Operator
 }
 
@@ -621,6 +612,8 @@ async fn live(
     mut cascade: Cascade,
     timing: Timing,
 ) -> anyhow::Result<Summary> {
+    // Installed before anything connects: a signal from here on ends the run.
+    let signals = OperatorSignals::listen().context("installing the Ctrl-C handler")?;
     let addr = cfg.odisi.address.clone();
     let channel = cfg.odisi.channel;
     let started = Instant::now();
@@ -655,7 +648,7 @@ async fn live(
         .ok_or_else(|| exit::usage(anyhow!("--channel must be 1..8")))?;
     let mut metadata = client.metadata();
 
-    let stop = stop_signal();
+    let stop = stop_signal(signals);
     tokio::pin!(stop);
     let sleep_until = async {
         match deadline {
