@@ -7,10 +7,11 @@
 //! [`screw`], [`travel`], [`motor_driver_config`], [`gauge_driver_config`],
 //! [`odisi_client_config`] and, for the virtual rig, [`virtual_rig_config`].
 //!
-//! The bring-up of each device lives here too: [`connect_interrogator`] (connect and wait for
-//! the first frame, check the gauge count), [`bring_up_motor`] (ping, mode, profile, torque on,
-//! home here), [`open_motor_read_only`] (ping only: `infer` never commands the servo) and
-//! [`connect_gauge`] (identity, unit, zero, first reading, then polling).
+//! Bring-up shared by the commands lives here too: [`connect_interrogator`] (connect and wait
+//! for the first frame; [`Interrogator::check_gauges`] against the configuration) and
+//! [`open_motor_read_only`] (ping only: `infer` never commands the servo). `record`'s own
+//! bring-up (look at the servo and the gauge before touching them, start-up checks, then
+//! homing and taring) builds on [`motor_driver_config`] and [`gauge_driver_config`].
 
 use std::path::Path;
 use std::sync::Arc;
@@ -222,17 +223,6 @@ impl Interrogator {
     }
 }
 
-/// Open the servo at `path`, bring it up (ping, model, mode, profile, torque on) and take its
-/// present position as home.
-pub async fn bring_up_motor(
-    config: &Config,
-    path: &str,
-) -> anyhow::Result<actuator::driver::Xm430> {
-    let motor = actuator::driver::Xm430::open(path, motor_driver_config(config))
-        .with_context(|| format!("opening the motor port {path}"))?;
-    home_motor(config, motor, path, None).await
-}
-
 /// Bring up an opened servo (torque on, Bus Watchdog armed) and set its home: `home_ticks`, or
 /// its present position.
 pub async fn home_motor(
@@ -279,22 +269,6 @@ pub async fn open_motor_read_only(
         ping.firmware
     );
     Ok(driver)
-}
-
-/// Connect to the gauge at `path` (identity, unit, zero, settings check, first reading) and
-/// start polling it.
-pub async fn connect_gauge(config: &Config, path: &str) -> anyhow::Result<gauge::GaugeHandle> {
-    let port = gauge::open_serial(path, config.gauge.baud)
-        .with_context(|| format!("opening the gauge port {path}"))?;
-    let g = gauge::Gauge::connect(
-        port,
-        gauge_driver_config(config),
-        Arc::new(gauge::SystemClock),
-    )
-    .await
-    .with_context(|| format!("connecting to the gauge on {path}"))?;
-    tracing::info!("gauge {path}: {}", g.info().model);
-    Ok(g.spawn())
 }
 
 #[cfg(test)]
