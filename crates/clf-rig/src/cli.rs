@@ -99,6 +99,9 @@ pub struct RecordArgs {
     /// With --infer: also write one JSON line per estimate to this file (a FIFO works).
     #[arg(long, value_name = "FILE", requires = "infer")]
     pub estimates: Option<PathBuf>,
+    /// With --infer: --ros2 publishes each estimate on the ROS 2 graph (as `infer --ros2`).
+    #[command(flatten)]
+    pub ros2: Ros2Args,
     /// Present Position (ticks) of the rig's home, 0 mm of tendon travel (as `infer
     /// --home-ticks`; valid while the servo stays powered). The start-up checks then refuse a
     /// servo outside the travel limits or away from the start position. Default: home is where
@@ -248,7 +251,7 @@ pub struct InferArgs {
     pub ros2: Ros2Args,
 }
 
-/// The ROS 2 options of `infer` (and of `record` once it estimates).
+/// The ROS 2 options of `infer` and `record --infer`.
 #[derive(Debug, Clone, Default, Args)]
 pub struct Ros2Args {
     /// Publish each estimate on the ROS 2 graph: /clf/estimate (clf_msgs/msg/ContactEstimate),

@@ -113,6 +113,8 @@ pub struct EstimatorStats {
     pub latencies_ns: Vec<u64>,
     /// Estimates lost per sink.
     pub dropped: Vec<(&'static str, u64)>,
+    /// The ROS 2 publisher's summary (`--ros2`).
+    pub ros2: Option<String>,
 }
 
 impl EstimatorStats {
@@ -132,14 +134,19 @@ impl EstimatorStats {
             .iter()
             .map(|(n, d)| format!("{n} {d}"))
             .collect();
-        format!(
+        let mut s = format!(
             "estimates: {} frames taken, {} estimates ({} contact), {} refused; {lat}; dropped per sink: {}",
             self.frames,
             self.estimates,
             self.contact,
             self.refused,
             dropped.join(", ")
-        )
+        );
+        if let Some(r) = &self.ros2 {
+            s.push('\n');
+            s.push_str(r.trim_end());
+        }
+        s
     }
 }
 
@@ -251,6 +258,7 @@ pub struct LiveEstimates {
     current: Arc<std::sync::Mutex<Option<crate::writer::WriterHandle>>>,
     written: Arc<AtomicU64>,
     sinks: Vec<std::thread::JoinHandle<()>>,
+    ros2: Option<std::thread::JoinHandle<String>>,
 }
 
 /// Estimates a sink's queue holds (about 10 s at 100 Hz).
@@ -258,13 +266,15 @@ pub const SINK_QUEUE: usize = 1024;
 
 impl LiveEstimates {
     /// Start the estimator with an MCAP sink and, with `jsonl`, a sink writing one
-    /// [`clf_infer::EstimateLine`] per estimate to that file (flushed per line; a FIFO works).
+    /// [`clf_infer::EstimateLine`] per estimate to that file (flushed per line; a FIFO works);
+    /// with `ros2`, a sink handing each estimate to the ROS 2 publisher.
     pub fn start(
         cascade: Cascade,
         newest: watch::Receiver<Option<Arc<odisi::Received>>>,
         motor: watch::Receiver<MotorReading>,
         motor_period: Duration,
         jsonl: Option<&Path>,
+        ros2: Option<crate::ros2::Ros2Output>,
     ) -> anyhow::Result<Self> {
         let mut fanout = Fanout::default();
         let current: Arc<std::sync::Mutex<Option<crate::writer::WriterHandle>>> = Arc::default();
@@ -327,12 +337,34 @@ impl LiveEstimates {
                     })?,
             );
         }
+        let ros2 = match ros2 {
+            Some(out) => {
+                let mut rx = fanout.subscribe("ros2", SINK_QUEUE);
+                Some(
+                    std::thread::Builder::new()
+                        .name("clf-rig-estimate-ros2".into())
+                        .spawn(move || {
+                            // `offer` only queues (the publisher has its own thread).
+                            while let Some(m) = rx.blocking_recv() {
+                                out.offer(crate::messages::estimate(
+                                    m.frame_host_time_ns,
+                                    m.host_time_ns,
+                                    &m.estimate,
+                                ));
+                            }
+                            out.finish()
+                        })?,
+                )
+            }
+            None => None,
+        };
         let estimator = spawn_estimator(cascade, newest, motor, motor_period, fanout)?;
         Ok(Self {
             estimator,
             current,
             written,
             sinks,
+            ros2,
         })
     }
 
@@ -354,10 +386,11 @@ impl LiveEstimates {
 
     /// Stop the estimator and its sinks.
     pub fn finish(self) -> EstimatorStats {
-        let stats = self.estimator.finish();
+        let mut stats = self.estimator.finish();
         for s in self.sinks {
             let _ = s.join();
         }
+        stats.ros2 = self.ros2.and_then(|s| s.join().ok());
         stats
     }
 }

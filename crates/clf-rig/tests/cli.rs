@@ -68,3 +68,46 @@ fn a_bad_configuration_names_the_key_and_exits_2() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/c.toml"));
 }
+
+#[test]
+fn ros2_flags_are_refused_where_they_cannot_apply() {
+    // record --ros2 publishes live estimates: without --infer there are none.
+    let out = clf_rig(&["record", "--config", "x.toml", "--test", "cv3", "--ros2"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("needs --infer"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // --ros2-streams without --ros2 is a clap usage error.
+    let out = clf_rig(&[
+        "infer",
+        "--model",
+        "m",
+        "--odisi",
+        "127.0.0.1:1",
+        "--ros2-streams",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    // A domain id ROS 2 does not accept is refused by name before anything is opened.
+    let out = Command::new(env!("CARGO_BIN_EXE_clf-rig"))
+        .args([
+            "infer",
+            "--model",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/default"),
+            "--odisi",
+            "127.0.0.1:1",
+            "--ros2",
+        ])
+        .env("ROS_DOMAIN_ID", "999")
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("run clf-rig");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    if cfg!(feature = "ros2") {
+        assert!(err.contains("ROS_DOMAIN_ID=\"999\""), "{err}");
+    } else {
+        assert!(err.contains("built without ROS 2 support"), "{err}");
+    }
+}

@@ -93,6 +93,7 @@ async fn run_with(
         overwrite: true,
         infer: infer.then(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default")),
         estimates: infer.then(|| dir.join("estimates.jsonl")),
+        ros2: Default::default(),
         on_event: Some(hook),
         virtual_rig: Some(virtual_rig),
         override_startup_checks: false,

@@ -88,6 +88,8 @@ pub struct RecordOptions {
     pub infer: Option<PathBuf>,
     /// With `infer`: also one JSON line per estimate to this file (`--estimates`).
     pub estimates: Option<PathBuf>,
+    /// With `infer`: publish the estimates on the ROS 2 graph (`--ros2`).
+    pub ros2: crate::cli::Ros2Args,
     /// Called on every protocol event with the in-process virtual rig (if any); returning
     /// `true` is an operator stop. Tests inject simulator faults here.
     pub on_event: Option<EventHook>,
@@ -149,6 +151,16 @@ pub fn rig_config(args: &RecordArgs) -> anyhow::Result<Config> {
 }
 
 pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
+    if args.ros2.ros2 && args.infer.is_none() {
+        return Err(exit::usage(anyhow::anyhow!(
+            "--ros2 publishes the live estimates: it needs --infer MODEL"
+        )));
+    }
+    if args.ros2.ros2_streams {
+        return Err(exit::usage(anyhow::anyhow!(
+            "--ros2-streams is not available with record yet (record --infer --ros2 publishes the estimates; infer --ros2 --ros2-streams publishes the strain frames)"
+        )));
+    }
     let config = rig_config(&args)?;
     let tests = if args.all {
         TestId::all()
@@ -178,6 +190,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
         overwrite: args.force,
         infer: args.infer,
         estimates: args.estimates,
+        ros2: args.ros2,
         on_event: None,
         virtual_rig: None,
         override_startup_checks: args.override_startup_checks,
@@ -516,12 +529,14 @@ fn start_live(
         "live estimates with {} on channel {channel}, logged as /clf/estimate",
         cascade.manifest().name
     );
+    let ros2 = crate::ros2::start(&opts.ros2)?;
     estimate::LiveEstimates::start(
         cascade,
         dev.newest.clone(),
         dev.motor_position.subscribe(),
         crate::config::motor_poll_period(opts.config.motor.baud),
         opts.estimates.as_deref(),
+        ros2,
     )
 }
 
