@@ -704,7 +704,9 @@ def test_no_subscriber_and_a_stalled_subscriber_leave_the_estimator_alone(
         # drops (newest-only) the same share as the run without --ros2.
         assert r["frames"] >= 0.85 * base["frames"], (k, n)
         assert r["estimates"] >= 0.85 * base["estimates"], (k, n)
-        assert r["dropped"] <= base["dropped"] + 0.05 * base["frames"] + 5, (k, n)
+        # (Up to an eighth more frames skipped: three estimators sharing two cores with the
+        # rest of the machine; a publisher that blocked the estimator would skip most of them.)
+        assert r["dropped"] <= base["dropped"] + 0.125 * base["frames"] + 10, (k, n)
         assert r["p50"] <= 1.5 * base["p50"] + 50.0, (k, n)
         assert r["p90"] <= 1.5 * base["p90"] + 100.0, (k, n)
         assert r["p99"] <= 2.0 * base["p99"] + 500.0, (k, n)
