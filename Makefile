@@ -12,9 +12,9 @@ VENV_STAMP := $(VENV)/.clf-rig-requirements-$(REQ_HASH)
 # Python files ruff checks (the package, the vendor cross-checks, scripts beside the crates).
 PY_SOURCES = $(shell git ls-files '*.py' '*.pyi')
 
-.PHONY: test test-rust test-python lint fmt venv python-ext clean-venv demo reproduce bench
+.PHONY: test test-rust test-python lint fmt venv python-ext clean-venv demo reproduce bench test-live
 
-test: test-rust test-python
+test: test-rust test-python test-live
 
 # The ROS 2 publisher (cargo feature `ros2` of clf-rig) is built and tested with everything else.
 FEATURES := --features clf-rig/ros2
@@ -31,6 +31,12 @@ test-python: python-ext
 	$(CARGO) build --locked -p clf-rig $(FEATURES)
 	$(PY) -m pytest -q tests/python
 	cd py && $(PY) -m pytest -q tests
+
+# The live view seen by Foxglove's own client (tests/live, Node >= 18, packages pinned by its
+# package-lock.json): clf-rig infer --live on the virtual rig, about 90 s.
+test-live:
+	$(CARGO) build --locked -p clf-rig
+	cd tests/live && npm ci --no-audit --no-fund --silent && CLF_RIG=$${CARGO_TARGET_DIR:-$(CURDIR)/target}/debug/clf-rig npm test --silent
 
 python-ext: venv
 	VIRTUAL_ENV=$(VENV) PATH="$(VENV)/bin:$$PATH" $(VENV)/bin/maturin develop --quiet -m py/Cargo.toml

@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Marker.msg"
   "msg/Markers.msg"
   "msg/ProtocolEvent.msg"
+  "msg/Shape.msg"
   "msg/StrainFrame.msg"
 )
 

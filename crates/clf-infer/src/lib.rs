@@ -63,6 +63,7 @@ pub mod golden;
 pub mod metrics;
 pub mod preprocess;
 pub mod regressor;
+pub mod shape;
 pub mod trees;
 
 pub use bundle::{Bundle, BundleError, Manifest, StreamMismatch};
@@ -74,4 +75,5 @@ pub use golden::{Golden, GoldenError, GoldenReport};
 pub use metrics::{ReplayAccumulator, ReplayMetrics, Truth};
 pub use preprocess::{PreprocessError, Preprocessed, Preprocessing};
 pub use regressor::{CnnFilm, Readout, Regions, RegressorError};
+pub use shape::{Shape, ShapeError, ShapeParams};
 pub use trees::{TreeEnsemble, TreeError};

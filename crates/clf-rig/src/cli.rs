@@ -249,6 +249,8 @@ pub struct InferArgs {
     pub metadata_timeout: f64,
     #[command(flatten)]
     pub ros2: Ros2Args,
+    #[command(flatten)]
+    pub live: crate::live_view::LiveArgs,
 }
 
 /// The ROS 2 options of `infer` and `record --infer`.

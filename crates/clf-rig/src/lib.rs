@@ -9,6 +9,7 @@ pub mod commands;
 pub mod config;
 pub mod estimate;
 pub mod exit;
+pub mod live_view;
 pub mod logging;
 pub mod messages;
 pub mod rig;

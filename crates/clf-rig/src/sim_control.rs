@@ -84,6 +84,14 @@ pub struct TruthLine {
     pub normal_force_n: Option<f64>,
     pub tension_n: Option<f64>,
     pub travel_mm: Option<f64>,
+    /// True tip position in the base frame, mm.
+    #[serde(default)]
+    pub tip_x_mm: Option<f64>,
+    #[serde(default)]
+    pub tip_y_mm: Option<f64>,
+    /// True tip angle, degrees.
+    #[serde(default)]
+    pub tip_angle_deg: Option<f64>,
 }
 
 fn finite(v: f64) -> Option<f64> {
@@ -101,6 +109,9 @@ impl From<&TruthSample> for TruthLine {
             normal_force_n: finite(t.truth.normal_force_n),
             tension_n: finite(t.truth.tension_n),
             travel_mm: finite(t.truth.travel_mm),
+            tip_x_mm: finite(t.truth.tip_x_mm),
+            tip_y_mm: finite(t.truth.tip_y_mm),
+            tip_angle_deg: finite(t.truth.tip_angle_deg),
         }
     }
 }
@@ -351,6 +362,9 @@ mod tests {
             normal_force_n: None,
             tension_n: Some(1.5),
             travel_mm: Some(0.25),
+            tip_x_mm: Some(160.0),
+            tip_y_mm: Some(-20.0),
+            tip_angle_deg: None,
         });
         let text = serde_json::to_string(&line).unwrap();
         assert_eq!(serde_json::from_str::<ServerLine>(&text).unwrap(), line);

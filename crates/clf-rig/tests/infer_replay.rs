@@ -1011,6 +1011,9 @@ async fn truth_server(offset_ns: u64) -> (String, tokio::task::JoinHandle<()>) {
                 normal_force_n: Some(0.05),
                 tension_n: Some(1.0),
                 travel_mm: Some(2.5),
+                tip_x_mm: None,
+                tip_y_mm: None,
+                tip_angle_deg: None,
             });
             let mut s = serde_json::to_string(&line).unwrap();
             s.push('\n');

@@ -70,17 +70,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             let mut n = 0usize;
             for m in &one_second {
-                n += match m {
-                    AnyMessage::Strain(x) => x.to_cdr().len(),
-                    AnyMessage::ActuatorState(x) => x.to_cdr().len(),
-                    AnyMessage::Force(x) => x.to_cdr().len(),
-                    AnyMessage::Markers(x) => x.to_cdr().len(),
-                    AnyMessage::ContactTruth(x) => x.to_cdr().len(),
-                    AnyMessage::ContactEstimate(x) => x.to_cdr().len(),
-                    AnyMessage::OdisiMetadata(x) => x.to_cdr().len(),
-                    AnyMessage::ProtocolEvent(x) => x.to_cdr().len(),
-                    AnyMessage::ActuatorCommand(x) => x.to_cdr().len(),
-                };
+                n += m.to_cdr().len();
             }
             n
         })

@@ -40,17 +40,7 @@ fn main() {
     let mut out = std::io::stdout().lock();
     let mut strain = 0u64;
     for m in SynthRig::new(cfg) {
-        let t = match &m {
-            AnyMessage::Strain(s) => s.host_time_ns,
-            AnyMessage::ActuatorState(s) => s.host_time_ns,
-            AnyMessage::Force(s) => s.host_time_ns,
-            AnyMessage::Markers(s) => s.host_time_ns,
-            AnyMessage::ContactTruth(s) => s.host_time_ns,
-            AnyMessage::ContactEstimate(s) => s.host_time_ns,
-            AnyMessage::OdisiMetadata(s) => s.host_time_ns,
-            AnyMessage::ProtocolEvent(s) => s.host_time_ns,
-            AnyMessage::ActuatorCommand(s) => s.host_time_ns,
-        };
+        let t = m.log_time_ns();
         let now = now_ns();
         if t > now {
             std::thread::sleep(Duration::from_nanos(t - now));

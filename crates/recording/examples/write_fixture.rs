@@ -70,6 +70,15 @@ fn fields(m: &AnyMessage) -> Value {
             "host_time_ns": t.host_time_ns, "contact": t.contact,
             "location_mm": f(t.location_mm), "force_n": f(t.force_n),
         }),
+        AnyMessage::Shape(x) => json!({
+            "host_time_ns": x.host_time_ns, "frame_host_time_ns": x.frame_host_time_ns,
+            "sequence": x.sequence, "s_mm": f32s(&x.s_mm), "x_mm": f32s(&x.x_mm),
+            "y_mm": f32s(&x.y_mm), "curvature_per_m": f32s(&x.curvature_per_m),
+            "tip_x_mm": f(x.tip_x_mm), "tip_y_mm": f(x.tip_y_mm),
+            "tip_angle_deg": f(x.tip_angle_deg), "contact_s_mm": f(x.contact_s_mm),
+            "contact_x_mm": f(x.contact_x_mm), "contact_y_mm": f(x.contact_y_mm),
+            "force_n": f(x.force_n),
+        }),
     }
 }
 
@@ -126,17 +135,7 @@ fn main() {
     let mut expected = Vec::new();
     for m in &messages {
         write_any(&mut w, m).unwrap();
-        let log_time = match m {
-            AnyMessage::Strain(x) => x.host_time_ns,
-            AnyMessage::OdisiMetadata(x) => x.host_time_ns,
-            AnyMessage::ActuatorState(x) => x.host_time_ns,
-            AnyMessage::ActuatorCommand(x) => x.host_time_ns,
-            AnyMessage::Force(x) => x.host_time_ns,
-            AnyMessage::Markers(x) => x.host_time_ns,
-            AnyMessage::ProtocolEvent(x) => x.host_time_ns,
-            AnyMessage::ContactEstimate(x) => x.host_time_ns,
-            AnyMessage::ContactTruth(x) => x.host_time_ns,
-        };
+        let log_time = m.log_time_ns();
         expected.push(json!({
             "topic": m.topic().name(),
             "type": m.topic().type_name(),

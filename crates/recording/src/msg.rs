@@ -23,6 +23,7 @@ pub mod schema_text {
     pub const CONTACT_ESTIMATE: &str =
         include_str!("../../../ros/clf_msgs/msg/ContactEstimate.msg");
     pub const CONTACT_TRUTH: &str = include_str!("../../../ros/clf_msgs/msg/ContactTruth.msg");
+    pub const SHAPE: &str = include_str!("../../../ros/clf_msgs/msg/Shape.msg");
     /// `std_msgs/msg/String` as shipped with ROS 2 (its comment lines left out).
     pub const STD_STRING: &str = "string data\n";
 }
@@ -61,10 +62,11 @@ pub enum Topic {
     ProtocolEvent,
     ContactEstimate,
     ContactTruth,
+    Shape,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 9] = [
+    pub const ALL: [Topic; 10] = [
         Topic::Strain,
         Topic::OdisiMetadata,
         Topic::ActuatorState,
@@ -74,6 +76,7 @@ impl Topic {
         Topic::ProtocolEvent,
         Topic::ContactEstimate,
         Topic::ContactTruth,
+        Topic::Shape,
     ];
 
     /// Topic name in the MCAP channel.
@@ -88,6 +91,7 @@ impl Topic {
             Topic::ProtocolEvent => "/protocol/event",
             Topic::ContactEstimate => "/clf/estimate",
             Topic::ContactTruth => "/sim/truth",
+            Topic::Shape => "/clf/shape",
         }
     }
 
@@ -103,6 +107,7 @@ impl Topic {
             Topic::ProtocolEvent => "clf_msgs/msg/ProtocolEvent",
             Topic::ContactEstimate => "clf_msgs/msg/ContactEstimate",
             Topic::ContactTruth => "clf_msgs/msg/ContactTruth",
+            Topic::Shape => "clf_msgs/msg/Shape",
         }
     }
 
@@ -119,6 +124,7 @@ impl Topic {
             Topic::ProtocolEvent => ros2msg_schema(s::PROTOCOL_EVENT, &[]),
             Topic::ContactEstimate => ros2msg_schema(s::CONTACT_ESTIMATE, &[]),
             Topic::ContactTruth => ros2msg_schema(s::CONTACT_TRUTH, &[]),
+            Topic::Shape => ros2msg_schema(s::SHAPE, &[]),
         }
     }
 
@@ -687,6 +693,71 @@ impl RosMessage for ContactTruth {
     }
 }
 
+/// `/clf/shape`: `clf_msgs/msg/Shape`, the backbone reconstructed from one strain frame.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Shape {
+    pub host_time_ns: u64,
+    pub frame_host_time_ns: u64,
+    pub sequence: u32,
+    pub s_mm: Vec<f32>,
+    pub x_mm: Vec<f32>,
+    pub y_mm: Vec<f32>,
+    pub curvature_per_m: Vec<f32>,
+    pub tip_x_mm: f64,
+    pub tip_y_mm: f64,
+    pub tip_angle_deg: f64,
+    pub contact_s_mm: f64,
+    pub contact_x_mm: f64,
+    pub contact_y_mm: f64,
+    pub force_n: f64,
+}
+
+impl RosMessage for Shape {
+    const TOPIC: Topic = Topic::Shape;
+
+    fn log_time_ns(&self) -> u64 {
+        self.host_time_ns
+    }
+
+    fn encode(&self, w: &mut CdrWriter) {
+        w.u64(self.host_time_ns);
+        w.u64(self.frame_host_time_ns);
+        w.u32(self.sequence);
+        w.f32_seq(&self.s_mm);
+        w.f32_seq(&self.x_mm);
+        w.f32_seq(&self.y_mm);
+        w.f32_seq(&self.curvature_per_m);
+        w.f64(self.tip_x_mm);
+        w.f64(self.tip_y_mm);
+        w.f64(self.tip_angle_deg);
+        w.f64(self.contact_s_mm);
+        w.f64(self.contact_x_mm);
+        w.f64(self.contact_y_mm);
+        w.f64(self.force_n);
+    }
+
+    fn decode(r: &mut CdrReader<'_>, _log_time_ns: u64) -> Result<Self, CdrError> {
+        let mut m = Self {
+            host_time_ns: r.u64("host_time_ns")?,
+            frame_host_time_ns: r.u64("frame_host_time_ns")?,
+            sequence: r.u32("sequence")?,
+            ..Self::default()
+        };
+        r.f32_seq_into("s_mm", &mut m.s_mm)?;
+        r.f32_seq_into("x_mm", &mut m.x_mm)?;
+        r.f32_seq_into("y_mm", &mut m.y_mm)?;
+        r.f32_seq_into("curvature_per_m", &mut m.curvature_per_m)?;
+        m.tip_x_mm = r.f64("tip_x_mm")?;
+        m.tip_y_mm = r.f64("tip_y_mm")?;
+        m.tip_angle_deg = r.f64("tip_angle_deg")?;
+        m.contact_s_mm = r.f64("contact_s_mm")?;
+        m.contact_x_mm = r.f64("contact_x_mm")?;
+        m.contact_y_mm = r.f64("contact_y_mm")?;
+        m.force_n = r.f64("force_n")?;
+        Ok(m)
+    }
+}
+
 /// Any message of the recording, decoded by topic.
 #[derive(Debug, Clone, PartialEq)]
 pub enum AnyMessage {
@@ -699,6 +770,7 @@ pub enum AnyMessage {
     ProtocolEvent(ProtocolEvent),
     ContactEstimate(ContactEstimate),
     ContactTruth(ContactTruth),
+    Shape(Shape),
 }
 
 macro_rules! any_message_from {
@@ -748,6 +820,7 @@ impl AnyMessage {
             Topic::ContactTruth => {
                 AnyMessage::ContactTruth(ContactTruth::from_cdr(bytes, log_time_ns)?)
             }
+            Topic::Shape => AnyMessage::Shape(Shape::from_cdr(bytes, log_time_ns)?),
         })
     }
 
@@ -762,7 +835,49 @@ impl AnyMessage {
             AnyMessage::ProtocolEvent(_) => Topic::ProtocolEvent,
             AnyMessage::ContactEstimate(_) => Topic::ContactEstimate,
             AnyMessage::ContactTruth(_) => Topic::ContactTruth,
+            AnyMessage::Shape(_) => Topic::Shape,
         }
+    }
+
+    /// The MCAP `log_time` of the message (its `host_time_ns`).
+    pub fn log_time_ns(&self) -> u64 {
+        match self {
+            AnyMessage::Strain(m) => m.log_time_ns(),
+            AnyMessage::OdisiMetadata(m) => m.log_time_ns(),
+            AnyMessage::ActuatorState(m) => m.log_time_ns(),
+            AnyMessage::ActuatorCommand(m) => m.log_time_ns(),
+            AnyMessage::Force(m) => m.log_time_ns(),
+            AnyMessage::Markers(m) => m.log_time_ns(),
+            AnyMessage::ProtocolEvent(m) => m.log_time_ns(),
+            AnyMessage::ContactEstimate(m) => m.log_time_ns(),
+            AnyMessage::ContactTruth(m) => m.log_time_ns(),
+            AnyMessage::Shape(m) => m.log_time_ns(),
+        }
+    }
+
+    /// Append the CDR payload (header included) of the message to `w`, which is cleared first:
+    /// the bytes a recording stores for it, and what a live view sends.
+    pub fn encode_into(&self, w: &mut CdrWriter) {
+        w.clear();
+        match self {
+            AnyMessage::Strain(m) => m.encode(w),
+            AnyMessage::OdisiMetadata(m) => m.encode(w),
+            AnyMessage::ActuatorState(m) => m.encode(w),
+            AnyMessage::ActuatorCommand(m) => m.encode(w),
+            AnyMessage::Force(m) => m.encode(w),
+            AnyMessage::Markers(m) => m.encode(w),
+            AnyMessage::ProtocolEvent(m) => m.encode(w),
+            AnyMessage::ContactEstimate(m) => m.encode(w),
+            AnyMessage::ContactTruth(m) => m.encode(w),
+            AnyMessage::Shape(m) => m.encode(w),
+        }
+    }
+
+    /// The CDR payload (header included) of the message.
+    pub fn to_cdr(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        self.encode_into(&mut w);
+        w.into_bytes()
     }
 }
 
@@ -875,6 +990,38 @@ mod tests {
             location_mm: 100.0,
             force_n: 0.0,
         });
+        roundtrip(&Shape {
+            host_time_ns: 16,
+            frame_host_time_ns: 15,
+            sequence: 7,
+            s_mm: vec![0.0, 85.0, 170.0],
+            x_mm: vec![0.0, 84.0, 160.0],
+            y_mm: vec![0.0, 5.0, 30.5],
+            curvature_per_m: vec![1.0, 2.0, -0.5],
+            tip_x_mm: 160.0,
+            tip_y_mm: 30.5,
+            tip_angle_deg: 22.0,
+            contact_s_mm: 120.0,
+            contact_x_mm: 118.0,
+            contact_y_mm: 12.0,
+            force_n: 0.05,
+        });
+    }
+
+    #[test]
+    fn any_message_encodes_as_its_type() {
+        let m = Shape {
+            host_time_ns: 3,
+            s_mm: vec![1.0],
+            ..Shape::default()
+        };
+        let any = AnyMessage::Shape(m.clone());
+        assert_eq!(any.to_cdr(), m.to_cdr());
+        assert_eq!(any.log_time_ns(), 3);
+        assert_eq!(
+            AnyMessage::decode(Topic::Shape, &any.to_cdr(), 3).unwrap(),
+            any
+        );
     }
 
     #[test]

@@ -270,20 +270,14 @@ impl<W: Write + Seek> RecordingWriter<W> {
         self.write_encoded(M::TOPIC, msg.log_time_ns(), msg.mcap_sequence())
     }
 
-    /// Write a message of any topic (see [`RecordingWriter::write`]).
+    /// Write any message on its topic.
     pub fn write_any(&mut self, msg: &crate::msg::AnyMessage) -> Result<()> {
-        use crate::msg::AnyMessage as M;
-        match msg {
-            M::Strain(x) => self.write(x),
-            M::OdisiMetadata(x) => self.write(x),
-            M::ActuatorState(x) => self.write(x),
-            M::ActuatorCommand(x) => self.write(x),
-            M::Force(x) => self.write(x),
-            M::Markers(x) => self.write(x),
-            M::ProtocolEvent(x) => self.write(x),
-            M::ContactEstimate(x) => self.write(x),
-            M::ContactTruth(x) => self.write(x),
-        }
+        msg.encode_into(&mut self.cdr);
+        let sequence = match msg {
+            crate::msg::AnyMessage::Strain(f) => f.mcap_sequence(),
+            _ => None,
+        };
+        self.write_encoded(msg.topic(), msg.log_time_ns(), sequence)
     }
 
     /// Same as [`RecordingWriter::write`] for a strain frame.

@@ -31,17 +31,7 @@ fn write(path: &Path, msgs: &[AnyMessage]) {
 }
 
 fn stamp(m: &AnyMessage) -> u64 {
-    match m {
-        AnyMessage::Strain(x) => x.host_time_ns,
-        AnyMessage::OdisiMetadata(x) => x.host_time_ns,
-        AnyMessage::ActuatorState(x) => x.host_time_ns,
-        AnyMessage::ActuatorCommand(x) => x.host_time_ns,
-        AnyMessage::Force(x) => x.host_time_ns,
-        AnyMessage::Markers(x) => x.host_time_ns,
-        AnyMessage::ProtocolEvent(x) => x.host_time_ns,
-        AnyMessage::ContactEstimate(x) => x.host_time_ns,
-        AnyMessage::ContactTruth(x) => x.host_time_ns,
-    }
+    m.log_time_ns()
 }
 
 /// The latest message matching `pick` at or before `tick`, by brute force.

@@ -81,6 +81,12 @@ pub struct Truth {
     pub tip_angle_deg: f64,
     /// Tendon travel at the motor, mm.
     pub travel_mm: f64,
+    /// Tip position in the base frame (x along the base's axis, y toward positive bending),
+    /// mm: what a shape reconstructed from the strain is scored against.
+    #[serde(default)]
+    pub tip_x_mm: f64,
+    #[serde(default)]
+    pub tip_y_mm: f64,
 }
 
 /// One motion-capture marker in the world frame.
@@ -504,6 +510,8 @@ impl Rig {
             tension_n: self.eq.tension_base,
             tip_angle_deg: self.eq.theta_tip.to_degrees(),
             travel_mm: self.travel_mm,
+            tip_x_mm: self.eq.shape.x.last().map_or(f64::NAN, |x| x * 1e3),
+            tip_y_mm: self.eq.shape.y.last().map_or(f64::NAN, |y| y * 1e3),
         }
     }
 

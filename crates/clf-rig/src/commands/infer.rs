@@ -50,6 +50,13 @@
 //!   estimate with its force distribution (`/clf/estimate`); `--ros2` publishes each estimate on
 //!   the ROS 2 graph (`/clf/estimate`, and with `--ros2-streams` the strain frames used,
 //!   `/odisi/strain`) through a queue that never makes the estimator wait ([`crate::ros2`]).
+//!   `--mcap` also records the shape from each frame's strain (`/clf/shape`,
+//!   [`clf_infer::shape`]); with `--sim-control` the summary gives the shape's tip error
+//!   against the rig's true tip.
+//! * **Live view** (`--live [ADDR]`, off by default, `--live` alone = 127.0.0.1:8765): the
+//!   same messages (and `/sim/truth` on the virtual rig) over the Foxglove WebSocket protocol
+//!   ([`crate::live_view`], crate `live`). Handing them over never blocks this loop; slow
+//!   clients lose frames, counted in the summary.
 //! * **End**: `--duration`, Ctrl-C or SIGTERM (exit 130), or stdout closed; the summary (frames
 //!   seen, estimates, refused, dropped, rate-skipped, latency percentiles) goes to stderr.
 
@@ -221,6 +228,12 @@ struct Summary {
     truth: Option<TruthStats>,
     /// The ROS 2 publisher's lines (`--ros2`).
     ros2: Option<String>,
+    /// Shape from strain: frames reconstructed, refusals, and the tip error against the
+    /// virtual rig's true tip, mm.
+    shapes: u64,
+    shape_errors: u64,
+    tip_errors_mm: Vec<f64>,
+    live: Option<String>,
 }
 
 /// Truth-based scores of a run with `--sim-control`.
@@ -309,6 +322,8 @@ struct FrameTruth {
     travel_mm: Option<f64>,
     #[serde(skip)]
     age_ns: u64,
+    #[serde(skip)]
+    tip_mm: Option<(f64, f64)>,
 }
 
 impl TruthFeed {
@@ -346,6 +361,7 @@ impl TruthFeed {
             age_ms: age_ns as f64 / 1e6,
             travel_mm: t.travel_mm,
             age_ns,
+            tip_mm: t.tip_x_mm.zip(t.tip_y_mm),
         })
     }
 
@@ -435,6 +451,16 @@ impl Summary {
         ));
         if let Some(t) = &self.truth {
             s.push_str(&t.text());
+        }
+        if self.shapes > 0 || self.shape_errors > 0 {
+            s.push_str(&shape_text(
+                self.shapes,
+                self.shape_errors,
+                &self.tip_errors_mm,
+            ));
+        }
+        if let Some(l) = &self.live {
+            s.push_str(l);
         }
         if let Some((p, n)) = &self.mcap {
             s.push_str(&format!("  recorded {n} messages to {}\n", p.display()));
@@ -750,7 +776,21 @@ async fn live(
         channel,
         truth: None,
         ros2: None,
+        shapes: 0,
+        shape_errors: 0,
+        tip_errors_mm: Vec::new(),
+        live: None,
     };
+    let mut live_topics = vec![
+        recording::Topic::Strain,
+        recording::Topic::ContactEstimate,
+        recording::Topic::Shape,
+    ];
+    if truth_feed.is_some() {
+        live_topics.push(recording::Topic::ContactTruth);
+    }
+    let live_server = crate::live_view::start(args.live.live, "clf-rig infer", &live_topics)?;
+    let want_shape = live_server.is_some() || truth_feed.is_some() || writer.is_some();
     let mut stdout = std::io::stdout().lock();
     let mut last_seq: Option<u32> = None;
     let mut last_estimate_ns: Option<u64> = None;
@@ -915,17 +955,84 @@ async fn live(
             }
             return Err(anyhow!(e).context("writing to stdout"));
         }
+        let now = odisi::system_now_ns();
+        let strain_msg = (writer.is_some() || live_server.is_some())
+            .then(|| messages::strain_frame(&frame, last_md.as_deref()));
+        let contact_at = est
+            .contact
+            .then(|| est.refined_location_mm.or(est.location_mm))
+            .flatten();
+        let shape = want_shape.then(|| {
+            // Gauge positions from the metadata when the frame has them (a pitch), else the
+            // defaults of the shape parameters.
+            let (pitch, first) = messages::gauge_layout(last_md.as_deref(), m.channel);
+            crate::live_view::shape_params(first.filter(|_| pitch.is_some()), pitch)
+                .reconstruct(&m.data, contact_at)
+        });
+        match &shape {
+            Some(Ok(sh)) => {
+                s.shapes += 1;
+                if let Some((tx, ty)) = frame_truth.as_ref().and_then(|t| t.tip_mm) {
+                    let (x, y) = sh.tip();
+                    s.tip_errors_mm.push((x - tx).hypot(y - ty));
+                }
+            }
+            Some(Err(e)) => {
+                s.shape_errors += 1;
+                if s.shape_errors <= 3 {
+                    tracing::warn!("frame {}: no shape: {e}", m.sequence);
+                }
+            }
+            None => {}
+        }
+        let shape_msg = match &shape {
+            Some(Ok(sh)) => Some(crate::live_view::shape_message(
+                sh,
+                now,
+                frame.host_time_ns,
+                m.sequence,
+                contact_at.map(|c| (c, est.force_n.unwrap_or(f64::NAN))),
+            )),
+            _ => None,
+        };
+        if let Some(l) = &live_server {
+            if let Some(sm) = &shape_msg {
+                l.offer(recording::AnyMessage::Shape(sm.clone()));
+            }
+            if let Some(t) = &frame_truth {
+                l.offer(recording::AnyMessage::ContactTruth(
+                    recording::ContactTruth {
+                        host_time_ns: frame.host_time_ns.saturating_sub(t.age_ns),
+                        contact: t.contact,
+                        location_mm: t.location_mm.unwrap_or(f64::NAN),
+                        force_n: t.force_n.unwrap_or(f64::NAN),
+                    },
+                ));
+            }
+            if let Some(sm) = &strain_msg {
+                l.offer(recording::AnyMessage::Strain(sm.clone()));
+            }
+            l.offer(recording::AnyMessage::ContactEstimate(messages::estimate(
+                frame.host_time_ns,
+                now,
+                &est,
+            )));
+        }
         // Queued for the writer thread: encoding and compression happen there, not here.
         if let Some((w, _, _)) = writer.as_ref() {
-            let now = odisi::system_now_ns();
             if let Some(md) = &last_md
                 && !md_logged.as_ref().is_some_and(|l| Arc::ptr_eq(l, md))
             {
                 w.odisi_metadata(now, &md.raw_json);
                 md_logged = Some(md.clone());
             }
-            w.send(messages::strain_frame(&frame, last_md.as_deref()));
+            if let Some(sm) = strain_msg {
+                w.send(sm);
+            }
             w.send(messages::estimate(frame.host_time_ns, made_ns, &est));
+            if let Some(sm) = shape_msg {
+                w.send(recording::AnyMessage::Shape(sm));
+            }
             w.poll(now);
         }
     };
@@ -954,6 +1061,9 @@ async fn live(
         s.motor_read_errors = mo.close().await;
     }
     s.ros2 = ros2.map(crate::ros2::Ros2Output::finish);
+    if let Some(l) = live_server {
+        s.live = Some(crate::live_view::summary(l).0);
+    }
     if let Some((handle, thread, path)) = writer {
         let dropped = handle.dropped();
         drop(handle);
@@ -995,7 +1105,34 @@ fn empty_summary(end: End, started: Instant, client: &Client, channel: u8) -> Su
         channel,
         truth: None,
         ros2: None,
+        shapes: 0,
+        shape_errors: 0,
+        tip_errors_mm: Vec::new(),
+        live: None,
     }
+}
+
+/// The shape-from-strain line of the summary.
+fn shape_text(shapes: u64, errors: u64, tip_errors_mm: &[f64]) -> String {
+    let mut e = tip_errors_mm.to_vec();
+    e.sort_unstable_by(f64::total_cmp);
+    let q = |p: f64| clf_infer::metrics::percentile_sorted(&e, p);
+    #[allow(clippy::cast_precision_loss)]
+    let mean = (!e.is_empty()).then(|| e.iter().sum::<f64>() / e.len() as f64);
+    let mut s = format!("  shape from strain: {shapes} shapes ({errors} refused)");
+    if e.is_empty() {
+        s.push_str("; tip error: no true tip to compare with\n");
+    } else {
+        s.push_str(&format!(
+            "; tip error against the rig's true tip mm: mean {}, p50 {}, p95 {}, max {} ({} frames)\n",
+            opt(mean, ""),
+            opt(q(50.0), ""),
+            opt(q(95.0), ""),
+            opt(q(100.0), ""),
+            e.len()
+        ));
+    }
+    s
 }
 
 /// The truth of one frame as clf-infer scores it (location NaN without contact, force 0 when
