@@ -933,6 +933,10 @@ pub enum Pacing {
     /// tests use `Coarse`. For pty use and benches.
     #[default]
     Wire,
+    /// Like the wire, sleeping on the serving thread itself (`std::thread::sleep`): for a shell
+    /// that runs alone on its own thread's current-thread runtime, where a blocking sleep holds up
+    /// nothing else and saves the two wake-ups (pool thread, then task) of `Wire`. Real time only.
+    OwnThread,
     /// Like the wire at tokio's millisecond timer resolution only (for paused-time tests).
     Coarse,
     /// Reply at once.
@@ -1048,6 +1052,12 @@ async fn pace(p: Pacing, deadline: tokio::time::Instant) {
     match p {
         Pacing::Immediate => {}
         Pacing::Coarse => tokio::time::sleep_until(deadline).await,
+        Pacing::OwnThread => {
+            let now = tokio::time::Instant::now();
+            if deadline > now {
+                std::thread::sleep(deadline - now);
+            }
+        }
         Pacing::Wire => {
             let now = tokio::time::Instant::now();
             if deadline > now {

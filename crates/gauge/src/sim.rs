@@ -1060,7 +1060,7 @@ const TASK_SPIN: Duration = Duration::from_micros(200);
 /// ignore it. Returns whether the kernel accepted it; nothing depends on that.
 #[cfg(target_os = "linux")]
 #[allow(unsafe_code)]
-fn request_short_slice() -> bool {
+pub fn request_short_slice() -> bool {
     const SLICE_NS: u64 = 100_000;
     let size = std::mem::size_of::<libc::sched_attr>();
     let mut attr = libc::sched_attr {
@@ -1094,8 +1094,9 @@ fn request_short_slice() -> bool {
     set == 0
 }
 
+/// Not Linux: no such hint; returns false.
 #[cfg(not(target_os = "linux"))]
-fn request_short_slice() -> bool {
+pub fn request_short_slice() -> bool {
     false
 }
 

@@ -180,15 +180,87 @@ impl gauge::sim::ForceSource for OffsetForce {
     }
 }
 
-/// The servo simulator served through the wire tap; dropping it stops the simulator.
+/// The servo simulator served through the wire tap on its own thread (with its own
+/// current-thread runtime), like a servo's own microcontroller: the interrogator, the gauge and
+/// the mechanics on the rig's runtime cannot hold up a reply, so it leaves on the time of its
+/// wire (Return Delay Time plus the bytes at the baud rate) also when that runtime is busy.
+/// Dropping it stops the simulator and joins the thread.
 struct TappedServo {
-    task: tokio::task::JoinHandle<std::io::Result<()>>,
-    _pty: gauge::sim::PtyGuard,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl TappedServo {
+    fn start(
+        pty: gauge::sim::Pty,
+        handle: actuator::sim::SimHandle,
+        goal_writes: GoalWriteLog,
+    ) -> std::io::Result<Self> {
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<std::io::Result<()>>();
+        let thread = std::thread::Builder::new()
+            .name("xm430-sim".into())
+            .spawn(move || {
+                // A latency hint only (see the gauge simulator): preempt a CPU-bound neighbour
+                // when a reply is due.
+                let _ = gauge::sim::request_short_slice();
+                let rt = match tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                {
+                    Ok(rt) => rt,
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(e));
+                        return;
+                    }
+                };
+                rt.block_on(async move {
+                    let (master, _path, _guard) = match pty.into_parts() {
+                        Ok(p) => p,
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e));
+                            return;
+                        }
+                    };
+                    let _ = ready_tx.send(Ok(()));
+                    let serve = actuator::sim::serve(
+                        WireTap::new(master, goal_writes),
+                        handle,
+                        actuator::sim::ServeOptions {
+                            pacing: actuator::sim::Pacing::OwnThread,
+                            capture: None,
+                        },
+                    );
+                    tokio::select! {
+                        r = serve => {
+                            if let Err(e) = r {
+                                tracing::warn!(error = %e, "virtual rig: simulated servo stopped");
+                            }
+                        }
+                        _ = stopped => {}
+                    }
+                });
+            })?;
+        let servo = Self {
+            stop: Some(stop),
+            thread: Some(thread),
+        };
+        match ready_rx.recv() {
+            Ok(Ok(())) => Ok(servo),
+            Ok(Err(e)) => Err(e),
+            Err(_) => Err(std::io::Error::other("the simulated servo's thread ended")),
+        }
+    }
 }
 
 impl Drop for TappedServo {
     fn drop(&mut self) {
-        self.task.abort();
+        drop(self.stop.take());
+        if let Some(t) = self.thread.take()
+            && t.join().is_err()
+        {
+            tracing::error!("the simulated servo's thread panicked");
+        }
     }
 }
 
@@ -298,22 +370,14 @@ impl VirtualRig {
             device: "motor",
             source,
         };
-        let (master, path, pty) = gauge::sim::Pty::open()
-            .and_then(gauge::sim::Pty::into_parts)
-            .map_err(pty_error)?;
+        let pty = gauge::sim::Pty::open().map_err(pty_error)?;
+        let path = pty.path.clone();
         let handle = actuator::sim::SimHandle::new(config.motor.clone());
         let motor =
             crate::servo::ServoMotor::new(handle.clone(), config.motor_direction, config.current);
         let goal_writes = GoalWriteLog::new(config.goal_write_capacity);
-        let task = tokio::spawn(actuator::sim::serve(
-            WireTap::new(master, goal_writes.clone()),
-            handle.clone(),
-            actuator::sim::ServeOptions {
-                pacing: actuator::sim::Pacing::Wire,
-                capture: None,
-            },
-        ));
-        let servo = TappedServo { task, _pty: pty };
+        let servo =
+            TappedServo::start(pty, handle.clone(), goal_writes.clone()).map_err(pty_error)?;
         let mut rig = Self::start_with_motor(config, motor, path, Some(Box::new(servo))).await?;
         rig.servo = Some(handle);
         rig.goal_writes = goal_writes;

@@ -282,3 +282,50 @@ async fn the_wire_tap_times_goal_writes_and_the_force_offset_reaches_the_gauge()
     dxl.shutdown().await.unwrap();
     rig.shutdown();
 }
+
+/// The simulated servo answers on the time of its wire even while the rig's runtime is held up
+/// (a busy interrogator or mechanics task, a runtime starved on a loaded machine): like a real
+/// servo's microcontroller, it does not wait for the rest of the rig. Here the rig's only runtime
+/// thread is blocked for 600 ms while a driver on its own thread pings the servo: every ping must
+/// be answered in time, where a servo served by a task of that runtime would give no reply at all
+/// (the driver's 4 attempts take about 120 ms).
+#[tokio::test(flavor = "current_thread")]
+async fn the_servo_answers_while_the_rig_runtime_is_held_up() {
+    let config = VirtualRigConfig {
+        odisi_bind: "127.0.0.1:0".parse().unwrap(),
+        test: Some("cv2".parse().unwrap()),
+        ..VirtualRigConfig::default()
+    };
+    let rig = VirtualRig::start(config).await.unwrap();
+    let path = rig.endpoints().motor.clone();
+    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel::<()>();
+    let driver = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async move {
+            let dxl =
+                actuator::driver::Xm430::open(&path, actuator::driver::DriverConfig::default())
+                    .unwrap();
+            // One exchange before the rig's runtime is held up.
+            dxl.ping().await.unwrap();
+            ready_tx.send(()).unwrap();
+            let start = std::time::Instant::now();
+            let mut pings = 0u32;
+            while start.elapsed() < Duration::from_millis(400) {
+                dxl.ping()
+                    .await
+                    .unwrap_or_else(|e| panic!("ping {pings} while the rig was held up: {e}"));
+                pings += 1;
+            }
+            pings
+        })
+    });
+    ready_rx.await.unwrap();
+    // Hold up the rig's runtime (its only thread) while the driver pings.
+    std::thread::sleep(Duration::from_millis(600));
+    let pings = driver.join().unwrap();
+    // A ping exchange is 24 bytes at 57 600 baud (4.2 ms) plus 0.5 ms of Return Delay Time.
+    assert!(pings >= 20, "only {pings} pings in 400 ms");
+}
