@@ -81,6 +81,10 @@ pub struct RecordArgs {
     /// line): moves the obstacle between test ids and records its truth.
     #[arg(long, value_name = "HOST:PORT")]
     pub sim_control: Option<String>,
+    /// The control token of that `clf-rig sim` (`token` in its endpoints line). Record holds
+    /// the rig with it: no other client can move the obstacle while it runs.
+    #[arg(long, value_name = "TOKEN", env = "CLF_RIG_SIM_TOKEN", hide_env_values = true)]
+    pub sim_token: Option<String>,
     /// No progress display; one summary line per test id on stdout.
     #[arg(long)]
     pub quiet: bool,
@@ -231,6 +235,9 @@ pub struct InferArgs {
     /// and `--motor-mm`, takes the tendon position from the rig's travel (flagged `last_known`).
     #[arg(long, value_name = "HOST:PORT")]
     pub sim_control: Option<String>,
+    /// The control token of that `clf-rig sim` (`token` in its endpoints line).
+    #[arg(long, value_name = "TOKEN", env = "CLF_RIG_SIM_TOKEN", hide_env_values = true)]
+    pub sim_token: Option<String>,
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,

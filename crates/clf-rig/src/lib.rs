@@ -47,7 +47,7 @@ pub fn run() -> ExitCode {
             let code = e
                 .downcast_ref::<exit::WithCode>()
                 .map_or(exit::ERROR, |w| w.code);
-            tracing::error!("{e:#}");
+            tracing::error!("{}", exit::render(&e));
             exit::code(code)
         }
     }

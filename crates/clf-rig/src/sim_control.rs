@@ -1,24 +1,30 @@
 //! The control channel of `clf-rig sim`: JSON lines over a loopback TCP connection.
 //!
-//! Requests (one JSON object per line):
+//! Requests (one JSON object per line, at most [`MAX_LINE`] bytes):
+//! - `{"cmd":"hello","token":"<token>"}`: must come first. `clf-rig sim` prints the token in its
+//!   endpoints line (`token`); a connection that does not present it gets nothing but errors,
+//!   and a wrong token closes it. This keeps other local programs off the rig;
+//! - `{"cmd":"hold"}`: this connection alone may move the obstacle until it closes (what
+//!   `clf-rig record` sends, so no other client can move the obstacle mid-recording);
 //! - `{"cmd":"set_test","test":"cv3","repetition":1}`: move the obstacle to the jig position of
-//!   the test id and start repetition `repetition` (fresh run-to-run spread, re-tare, relaxed
-//!   rod), as the operator does between tests;
+//!   the test id and start repetition `repetition` (1 or more; fresh run-to-run spread, re-tare,
+//!   relaxed rod), as the operator does between tests;
 //! - `{"cmd":"remove_obstacle"}`;
 //! - `{"cmd":"ping"}`.
 //!
-//! Each request gets one reply line, `{"ok":"<cmd>"}` or `{"error":"<why>"}`. Independently the
-//! server streams, to every connected client, `{"truth":{...}}` for every ground-truth sample of
-//! the mechanics (about 1 kHz while the gauge is polled) and `{"markers":{...}}` at 100 Hz.
+//! Each request gets one reply line, `{"ok":"<cmd>"}` or `{"error":"<why>"}`. A line longer
+//! than [`MAX_LINE`] gets an error and closes the connection. Independently the server streams,
+//! to every client that has said hello, `{"truth":{...}}` for every ground-truth sample of the
+//! mechanics (about 1 kHz while the gauge is polled) and `{"markers":{...}}` at 100 Hz.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, PoisonError};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use rig_sim::TestId;
 use rig_sim::virtual_rig::{SharedRig, TruthSample};
 use serde::{Deserialize, Serialize};
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::io::{AsyncBufRead, AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{broadcast, mpsc};
 
@@ -26,10 +32,79 @@ use tokio::sync::{broadcast, mpsc};
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(tag = "cmd", rename_all = "snake_case")]
 pub enum Request {
+    Hello { token: String },
+    Hold,
     SetTest { test: String, repetition: u32 },
     RemoveObstacle,
     Ping,
 }
+
+/// Longest request line, bytes (a request is well under 200).
+pub const MAX_LINE: usize = 4096;
+
+/// A fresh control token: 128 random bits from the operating system, in hex.
+pub fn new_token() -> std::io::Result<String> {
+    use std::io::Read as _;
+    let mut b = [0u8; 16];
+    std::fs::File::open("/dev/urandom")?.read_exact(&mut b)?;
+    Ok(b.iter().map(|x| format!("{x:02x}")).collect())
+}
+
+/// What one line read brought.
+#[derive(Debug, PartialEq, Eq)]
+pub enum LineRead {
+    /// A line is in the buffer (without its newline; possibly not UTF-8).
+    Line,
+    /// More than `max` bytes without a newline: what was read of the line is dropped (the rest
+    /// follows on the next calls).
+    TooLong,
+    /// End of stream.
+    Eof,
+}
+
+/// Reads one line of at most `max` bytes into `line` (cleared by the caller between lines),
+/// never buffering more: a peer that sends no newline cannot grow memory. Cancel-safe (what
+/// was read stays in `line`), so it can sit in a `select!`. A last line without a newline
+/// before the end counts as a line.
+pub async fn read_line_bounded<R: AsyncBufRead + Unpin>(
+    r: &mut R,
+    line: &mut Vec<u8>,
+    max: usize,
+) -> std::io::Result<LineRead> {
+    loop {
+        let buf = r.fill_buf().await?;
+        if buf.is_empty() {
+            return Ok(if line.is_empty() {
+                LineRead::Eof
+            } else {
+                LineRead::Line
+            });
+        }
+        let (take, done) = match memchr_newline(buf) {
+            Some(i) => (i, true),
+            None => (buf.len(), false),
+        };
+        if line.len() + take > max {
+            // Drop what was read so that the next call makes progress.
+            r.consume(take);
+            line.clear();
+            return Ok(LineRead::TooLong);
+        }
+        line.extend_from_slice(buf.get(..take).unwrap_or_default());
+        r.consume(if done { take + 1 } else { take });
+        if done {
+            if line.last() == Some(&b'\r') {
+                line.pop();
+            }
+            return Ok(LineRead::Line);
+        }
+    }
+}
+
+fn memchr_newline(b: &[u8]) -> Option<usize> {
+    b.iter().position(|&c| c == b'\n')
+}
+
 
 /// Markers at one host time.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -126,8 +201,29 @@ pub enum ServerLine {
     Markers(MarkerLine),
 }
 
-fn apply(rig: &SharedRig, req: &Request) -> ServerLine {
+/// Who may move the obstacle: the connection that sent `hold`, if any.
+type Holder = Arc<Mutex<Option<u64>>>;
+
+fn apply(rig: &SharedRig, req: &Request, me: u64, holder: &Holder) -> ServerLine {
+    let mut held = holder.lock().unwrap_or_else(PoisonError::into_inner);
+    let moves = matches!(req, Request::SetTest { .. } | Request::RemoveObstacle);
+    if moves && held.is_some_and(|h| h != me) {
+        return ServerLine::Error(
+            "refused: another control client (a recording session) holds the rig".into(),
+        );
+    }
     match req {
+        Request::Hello { .. } => ServerLine::Error("hello was already said".into()),
+        Request::Hold => match *held {
+            Some(h) if h != me => ServerLine::Error("the rig is already held by another client".into()),
+            _ => {
+                *held = Some(me);
+                ServerLine::Ok("hold".into())
+            }
+        },
+        Request::SetTest { repetition: 0, .. } => {
+            ServerLine::Error("repetition must be 1 or more".into())
+        }
         Request::SetTest { test, repetition } => match test.parse::<TestId>() {
             Ok(t) => match rig.set_test(Some(t), *repetition) {
                 Ok(()) => ServerLine::Ok("set_test".into()),
@@ -143,8 +239,43 @@ fn apply(rig: &SharedRig, req: &Request) -> ServerLine {
     }
 }
 
-/// Serve the control channel on `listener` until the task is dropped.
-pub async fn serve(listener: TcpListener, rig: SharedRig) {
+/// The reply to a line from a connection that has (`authed`) or has not said hello; `Err`
+/// closes the connection with that reply.
+fn handle_line(
+    line: &[u8],
+    authed: &mut bool,
+    token: &str,
+    rig: &SharedRig,
+    me: u64,
+    holder: &Holder,
+) -> Result<ServerLine, ServerLine> {
+    let Ok(text) = std::str::from_utf8(line) else {
+        return Ok(ServerLine::Error("bad request: not UTF-8".into()));
+    };
+    let req = match serde_json::from_str::<Request>(text) {
+        Ok(r) => r,
+        Err(e) => {
+            let shown: String = text.chars().take(80).collect();
+            return Ok(ServerLine::Error(format!("bad request {shown:?}: {e}")));
+        }
+    };
+    match (*authed, &req) {
+        (false, Request::Hello { token: t }) if t == token => {
+            *authed = true;
+            Ok(ServerLine::Ok("hello".into()))
+        }
+        (false, Request::Hello { .. }) => Err(ServerLine::Error("wrong token".into())),
+        (false, _) => Ok(ServerLine::Error(
+            "say {\"cmd\":\"hello\",\"token\":\"...\"} first (the token is in clf-rig sim's endpoints line)"
+                .into(),
+        )),
+        (true, _) => Ok(apply(rig, &req, me, holder)),
+    }
+}
+
+/// Serve the control channel on `listener` until the task is dropped. Clients must say hello
+/// with `token` first.
+pub async fn serve(listener: TcpListener, rig: SharedRig, token: String) {
     let (tx, _) = broadcast::channel::<std::sync::Arc<str>>(65_536);
     // One drain of the truth ring, fanned out to every client.
     let stream_tx = tx.clone();
@@ -171,34 +302,62 @@ pub async fn serve(listener: TcpListener, rig: SharedRig) {
             }
         }
     });
+    let token: Arc<str> = token.into();
+    let holder: Holder = Arc::new(Mutex::new(None));
+    let mut next_id = 0u64;
     loop {
         let Ok((sock, peer)) = listener.accept().await else {
             continue;
         };
+        next_id += 1;
+        let me = next_id;
         tracing::info!("control client {peer} connected");
         let _ = sock.set_nodelay(true);
         let rig = rig.clone();
-        let mut stream = tx.subscribe();
+        let tx = tx.clone();
+        let token = token.clone();
+        let holder = holder.clone();
         tokio::spawn(async move {
             let (r, mut w) = sock.into_split();
-            let mut lines = BufReader::new(r).lines();
+            let mut reader = BufReader::new(r);
+            let mut line = Vec::new();
+            let mut authed = false;
+            let mut stream: Option<broadcast::Receiver<Arc<str>>> = None;
             loop {
-                let out: std::sync::Arc<str> = tokio::select! {
-                    line = lines.next_line() => match line {
-                        Ok(Some(line)) => {
-                            let reply = match serde_json::from_str::<Request>(&line) {
-                                Ok(req) => apply(&rig, &req),
-                                Err(e) => ServerLine::Error(format!("bad request {line:?}: {e}")),
-                            };
-                            match serde_json::to_string(&reply) {
-                                Ok(s) => s.into(),
-                                Err(_) => continue,
+                let (out, close): (Arc<str>, bool) = tokio::select! {
+                    got = read_line_bounded(&mut reader, &mut line, MAX_LINE) => {
+                        let (reply, close) = match got {
+                            Ok(LineRead::Line) => {
+                                let l = std::mem::take(&mut line);
+                                if l.iter().all(u8::is_ascii_whitespace) {
+                                    continue;
+                                }
+                                match handle_line(&l, &mut authed, &token, &rig, me, &holder) {
+                                    Ok(r) => (r, false),
+                                    Err(r) => (r, true),
+                                }
                             }
+                            Ok(LineRead::TooLong) => (
+                                ServerLine::Error(format!("request line longer than {MAX_LINE} bytes")),
+                                true,
+                            ),
+                            Ok(LineRead::Eof) | Err(_) => break,
+                        };
+                        if authed && stream.is_none() {
+                            stream = Some(tx.subscribe());
                         }
-                        _ => break,
-                    },
-                    s = stream.recv() => match s {
-                        Ok(s) => s,
+                        match serde_json::to_string(&reply) {
+                            Ok(s) => (s.into(), close),
+                            Err(_) => continue,
+                        }
+                    }
+                    s = async {
+                        match stream.as_mut() {
+                            Some(rx) => rx.recv().await,
+                            None => std::future::pending().await,
+                        }
+                    } => match s {
+                        Ok(s) => (s, false),
                         Err(broadcast::error::RecvError::Lagged(n)) => {
                             tracing::warn!("control client {peer} lagged: {n} lines dropped");
                             continue;
@@ -208,6 +367,16 @@ pub async fn serve(listener: TcpListener, rig: SharedRig) {
                 };
                 if w.write_all(out.as_bytes()).await.is_err() || w.write_all(b"\n").await.is_err() {
                     break;
+                }
+                if close {
+                    tracing::warn!("control client {peer}: connection closed after a refused request");
+                    break;
+                }
+            }
+            {
+                let mut held = holder.lock().unwrap_or_else(PoisonError::into_inner);
+                if *held == Some(me) {
+                    *held = None;
                 }
             }
             tracing::info!("control client {peer} left");
@@ -252,15 +421,21 @@ impl Drop for Client {
 }
 
 impl Client {
-    /// Connect and check the server answers (a `ping`).
-    pub async fn connect(addr: &str) -> anyhow::Result<Self> {
-        let mut c = Self::open(addr, Duration::from_secs(5)).await?;
+    /// Connect, say hello with `token` (printed by `clf-rig sim`), with `hold` take the rig
+    /// (no other client moves the obstacle while this one runs), and check the server answers
+    /// (a `ping`).
+    pub async fn connect(addr: &str, token: &str, hold: bool) -> anyhow::Result<Self> {
+        let mut c = Self::open(addr, token, Duration::from_secs(5)).await?;
         c.request(&Request::Ping).await?;
+        if hold {
+            c.request(&Request::Hold).await?;
+        }
         Ok(c)
     }
 
-    /// Connect (within `timeout`) and start reading the streams; no request is sent.
-    pub async fn open(addr: &str, timeout: Duration) -> anyhow::Result<Self> {
+    /// Connect (within `timeout`), say hello with `token` (the server streams only to a
+    /// client that has) and start reading the streams.
+    pub async fn open(addr: &str, token: &str, timeout: Duration) -> anyhow::Result<Self> {
         let sock = tokio::time::timeout(timeout, TcpStream::connect(addr))
             .await
             .map_err(|_| {
@@ -314,14 +489,20 @@ impl Client {
                 *e = Some(why);
             }
         });
-        Ok(Self {
+        let mut c = Self {
             write,
             replies,
             truth,
             markers,
             counts,
             task,
-        })
+        };
+        let mut hello = serde_json::to_string(&Request::Hello {
+            token: token.to_string(),
+        })?;
+        hello.push('\n');
+        c.write.write_all(hello.as_bytes()).await?;
+        Ok(c)
     }
 
     /// Send a request and wait for its reply.

@@ -1037,7 +1037,7 @@ async fn infer_with_sim_control_adds_truth_and_takes_the_rig_travel() {
     let (control, truth) = truth_server(0).await;
     let out = clf_rig_async(infer_args(
         &addr,
-        &["--duration", "1.5", "--sim-control", &control],
+        &["--duration", "1.5", "--sim-control", &control, "--sim-token", "t"],
     ))
     .await;
     truth.abort();
@@ -1095,7 +1095,7 @@ async fn infer_with_sim_control_adds_truth_and_takes_the_rig_travel() {
     let (control, truth) = truth_server(10_000_000_000).await;
     let out = clf_rig_async(infer_args(
         &addr,
-        &["--duration", "1.0", "--sim-control", &control],
+        &["--duration", "1.0", "--sim-control", &control, "--sim-token", "t"],
     ))
     .await;
     truth.abort();
@@ -1121,7 +1121,7 @@ async fn infer_with_sim_control_adds_truth_and_takes_the_rig_travel() {
     );
 
     // A control channel nobody listens on: a clear error before any frame.
-    let out = clf_rig_async(infer_args(&addr, &["--sim-control", "127.0.0.1:1"])).await;
+    let out = clf_rig_async(infer_args(&addr, &["--sim-control", "127.0.0.1:1", "--sim-token", "t"])).await;
     assert_ne!(out.status.code(), Some(0));
     assert!(
         stderr(&out).contains("control channel 127.0.0.1:1"),

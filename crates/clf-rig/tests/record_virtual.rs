@@ -89,6 +89,7 @@ async fn run_with(
         motor: None,
         gauge: None,
         sim_control: None,
+        sim_token: None,
         quiet: true,
         overwrite: true,
         infer: infer.then(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default")),

@@ -106,7 +106,8 @@ pub fn recover(input: impl AsRef<Path>, output: impl AsRef<Path>) -> Result<Reco
             .map_err(|e| RecordingError::mcap(output, e))?;
         copied += 1;
         *per_topic.entry(m.channel.topic_name.clone()).or_default() += 1;
-        first.get_or_insert(m.log_time_ns);
+        // The earliest, not the first in file order (chunks need not be in time order).
+        first = Some(first.map_or(m.log_time_ns, |f: u64| f.min(m.log_time_ns)));
         last = Some(last.map_or(m.log_time_ns, |l| l.max(m.log_time_ns)));
         Ok(())
     });

@@ -114,3 +114,27 @@ fn kill_9_loses_at_most_the_last_second() {
         lost
     );
 }
+
+/// `first_log_time_ns` is the earliest log time, not the first message in file order (a
+/// stream may be written late, e.g. truth samples drained after a strain frame).
+#[test]
+fn recover_reports_the_earliest_log_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("order.mcap");
+    let mut w = RecordingWriter::create(&path, &RecordingInfo::default(), WriterOptions::default())
+        .unwrap();
+    for t in [5_000u64, 3_000, 9_000, 4_000] {
+        w.write(&Force {
+            host_time_ns: t,
+            force_n: 0.0,
+            unit: "N".into(),
+            raw: "0.000N".into(),
+        })
+        .unwrap();
+    }
+    w.finish().unwrap();
+    let report = recover(&path, dir.path().join("out.mcap")).unwrap();
+    assert_eq!(report.messages, 4);
+    assert_eq!(report.first_log_time_ns, Some(3_000));
+    assert_eq!(report.last_log_time_ns, Some(9_000));
+}

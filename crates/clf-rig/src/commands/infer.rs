@@ -301,8 +301,8 @@ struct TruthFeed {
 /// Truth samples kept: about 4 s of the rig's ~1 kHz stream.
 const TRUTH_KEEP: usize = 4096;
 
-async fn open_truth(addr: &str, timeout: Duration) -> anyhow::Result<TruthFeed> {
-    let client = sim_control::Client::open(addr, timeout).await?;
+async fn open_truth(addr: &str, token: &str, timeout: Duration) -> anyhow::Result<TruthFeed> {
+    let client = sim_control::Client::open(addr, token, timeout).await?;
     tracing::info!("virtual rig control channel {addr}: reading its ground truth");
     Ok(TruthFeed {
         client,
@@ -652,7 +652,14 @@ async fn live(
     };
     let fixed_motor = args.motor_mm.map(MotorInput::Assumed);
     let mut truth_feed = match &args.sim_control {
-        Some(addr) => Some(open_truth(addr, timing.connect_timeout).await?),
+        Some(addr) => {
+            let token = args.sim_token.as_deref().ok_or_else(|| {
+                exit::usage(anyhow!(
+                    "--sim-control needs --sim-token (the `token` of clf-rig sim's endpoints line)"
+                ))
+            })?;
+            Some(open_truth(addr, token, timing.connect_timeout).await?)
+        }
         None => None,
     };
     let mut acc = ReplayAccumulator::new();

@@ -81,6 +81,8 @@ pub struct RecordOptions {
     pub motor: Option<String>,
     pub gauge: Option<String>,
     pub sim_control: Option<String>,
+    /// The control token `clf-rig sim` printed (required with `sim_control`).
+    pub sim_token: Option<String>,
     pub quiet: bool,
     pub overwrite: bool,
     /// Model bundle to estimate with while recording (`--infer`): every estimate is logged as
@@ -186,6 +188,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
         motor: args.motor,
         gauge: args.gauge,
         sim_control: args.sim_control,
+        sim_token: args.sim_token,
         quiet: args.quiet,
         overwrite: args.force,
         infer: args.infer,
@@ -414,7 +417,17 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
                 })?;
             let sim = match &opts.sim_control {
                 Some(c) => SimLink::Remote(Box::new(
-                    sim_control::Client::connect(c).await.with_context(|| {
+                    sim_control::Client::connect(
+                        c,
+                        opts.sim_token.as_deref().ok_or_else(|| {
+                            exit::usage(anyhow::anyhow!(
+                                "--sim-control needs --sim-token (the `token` of clf-rig sim's endpoints line)"
+                            ))
+                        })?,
+                        true,
+                    )
+                    .await
+                    .with_context(|| {
                         format!("connecting to the virtual rig's control port {c}")
                     })?,
                 )),

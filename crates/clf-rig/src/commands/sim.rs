@@ -1,10 +1,12 @@
 //! `clf-rig sim`: the virtual rig in real time until Ctrl-C or SIGTERM.
 //!
 //! Prints one JSON line on stdout with the endpoints, e.g.
-//! `{"odisi":"127.0.0.1:41234","motor":"/dev/pts/5","gauge":"/dev/pts/6","control":"127.0.0.1:41235","seed":1}`,
+//! `{"odisi":"127.0.0.1:41234","motor":"/dev/pts/5","gauge":"/dev/pts/6","control":"127.0.0.1:41235","token":"9f3c…","seed":1}`,
 //! then serves: the simulated ODiSI (OMSP over TCP), XM430 (Dynamixel 2.0 on a pty) and DFG55
 //! (GCL2 on a pty) all driven by one mechanics model, plus the JSON-lines control channel of
-//! [`crate::sim_control`] (obstacle placement by test id, ground truth and markers streamed).
+//! [`crate::sim_control`] (obstacle placement by test id, ground truth and markers streamed),
+//! which serves only clients that present `token` (fresh random bits per run; pass it to
+//! `record`/`infer` as `--sim-token` or `CLF_RIG_SIM_TOKEN`).
 //! `--test` places the obstacle at start. Lines typed on stdin are operator commands as well
 //! (`test cc5 [repetition]`, `clear`, `truth`, `stats`; the replies go to stderr so that stdout
 //! keeps the single endpoints line). Logs go to stderr.
@@ -62,6 +64,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
             .await
             .with_context(|| format!("binding the control port {}", args.control_port))?;
         let control = listener.local_addr()?.to_string();
+        let token = sim_control::new_token().context("drawing the control token")?;
         let ep = vr.endpoints();
         let line = serde_json::json!({
             "odisi": ep.odisi,
@@ -69,6 +72,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
             "gauge": ep.gauge,
             "seed": seed,
             "control": control,
+            "token": token,
         });
         {
             let mut out = std::io::stdout().lock();
@@ -76,7 +80,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
             out.flush()?;
         }
         tracing::info!("virtual rig running (obstacle at {test}, seed {seed}); Ctrl-C to stop");
-        let server = tokio::spawn(sim_control::serve(listener, vr.rig().clone()));
+        let server = tokio::spawn(sim_control::serve(listener, vr.rig().clone(), token));
         let console = tokio::spawn(operator_console(vr.rig().clone()));
         signals.next().await;
         server.abort();
@@ -94,12 +98,40 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
     Ok(exit::code(exit::OK))
 }
 
-/// Operator commands typed on stdin (rig-sim's text commands), until stdin closes.
+/// Operator commands typed on stdin (rig-sim's text commands), until stdin closes. A line
+/// that is not UTF-8 or too long is refused and the console goes on.
 async fn operator_console(rig: rig_sim::virtual_rig::SharedRig) {
     use rig_sim::devices::OperatorCommand;
-    use tokio::io::AsyncBufReadExt;
-    let mut lines = tokio::io::BufReader::new(tokio::io::stdin()).lines();
-    while let Ok(Some(line)) = lines.next_line().await {
+    use sim_control::{LineRead, MAX_LINE, read_line_bounded};
+    let mut input = tokio::io::BufReader::new(tokio::io::stdin());
+    let mut buf = Vec::new();
+    loop {
+        buf.clear();
+        match read_line_bounded(&mut input, &mut buf, MAX_LINE).await {
+            Ok(LineRead::Line) => {}
+            Ok(LineRead::TooLong) => {
+                tracing::error!("console: line longer than {MAX_LINE} bytes ignored");
+                // Skip the rest of that line.
+                loop {
+                    buf.clear();
+                    match read_line_bounded(&mut input, &mut buf, MAX_LINE).await {
+                        Ok(LineRead::TooLong) => continue,
+                        Ok(LineRead::Line) => break,
+                        Ok(LineRead::Eof) | Err(_) => return,
+                    }
+                }
+                continue;
+            }
+            Ok(LineRead::Eof) => return,
+            Err(e) => {
+                tracing::error!("console: {e}");
+                return;
+            }
+        }
+        let Ok(line) = std::str::from_utf8(&buf) else {
+            tracing::error!("console: a line that is not UTF-8 was ignored");
+            continue;
+        };
         if line.trim().is_empty() {
             continue;
         }
