@@ -138,6 +138,13 @@ pub fn bundle(e: clf_infer::BundleError) -> PyErr {
         | E::Field { .. }
         | E::HashMismatch { .. }
         | E::FileOutsideBundle { .. }
+        | E::Checksums { .. }
+        | E::Unlisted { .. }
+        | E::Missing { .. }
+        | E::NotAFile { .. }
+        | E::TooManyFiles
+        | E::Golden { .. }
+        | E::GoldenCase { .. }
         | E::Trees { .. }
         | E::Regressor(_) => ModelError::new_err(msg),
     }

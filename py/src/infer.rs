@@ -165,7 +165,8 @@ struct PyCascade {
 
 #[pymethods]
 impl PyCascade {
-    /// Load and validate the bundle folder `path`. `always_regress` runs the CNN-FiLM on every
+    /// Load and validate the bundle folder `path` (every file against `SHA256SUMS`, the
+    /// golden cases run: a bundle that fails one is refused). `always_regress` runs the CNN-FiLM on every
     /// frame (offline evaluation) instead of only on contact.
     #[new]
     #[pyo3(signature = (path, always_regress = false))]
@@ -181,7 +182,7 @@ impl PyCascade {
             ..CascadeConfig::default()
         };
         Ok(Self {
-            inner: clf_infer::Cascade::new(bundle, config),
+            inner: clf_infer::Cascade::from_bundle(bundle, config).map_err(error::bundle)?,
             golden_json,
         })
     }

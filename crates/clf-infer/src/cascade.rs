@@ -121,7 +121,33 @@ pub struct Cascade {
 }
 
 impl Cascade {
-    /// Build from a loaded bundle.
+    /// Build from a loaded bundle and run its golden cases: a bundle that does not reproduce
+    /// them is refused, naming the first failing case. What `infer`, `replay` and the Python
+    /// bindings use.
+    pub fn from_bundle(bundle: Bundle, config: CascadeConfig) -> Result<Self, BundleError> {
+        let golden = bundle.golden.clone();
+        let file = bundle.manifest.golden.file.clone();
+        let mut cascade = Self::new(bundle, config);
+        let report = golden
+            .verify(&mut cascade)
+            .map_err(|e| match e {
+                crate::golden::GoldenError::Estimate { case, source } => BundleError::GoldenCase {
+                    case,
+                    what: source.to_string(),
+                },
+                source => BundleError::Golden { file, source },
+            })?;
+        if let Some(first) = report.failed.first() {
+            return Err(BundleError::GoldenCase {
+                case: first.case.clone(),
+                what: first.what.clone(),
+            });
+        }
+        Ok(cascade)
+    }
+
+    /// Build from a loaded bundle without running its golden cases (tests and benches that
+    /// check them themselves).
     pub fn new(bundle: Bundle, config: CascadeConfig) -> Self {
         let Bundle {
             manifest,
@@ -141,12 +167,13 @@ impl Cascade {
         }
     }
 
-    /// Load the bundle in `dir` and build the cascade.
+    /// Load the bundle in `dir`, build the cascade and run the golden cases
+    /// ([`Cascade::from_bundle`]).
     pub fn load(
         dir: impl AsRef<std::path::Path>,
         config: CascadeConfig,
     ) -> Result<Self, BundleError> {
-        Bundle::load(dir).map(|b| Self::new(b, config))
+        Self::from_bundle(Bundle::load(dir)?, config)
     }
 
     pub fn manifest(&self) -> &Manifest {

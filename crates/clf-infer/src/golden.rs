@@ -6,6 +6,7 @@ use thiserror::Error;
 use crate::cascade::{Cascade, EstimateError, MotorInput, RegressorPolicy};
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Tolerance {
     pub probability: f64,
     pub tau: f64,
@@ -20,6 +21,7 @@ fn default_location_tolerance() -> f64 {
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Expected {
     pub gb_features: Vec<f64>,
     pub contact_probability: f64,
@@ -31,6 +33,7 @@ pub struct Expected {
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Case {
     pub name: String,
     /// The windowed raw frame, `null` = NaN.
@@ -51,6 +54,7 @@ impl Case {
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Golden {
     pub format: String,
     pub format_version: u32,
@@ -58,11 +62,31 @@ pub struct Golden {
     pub cases: Vec<Case>,
 }
 
+/// The loosest tolerances a `golden.json` may state: looser ones would let a damaged model
+/// pass its own check.
+pub const MAX_TOLERANCE: Tolerance = Tolerance {
+    probability: 1e-4,
+    tau: 1e-3,
+    features: 1e-6,
+    location_mm: 0.5,
+};
+
+/// Most golden cases (a bound on the work at load).
+pub const MAX_CASES: usize = 1000;
+
+fn bad(field: &str, expected: impl Into<String>, found: impl ToString) -> GoldenError {
+    GoldenError::Field {
+        field: field.to_string(),
+        expected: expected.into(),
+        found: found.to_string(),
+    }
+}
+
 #[derive(Debug, Error)]
 pub enum GoldenError {
-    #[error("golden.json: {0}")]
+    #[error("invalid JSON: {0}")]
     Json(String),
-    #[error("golden.json `{field}`: expected {expected}, found {found}")]
+    #[error("`{field}`: expected {expected}, found {found}")]
     Field {
         field: String,
         expected: String,
@@ -87,6 +111,16 @@ pub struct GoldenReport {
     pub max_location_error_mm: f64,
     /// `case: what` for every value outside tolerance (empty when the bundle reproduces).
     pub failures: Vec<String>,
+    /// The same, as case and what, in case order.
+    #[serde(skip)]
+    pub failed: Vec<Failure>,
+}
+
+/// One value of a golden case outside tolerance.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Failure {
+    pub case: String,
+    pub what: String,
 }
 
 impl GoldenReport {
@@ -112,7 +146,80 @@ impl Golden {
                 found: g.format_version.to_string(),
             });
         }
+        g.check_values()?;
         Ok(g)
+    }
+
+    /// Tolerances within their bounds (a loose tolerance would pass any model), at least one
+    /// case, finite numbers everywhere.
+    fn check_values(&self) -> Result<(), GoldenError> {
+        let t = &self.tolerance;
+        for (name, v, max) in [
+            ("tolerance.probability", t.probability, MAX_TOLERANCE.probability),
+            ("tolerance.tau", t.tau, MAX_TOLERANCE.tau),
+            ("tolerance.features", t.features, MAX_TOLERANCE.features),
+            ("tolerance.location_mm", t.location_mm, MAX_TOLERANCE.location_mm),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(bad(name, format!("a number in [0, {max:e}]"), v));
+            }
+        }
+        if self.cases.is_empty() || self.cases.len() > MAX_CASES {
+            return Err(bad("cases", format!("1..={MAX_CASES} cases"), self.cases.len()));
+        }
+        for (i, c) in self.cases.iter().enumerate() {
+            let e = &c.expected;
+            let finite = [
+                ("motor_mm", c.motor_mm),
+                ("expected.contact_probability", e.contact_probability),
+                ("expected.force_n", e.force_n),
+                ("expected.location_mm", e.location_mm),
+                ("expected.refined_location_mm", e.refined_location_mm),
+            ];
+            let arrays = e.gb_features.iter().chain(&e.tau);
+            if let Some((name, v)) = finite.iter().find(|(_, v)| !v.is_finite()) {
+                return Err(bad(&format!("cases[{i}].{name}"), "a finite number", v));
+            }
+            if let Some(v) = arrays.into_iter().find(|v| !v.is_finite()) {
+                return Err(bad(
+                    &format!("cases[{i}].expected (gb_features, tau)"),
+                    "finite numbers",
+                    v,
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Every case has the bundle's shapes: `gauges` strain values, `features` GB features and
+    /// `regions` tau values.
+    pub fn check_shapes(
+        &self,
+        gauges: usize,
+        features: usize,
+        regions: usize,
+    ) -> Result<(), GoldenError> {
+        for (i, c) in self.cases.iter().enumerate() {
+            for (name, got, want, of) in [
+                ("strain", c.strain.len(), gauges, "preprocessing.gauge_count"),
+                (
+                    "expected.gb_features",
+                    c.expected.gb_features.len(),
+                    features,
+                    "preprocessing.gb_downsample_dim",
+                ),
+                ("expected.tau", c.expected.tau.len(), regions, "regions.count"),
+            ] {
+                if got != want {
+                    return Err(bad(
+                        &format!("cases[{i}].{name}"),
+                        format!("{want} values ({of})"),
+                        format!("{got} values"),
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Run every case through `cascade` (regressor on every case) and compare.
@@ -144,7 +251,13 @@ impl Golden {
                     source: Box::new(source),
                 })?;
             let e = &case.expected;
-            let mut fail = |what: String| rep.failures.push(format!("{}: {what}", case.name));
+            let mut fail = |what: String| {
+                rep.failures.push(format!("{}: {what}", case.name));
+                rep.failed.push(Failure {
+                    case: case.name.clone(),
+                    what,
+                });
+            };
             let feats = &cascade.last_preprocessed().features;
             if feats.len() != e.gb_features.len() {
                 fail(format!(

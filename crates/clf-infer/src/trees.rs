@@ -34,6 +34,7 @@ pub enum TreeError {
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct RawEnsemble {
     format: String,
     format_version: u32,
@@ -49,6 +50,7 @@ struct RawEnsemble {
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct RawTree {
     left: Vec<i64>,
     right: Vec<i64>,

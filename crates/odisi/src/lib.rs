@@ -50,3 +50,41 @@ pub fn __fast_measurement_accepts(json: &[u8]) -> bool {
 pub fn __check_fast_path(json: &[u8]) -> bool {
     fast::agree(json)
 }
+
+/// Decodes `bytes` as one OMSP frame and, for any metadata message that comes out, builds every
+/// sensor's gauge positions (for the metadata fuzz target and its stable smoke test). Panics
+/// if a delivered layout is invalid or larger than [`MAX_GAUGES_PER_CHANNEL`]; returns the
+/// number of metadata messages delivered.
+#[doc(hidden)]
+#[allow(clippy::panic)]
+pub fn __fuzz_metadata(json: &[u8]) -> usize {
+    let mut frame = json.to_vec();
+    message::finish_frame(&mut frame, 0, CrcMode::Off);
+    let mut dec = Decoder::new(DecoderConfig {
+        crc_mode: CrcMode::Off,
+        ..DecoderConfig::default()
+    });
+    // Twice: the first frame of a connection may be taken as the acknowledgement.
+    dec.push(&frame, 0);
+    dec.push(&frame, 1);
+    let mut delivered = 0;
+    while let Some(ev) = dec.poll_event() {
+        let Event::Message(f) = ev else { continue };
+        let (Message::Metadata(md) | Message::Ack(md)) = f.message else {
+            continue;
+        };
+        delivered += 1;
+        if let Err(e) = md.validate() {
+            panic!("delivered metadata fails its own check: {e}");
+        }
+        for s in &md.sensors {
+            match s.gauge_positions_mm() {
+                Ok(Some(p)) => assert!(p.len() <= MAX_GAUGES_PER_CHANNEL),
+                Ok(None) => {}
+                Err(e) => panic!("delivered layout refused: {e}"),
+            }
+            let _ = s.first_gauge_and_pitch_mm();
+        }
+    }
+    delivered
+}

@@ -1,4 +1,4 @@
-"""``python -m clf_rig dataset|train|cv|report|export``: the training workflow from a shell.
+"""``python -m clf_rig dataset|train|cv|report|export|upgrade``: the training workflow from a shell.
 
 Each subcommand is a thin wrapper over the API functions of the same name; logs and progress go
 to stderr, tables to stdout; a clf-rig error exits with status 2 and its message.
@@ -328,6 +328,11 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         help="the command line to record in the bundle (default: this export)",
     )
+
+    p = sub.add_parser(
+        "upgrade", help="upgrade a version-1 model bundle to version 2 (every file hashed)"
+    )
+    p.add_argument("folder", type=Path, help="the bundle folder (rewritten in place)")
     return ap
 
 
@@ -610,5 +615,12 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
             golden_count=a.golden,
         )
         print(f"bundle -> {path.parent}", file=sys.stderr)
+        return 0
+
+    if a.cmd == "upgrade":
+        from clf_rig import export
+
+        path = export.upgrade_bundle(a.folder)
+        print(f"bundle upgraded -> {path.parent}", file=sys.stderr)
         return 0
     raise AssertionError(a.cmd)  # pragma: no cover - argparse restricts cmd

@@ -3,7 +3,9 @@
 Writes ``gb.json`` (checked against scikit-learn's ``predict_proba`` within 1e-9),
 ``cnn_film.onnx`` (fixed batch of 1, checked against PyTorch within 1e-5 with onnxruntime when it
 is installed), ``golden.json`` (frames of the dataset, one with NaN gauges, and the outputs the
-cascade must give, preprocessing done by the Rust code), ``bundle.json`` and ``README.md``.
+cascade must give, preprocessing done by the Rust code), ``bundle.json``, ``README.md`` and,
+last, ``SHA256SUMS``: the SHA-256 of every file of the folder (``bundle.json`` included), which
+``clf-infer`` checks at load (format version 2, docs/bundle-format.md).
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from clf_rig.train import Cascade
 
 ONNX_TOLERANCE = 1e-5
 PROBABILITY_TOLERANCE = 1e-9
+FORMAT_VERSION = 2
+CHECKSUMS = "SHA256SUMS"
 
 
 def sha256(path: Path) -> str:
@@ -228,7 +232,7 @@ def export_bundle(
     s = cascade.stats
     manifest = {
         "format": "clf-rig-bundle",
-        "format_version": 1,
+        "format_version": FORMAT_VERSION,
         "name": name,
         "software_version": __version__,
         "created_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
@@ -246,19 +250,14 @@ def export_bundle(
         },
         "regions": {"count": cfg.regions, "length_mm": cfg.length_mm},
         "target": {"sigma_mm": cfg.clf2.sigma_mm if cfg.recipe == "clf2" else cfg.sigma_mm},
-        "classifier": {
-            "file": "gb.json",
-            "sha256": sha256(out / "gb.json"),
-            "threshold": cfg.threshold,
-        },
+        "classifier": {"file": "gb.json", "threshold": cfg.threshold},
         "regressor": {
             "file": "cnn_film.onnx",
-            "sha256": sha256(onnx_path),
             "strain_input": "strain",
             "motor_input": "motor",
             "output": "tau",
         },
-        "golden": {"file": "golden.json", "sha256": sha256(out / "golden.json")},
+        "golden": {"file": "golden.json"},
         "training": {
             "recordings": list(recordings or data.meta.get("recordings", [])),
             "test_ids": cascade.test_ids,
@@ -278,7 +277,53 @@ def export_bundle(
         if Path(report_dir).resolve() != dst.resolve():
             shutil.copytree(report_dir, dst, dirs_exist_ok=True)
     (out / "README.md").write_text(_readme(manifest, command, cv_mean), encoding="utf-8")
+    write_checksums(out)
     return out / "bundle.json"
+
+
+def write_checksums(out: str | Path) -> Path:
+    """Write ``SHA256SUMS``: one ``<sha256>  <path>`` line per file under ``out`` (sorted,
+    ``/``-separated, itself excluded), the format ``sha256sum -c`` reads. Call it last: every
+    file written after it makes the bundle fail to load."""
+    out = Path(out)
+    lines = []
+    for p in sorted(out.rglob("*")):
+        rel = p.relative_to(out).as_posix()
+        if p.is_symlink() or not (p.is_file() or p.is_dir()):
+            raise ModelError(f"{rel}: a bundle holds regular files only")
+        if p.is_file() and rel != CHECKSUMS:
+            lines.append(f"{sha256(p)}  {rel}\n")
+    path = out / CHECKSUMS
+    path.write_text("".join(lines), encoding="utf-8")
+    return path
+
+
+def upgrade_bundle(folder: str | Path) -> Path:
+    """Upgrade a version-1 bundle in place to version 2: check the per-file hashes version 1
+    kept in ``bundle.json``, drop them, and hash every file in ``SHA256SUMS``. The models are
+    not touched. Returns the path of ``bundle.json``."""
+    folder = Path(folder)
+    path = folder / "bundle.json"
+    manifest = json.loads(path.read_text(encoding="utf-8"))
+    version = manifest.get("format_version")
+    if version == FORMAT_VERSION:
+        raise ModelError(f"{path}: already format version {FORMAT_VERSION}")
+    if version != 1:
+        raise ModelError(f"{path}: format version {version!r}, only 1 can be upgraded")
+    for key in ("classifier", "regressor", "golden"):
+        entry = manifest[key]
+        want = entry.pop("sha256")
+        got = sha256(folder / entry["file"])
+        if got != want:
+            raise ModelError(f"{entry['file']}: SHA-256 is {got}, bundle.json says {want}")
+    manifest["format_version"] = FORMAT_VERSION
+    path.write_text(json.dumps(manifest, indent=1), encoding="utf-8")
+    readme = folder / "README.md"
+    if readme.exists():
+        text = readme.read_text(encoding="utf-8")
+        readme.write_text(text.replace("(version 1)", f"(version {FORMAT_VERSION})"), "utf-8")
+    write_checksums(folder)
+    return path
 
 
 def _readme(m: dict[str, Any], command: str, cv_mean: dict[str, float] | None) -> str:
@@ -296,7 +341,7 @@ def _readme(m: dict[str, Any], command: str, cv_mean: dict[str, float] | None) -
         f"downsampled strain (D = {p['gb_downsample_dim']}) and a force-distribution regressor, "
         f"recipe `{recipe}`: {net} ({m['regions']['count']} regions over "
         f"{m['regions']['length_mm']} mm, sigma {m['target']['sigma_mm']} mm). "
-        "Format: docs/bundle-format.md (version 1).",
+        f"Format: docs/bundle-format.md (version {m['format_version']}).",
         "",
         "Made with:",
         "",
