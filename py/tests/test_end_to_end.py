@@ -45,14 +45,21 @@ def test_bundle_files_and_manifest(bundle) -> None:
     out, casc, _ = bundle
     assert sorted(p.name for p in out.iterdir()) == [
         "README.md",
+        "SHA256SUMS",
         "bundle.json",
         "cnn_film.onnx",
         "gb.json",
         "golden.json",
     ]
     m = json.loads((out / "bundle.json").read_text())
+    assert m["format_version"] == 2
     assert m["preprocessing"]["gb_downsample_dim"] == casc.classifier.dim
-    assert m["classifier"]["sha256"] == export.sha256(out / "gb.json")
+    # every file, bundle.json included, hashed in SHA256SUMS (sha256sum's format)
+    sums = dict(
+        reversed(line.split("  ", 1)) for line in (out / "SHA256SUMS").read_text().splitlines()
+    )
+    assert sorted(sums) == ["README.md", "bundle.json", "cnn_film.onnx", "gb.json", "golden.json"]
+    assert all(export.sha256(out / f) == h for f, h in sums.items())
     assert m["training"]["onnx_max_abs_diff"] <= 1e-5
     assert "pytest end-to-end" in (out / "README.md").read_text()
     g = json.loads((out / "golden.json").read_text())
@@ -120,6 +127,30 @@ def test_rust_cascade_errors(bundle, tmp_path) -> None:
     (broken / "gb.json").write_text((broken / "gb.json").read_text() + " ")
     with pytest.raises(ModelError, match="SHA-256"):
         _native.Cascade(broken)
+    # Edited statistics under a rewritten SHA256SUMS: refused by the golden cases at load.
+    edited = tmp_path / "edited"
+    shutil.copytree(out, edited)
+    m = json.loads((edited / "bundle.json").read_text())
+    m["preprocessing"]["strain_mean"] = [v + 500.0 for v in m["preprocessing"]["strain_mean"]]
+    (edited / "bundle.json").write_text(json.dumps(m))
+    export.write_checksums(edited)
+    with pytest.raises(ModelError, match="golden case"):
+        _native.Cascade(edited)
+    # A version-1 bundle is upgraded in place after its old hashes are checked.
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    (old / "SHA256SUMS").unlink()
+    m = json.loads((old / "bundle.json").read_text())
+    m["format_version"] = 1
+    for key in ("classifier", "regressor", "golden"):
+        m[key]["sha256"] = export.sha256(old / m[key]["file"])
+    (old / "bundle.json").write_text(json.dumps(m))
+    with pytest.raises(ModelError, match="format_version"):
+        _native.Cascade(old)
+    export.upgrade_bundle(old)
+    assert _native.Cascade(old).verify_golden()["passed"]
+    with pytest.raises(ModelError, match="already"):
+        export.upgrade_bundle(old)
     with pytest.raises(ModelError):
         _native.Cascade(tmp_path / "missing")
 

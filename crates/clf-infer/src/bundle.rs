@@ -586,7 +586,8 @@ impl Bundle {
             let (c, r, g) = (name("classifier"), name("regressor"), name("golden"));
             verify_checksums(&dir, &["bundle.json", &c, &r, &g])?
         };
-        let text = String::from_utf8_lossy(&listed(&files, "bundle.json", "manifest")?).into_owned();
+        let text =
+            String::from_utf8_lossy(&listed(&files, "bundle.json", "manifest")?).into_owned();
         let manifest = Manifest::from_json(&manifest_path, &text)?;
 
         let c = &manifest.classifier;
@@ -649,7 +650,12 @@ impl Bundle {
 /// `gb.json`, `golden.json`, `SHA256SUMS`), without the ONNX model: for the bundle fuzz target
 /// and its stable smoke test. Never panics on any input; returns how many of the four parsed.
 #[doc(hidden)]
-pub fn __fuzz_bundle_texts(manifest: &[u8], trees: &[u8], golden: &[u8], checksums: &[u8]) -> usize {
+pub fn __fuzz_bundle_texts(
+    manifest: &[u8],
+    trees: &[u8],
+    golden: &[u8],
+    checksums: &[u8],
+) -> usize {
     let m = Manifest::from_json(Path::new("bundle.json"), &String::from_utf8_lossy(manifest));
     let t = TreeEnsemble::from_json(&String::from_utf8_lossy(trees));
     let g = Golden::from_json(&String::from_utf8_lossy(golden));
@@ -667,5 +673,8 @@ pub fn __fuzz_bundle_texts(manifest: &[u8], trees: &[u8], golden: &[u8], checksu
         let _ = t.predict_proba(&vec![0.5; t.n_features()]);
         let _ = t.predict_proba(&vec![f64::NAN; t.n_features()]);
     }
-    usize::from(m.is_ok()) + usize::from(t.is_ok()) + usize::from(g.is_ok()) + usize::from(c.is_ok())
+    usize::from(m.is_ok())
+        + usize::from(t.is_ok())
+        + usize::from(g.is_ok())
+        + usize::from(c.is_ok())
 }

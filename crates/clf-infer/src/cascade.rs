@@ -128,15 +128,13 @@ impl Cascade {
         let golden = bundle.golden.clone();
         let file = bundle.manifest.golden.file.clone();
         let mut cascade = Self::new(bundle, config);
-        let report = golden
-            .verify(&mut cascade)
-            .map_err(|e| match e {
-                crate::golden::GoldenError::Estimate { case, source } => BundleError::GoldenCase {
-                    case,
-                    what: source.to_string(),
-                },
-                source => BundleError::Golden { file, source },
-            })?;
+        let report = golden.verify(&mut cascade).map_err(|e| match e {
+            crate::golden::GoldenError::Estimate { case, source } => BundleError::GoldenCase {
+                case,
+                what: source.to_string(),
+            },
+            source => BundleError::Golden { file, source },
+        })?;
         if let Some(first) = report.failed.first() {
             return Err(BundleError::GoldenCase {
                 case: first.case.clone(),

@@ -155,17 +155,29 @@ impl Golden {
     fn check_values(&self) -> Result<(), GoldenError> {
         let t = &self.tolerance;
         for (name, v, max) in [
-            ("tolerance.probability", t.probability, MAX_TOLERANCE.probability),
+            (
+                "tolerance.probability",
+                t.probability,
+                MAX_TOLERANCE.probability,
+            ),
             ("tolerance.tau", t.tau, MAX_TOLERANCE.tau),
             ("tolerance.features", t.features, MAX_TOLERANCE.features),
-            ("tolerance.location_mm", t.location_mm, MAX_TOLERANCE.location_mm),
+            (
+                "tolerance.location_mm",
+                t.location_mm,
+                MAX_TOLERANCE.location_mm,
+            ),
         ] {
             if !(v.is_finite() && (0.0..=max).contains(&v)) {
                 return Err(bad(name, format!("a number in [0, {max:e}]"), v));
             }
         }
         if self.cases.is_empty() || self.cases.len() > MAX_CASES {
-            return Err(bad("cases", format!("1..={MAX_CASES} cases"), self.cases.len()));
+            return Err(bad(
+                "cases",
+                format!("1..={MAX_CASES} cases"),
+                self.cases.len(),
+            ));
         }
         for (i, c) in self.cases.iter().enumerate() {
             let e = &c.expected;
@@ -201,14 +213,24 @@ impl Golden {
     ) -> Result<(), GoldenError> {
         for (i, c) in self.cases.iter().enumerate() {
             for (name, got, want, of) in [
-                ("strain", c.strain.len(), gauges, "preprocessing.gauge_count"),
+                (
+                    "strain",
+                    c.strain.len(),
+                    gauges,
+                    "preprocessing.gauge_count",
+                ),
                 (
                     "expected.gb_features",
                     c.expected.gb_features.len(),
                     features,
                     "preprocessing.gb_downsample_dim",
                 ),
-                ("expected.tau", c.expected.tau.len(), regions, "regions.count"),
+                (
+                    "expected.tau",
+                    c.expected.tau.len(),
+                    regions,
+                    "regions.count",
+                ),
             ] {
                 if got != want {
                     return Err(bad(

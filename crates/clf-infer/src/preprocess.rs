@@ -245,6 +245,7 @@ pub fn normalise_motor(motor_mm: f64, mean_mm: f64, std_mm: f64) -> f32 {
 
 /// The preprocessing parameters of a bundle (`bundle.json` → `preprocessing`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Preprocessing {
     pub gauge_count: usize,
     pub gauge_pitch_mm: f64,

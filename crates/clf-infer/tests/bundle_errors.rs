@@ -31,7 +31,12 @@ fn seal(dir: &Path) {
     names.sort();
     let text: String = names
         .iter()
-        .map(|n| format!("{}  {n}\n", sha256_hex(&std::fs::read(dir.join(n)).unwrap())))
+        .map(|n| {
+            format!(
+                "{}  {n}\n",
+                sha256_hex(&std::fs::read(dir.join(n)).unwrap())
+            )
+        })
         .collect();
     std::fs::write(dir.join("SHA256SUMS"), text).unwrap();
 }
@@ -111,7 +116,11 @@ fn every_file_is_hashed_bundle_json_included() {
     let d = copy();
     let p = d.path().join("bundle.json");
     let text = std::fs::read_to_string(&p).unwrap();
-    std::fs::write(&p, text.replacen("\"threshold\": 0.5", "\"threshold\": 0.05", 1)).unwrap();
+    std::fs::write(
+        &p,
+        text.replacen("\"threshold\": 0.5", "\"threshold\": 0.05", 1),
+    )
+    .unwrap();
     let e = err(d.path());
     assert!(
         matches!(&e, BundleError::HashMismatch { file, .. } if file == "bundle.json"),
@@ -146,7 +155,10 @@ fn every_file_is_hashed_bundle_json_included() {
     for (text, want) in [
         ("abc  gb.json\n", "64 hex"),
         (&*format!("{}  ../gb.json\n", "0".repeat(64)), "outside"),
-        (&*format!("{0}  gb.json\n{0}  gb.json\n", "0".repeat(64)), "twice"),
+        (
+            &*format!("{0}  gb.json\n{0}  gb.json\n", "0".repeat(64)),
+            "twice",
+        ),
     ] {
         let d = copy();
         std::fs::write(d.path().join("SHA256SUMS"), text).unwrap();
@@ -282,11 +294,23 @@ fn missing_files() {
 #[test]
 fn unknown_keys_are_refused() {
     for (file, edit) in [
-        ("bundle.json", &(|v: &mut Value| v["preprocessing"]["strain_mean_offset"] = Value::from(1)) as &dyn Fn(&mut Value)),
-        ("bundle.json", &|v: &mut Value| v["classifier"]["treshold"] = Value::from(0.5)),
-        ("bundle.json", &|v: &mut Value| v["extra"] = Value::from(true)),
-        ("gb.json", &|v: &mut Value| v["trees"][0]["weight"] = Value::from(2.0)),
-        ("golden.json", &|v: &mut Value| v["cases"][0]["expected"]["note"] = Value::from("x")),
+        (
+            "bundle.json",
+            &(|v: &mut Value| v["preprocessing"]["strain_mean_offset"] = Value::from(1))
+                as &dyn Fn(&mut Value),
+        ),
+        ("bundle.json", &|v: &mut Value| {
+            v["classifier"]["treshold"] = Value::from(0.5)
+        }),
+        ("bundle.json", &|v: &mut Value| {
+            v["extra"] = Value::from(true)
+        }),
+        ("gb.json", &|v: &mut Value| {
+            v["trees"][0]["weight"] = Value::from(2.0)
+        }),
+        ("golden.json", &|v: &mut Value| {
+            v["cases"][0]["expected"]["note"] = Value::from("x")
+        }),
     ] {
         let d = copy();
         edit_json(d.path(), file, edit);
@@ -298,11 +322,27 @@ fn unknown_keys_are_refused() {
 #[test]
 fn values_are_range_checked() {
     for (edit, want) in [
-        (&(|v: &mut Value| v["classifier"]["threshold"] = Value::from(0.0)) as &dyn Fn(&mut Value), "classifier.threshold"),
-        (&|v: &mut Value| v["classifier"]["threshold"] = Value::from(1.0), "classifier.threshold"),
-        (&|v: &mut Value| v["target"]["sigma_mm"] = Value::from(-1.0), "target.sigma_mm"),
-        (&|v: &mut Value| v["preprocessing"]["motor_std_mm"] = Value::from(0.0), "preprocessing.motor_std_mm"),
-        (&|v: &mut Value| v["preprocessing"]["max_nan_fraction"] = Value::from(2.0), "preprocessing.max_nan_fraction"),
+        (
+            &(|v: &mut Value| v["classifier"]["threshold"] = Value::from(0.0))
+                as &dyn Fn(&mut Value),
+            "classifier.threshold",
+        ),
+        (
+            &|v: &mut Value| v["classifier"]["threshold"] = Value::from(1.0),
+            "classifier.threshold",
+        ),
+        (
+            &|v: &mut Value| v["target"]["sigma_mm"] = Value::from(-1.0),
+            "target.sigma_mm",
+        ),
+        (
+            &|v: &mut Value| v["preprocessing"]["motor_std_mm"] = Value::from(0.0),
+            "preprocessing.motor_std_mm",
+        ),
+        (
+            &|v: &mut Value| v["preprocessing"]["max_nan_fraction"] = Value::from(2.0),
+            "preprocessing.max_nan_fraction",
+        ),
     ] {
         let d = copy();
         edit_manifest(d.path(), edit);
@@ -315,15 +355,35 @@ fn values_are_range_checked() {
     let text = std::fs::read_to_string(&p).unwrap();
     let at = text.find("\"init_raw\"").unwrap();
     let end = at + text[at..].find(',').unwrap();
-    std::fs::write(&p, format!("{}\"init_raw\": 1e999{}", &text[..at], &text[end..])).unwrap();
+    std::fs::write(
+        &p,
+        format!("{}\"init_raw\": 1e999{}", &text[..at], &text[end..]),
+    )
+    .unwrap();
     seal(d.path());
     assert!(matches!(err(d.path()), BundleError::Trees { .. }));
     // Golden tolerances too loose to mean anything, no cases, wrong shapes.
     for (edit, want) in [
-        (&(|v: &mut Value| v["tolerance"]["tau"] = Value::from(1.0)) as &dyn Fn(&mut Value), "tolerance.tau"),
+        (
+            &(|v: &mut Value| v["tolerance"]["tau"] = Value::from(1.0)) as &dyn Fn(&mut Value),
+            "tolerance.tau",
+        ),
         (&|v: &mut Value| v["cases"] = Value::Array(vec![]), "cases"),
-        (&|v: &mut Value| { v["cases"][1]["expected"]["tau"].as_array_mut().unwrap().pop(); }, "cases[1].expected.tau"),
-        (&|v: &mut Value| { v["cases"][2]["strain"].as_array_mut().unwrap().pop(); }, "cases[2].strain"),
+        (
+            &|v: &mut Value| {
+                v["cases"][1]["expected"]["tau"]
+                    .as_array_mut()
+                    .unwrap()
+                    .pop();
+            },
+            "cases[1].expected.tau",
+        ),
+        (
+            &|v: &mut Value| {
+                v["cases"][2]["strain"].as_array_mut().unwrap().pop();
+            },
+            "cases[2].strain",
+        ),
     ] {
         let d = copy();
         edit_json(d.path(), "golden.json", edit);
@@ -338,8 +398,7 @@ fn values_are_range_checked() {
 fn golden_cases_run_at_load() {
     let first_case = |d: &Path| -> String {
         let g: Value =
-            serde_json::from_str(&std::fs::read_to_string(d.join("golden.json")).unwrap())
-                .unwrap();
+            serde_json::from_str(&std::fs::read_to_string(d.join("golden.json")).unwrap()).unwrap();
         g["cases"][0]["name"].as_str().unwrap().to_string()
     };
     let d = copy();
@@ -368,7 +427,13 @@ fn golden_cases_run_at_load() {
     std::fs::write(&p, &bytes).unwrap();
     seal(d.path());
     let e = clf_infer::Cascade::load(d.path(), clf_infer::CascadeConfig::default()).unwrap_err();
-    assert!(matches!(e, BundleError::GoldenCase { .. } | BundleError::Regressor(_)), "{e}");
+    assert!(
+        matches!(
+            e,
+            BundleError::GoldenCase { .. } | BundleError::Regressor(_)
+        ),
+        "{e}"
+    );
     // The untouched fixture passes.
     clf_infer::Cascade::load(fixture(), clf_infer::CascadeConfig::default()).unwrap();
 }

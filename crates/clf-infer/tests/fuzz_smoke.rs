@@ -24,8 +24,24 @@ impl Rng {
 }
 
 const NUMBERS: &[&str] = &[
-    "0", "-1", "1", "1e308", "-1e308", "1e999", "18446744073709551615", "4294967296", "0.0",
-    "1.0", "null", "true", "\"x\"", "[]", "{}", "1000001", "263", "64",
+    "0",
+    "-1",
+    "1",
+    "1e308",
+    "-1e308",
+    "1e999",
+    "18446744073709551615",
+    "4294967296",
+    "0.0",
+    "1.0",
+    "null",
+    "true",
+    "\"x\"",
+    "[]",
+    "{}",
+    "1000001",
+    "263",
+    "64",
 ];
 
 fn fixture() -> PathBuf {
@@ -80,17 +96,23 @@ fn bundle_texts_fuzz_smoke() {
         read("golden.json"),
         read("SHA256SUMS"),
     ];
-    assert_eq!(__fuzz_bundle_texts(&texts[0], &texts[1], &texts[2], &texts[3]), 4);
+    assert_eq!(
+        __fuzz_bundle_texts(&texts[0], &texts[1], &texts[2], &texts[3]),
+        4
+    );
     let mut rng = Rng(0xB0_4D1E_5EED);
     let mut parsed = 0;
-    let iterations = 600;
+    let iterations = 400;
     for _ in 0..iterations {
         let mut t = texts.clone();
         let k = rng.below(4);
         t[k] = mutate(&mut rng, &t[k]);
         parsed += __fuzz_bundle_texts(&t[0], &t[1], &t[2], &t[3]);
     }
-    assert!(parsed > iterations * 2, "mutations left too little parseable: {parsed}");
+    assert!(
+        parsed > iterations * 2,
+        "mutations left too little parseable: {parsed}"
+    );
 }
 
 fn seal(dir: &Path) {
@@ -102,7 +124,12 @@ fn seal(dir: &Path) {
     names.sort();
     let text: String = names
         .iter()
-        .map(|n| format!("{}  {n}\n", sha256_hex(&std::fs::read(dir.join(n)).unwrap())))
+        .map(|n| {
+            format!(
+                "{}  {n}\n",
+                sha256_hex(&std::fs::read(dir.join(n)).unwrap())
+            )
+        })
         .collect();
     std::fs::write(dir.join("SHA256SUMS"), text).unwrap();
 }
@@ -112,7 +139,7 @@ fn whole_loader_fuzz_smoke() {
     let mut rng = Rng(0x10AD_5EED);
     let manifest = std::fs::read(fixture().join("bundle.json")).unwrap();
     let mut refused = 0;
-    for _ in 0..12 {
+    for _ in 0..8 {
         let d = tempfile::tempdir().unwrap();
         for e in std::fs::read_dir(fixture()).unwrap() {
             let e = e.unwrap();

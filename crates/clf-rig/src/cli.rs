@@ -83,7 +83,12 @@ pub struct RecordArgs {
     pub sim_control: Option<String>,
     /// The control token of that `clf-rig sim` (`token` in its endpoints line). Record holds
     /// the rig with it: no other client can move the obstacle while it runs.
-    #[arg(long, value_name = "TOKEN", env = "CLF_RIG_SIM_TOKEN", hide_env_values = true)]
+    #[arg(
+        long,
+        value_name = "TOKEN",
+        env = "CLF_RIG_SIM_TOKEN",
+        hide_env_values = true
+    )]
     pub sim_token: Option<String>,
     /// No progress display; one summary line per test id on stdout.
     #[arg(long)]

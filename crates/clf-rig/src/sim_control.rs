@@ -215,7 +215,9 @@ fn apply(rig: &SharedRig, req: &Request, me: u64, holder: &Holder) -> ServerLine
     match req {
         Request::Hello { .. } => ServerLine::Error("hello was already said".into()),
         Request::Hold => match *held {
-            Some(h) if h != me => ServerLine::Error("the rig is already held by another client".into()),
+            Some(h) if h != me => {
+                ServerLine::Error("the rig is already held by another client".into())
+            }
             _ => {
                 *held = Some(me);
                 ServerLine::Ok("hold".into())
@@ -369,7 +371,9 @@ pub async fn serve(listener: TcpListener, rig: SharedRig, token: String) {
                     break;
                 }
                 if close {
-                    tracing::warn!("control client {peer}: connection closed after a refused request");
+                    tracing::warn!(
+                        "control client {peer}: connection closed after a refused request"
+                    );
                     break;
                 }
             }

@@ -349,7 +349,13 @@ fn replay_with_truth_labels_and_without_truth() {
 fn edited_bundle(dir: &Path, edit: impl FnOnce(&mut Value, &Path)) -> PathBuf {
     let out = dir.join("bundle");
     std::fs::create_dir_all(&out).unwrap();
-    for f in ["bundle.json", "gb.json", "cnn_film.onnx", "golden.json"] {
+    for f in [
+        "bundle.json",
+        "gb.json",
+        "cnn_film.onnx",
+        "golden.json",
+        "README.md",
+    ] {
         std::fs::copy(bundle_dir().join(f), out.join(f)).unwrap();
     }
     let mut v: Value =
@@ -360,6 +366,23 @@ fn edited_bundle(dir: &Path, edit: impl FnOnce(&mut Value, &Path)) -> PathBuf {
         serde_json::to_string_pretty(&v).unwrap(),
     )
     .unwrap();
+    // Re-seal SHA256SUMS over the edited files, as an editor who knows the format would.
+    let mut names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n != "SHA256SUMS")
+        .collect();
+    names.sort();
+    let sums: String = names
+        .iter()
+        .map(|n| {
+            format!(
+                "{}  {n}\n",
+                sha256_hex(&std::fs::read(out.join(n)).unwrap())
+            )
+        })
+        .collect();
+    std::fs::write(out.join("SHA256SUMS"), sums).unwrap();
     out
 }
 
@@ -408,7 +431,7 @@ fn replay_refuses_bad_bundles_and_recordings() {
     let b = edited_bundle(other.path(), |v, dir| {
         let junk = b"\x08\x07\x12\x04not an onnx model at all".repeat(20);
         std::fs::write(dir.join("cnn_film.onnx"), &junk).unwrap();
-        v["regressor"]["sha256"] = sha256_hex(&junk).into();
+        let _ = v;
     });
     let out = clf_rig(&["replay", rec, "--model", b.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
@@ -420,9 +443,8 @@ fn replay_refuses_bad_bundles_and_recordings() {
 
     // The same corruption without the hash updated: the hash check names the file.
     let other = tempfile::tempdir().unwrap();
-    let b = edited_bundle(other.path(), |_, dir| {
-        std::fs::write(dir.join("cnn_film.onnx"), b"garbage").unwrap();
-    });
+    let b = edited_bundle(other.path(), |_, _| {});
+    std::fs::write(b.join("cnn_film.onnx"), b"garbage").unwrap();
     let out = clf_rig(&["replay", rec, "--model", b.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(
@@ -430,6 +452,36 @@ fn replay_refuses_bad_bundles_and_recordings() {
         "{}",
         stderr(&out)
     );
+
+    // Edited statistics under a re-sealed SHA256SUMS: the golden cases run at load refuse the
+    // bundle in replay and in infer, naming the first failing case.
+    let other = tempfile::tempdir().unwrap();
+    let b = edited_bundle(other.path(), |v, _| {
+        for m in v["preprocessing"]["strain_mean"].as_array_mut().unwrap() {
+            *m = (m.as_f64().unwrap() + 500.0).into();
+        }
+    });
+    let first: Value =
+        serde_json::from_str(&std::fs::read_to_string(b.join("golden.json")).unwrap()).unwrap();
+    let first = format!(
+        "golden case `{}` fails",
+        first["cases"][0]["name"].as_str().unwrap()
+    );
+    for args in [
+        vec!["replay", rec, "--model", b.to_str().unwrap()],
+        vec![
+            "infer",
+            "--model",
+            b.to_str().unwrap(),
+            "--odisi",
+            "127.0.0.1:1",
+        ],
+    ] {
+        let out = clf_rig(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(&first), "{args:?}: {}", stderr(&out));
+        assert_eq!(stderr(&out).matches("golden case").count(), 1, "said once");
+    }
 
     // A missing model folder.
     let out = clf_rig(&["replay", rec, "--model", "/nonexistent/model"]);
@@ -1037,7 +1089,14 @@ async fn infer_with_sim_control_adds_truth_and_takes_the_rig_travel() {
     let (control, truth) = truth_server(0).await;
     let out = clf_rig_async(infer_args(
         &addr,
-        &["--duration", "1.5", "--sim-control", &control, "--sim-token", "t"],
+        &[
+            "--duration",
+            "1.5",
+            "--sim-control",
+            &control,
+            "--sim-token",
+            "t",
+        ],
     ))
     .await;
     truth.abort();
@@ -1095,7 +1154,14 @@ async fn infer_with_sim_control_adds_truth_and_takes_the_rig_travel() {
     let (control, truth) = truth_server(10_000_000_000).await;
     let out = clf_rig_async(infer_args(
         &addr,
-        &["--duration", "1.0", "--sim-control", &control, "--sim-token", "t"],
+        &[
+            "--duration",
+            "1.0",
+            "--sim-control",
+            &control,
+            "--sim-token",
+            "t",
+        ],
     ))
     .await;
     truth.abort();
@@ -1121,7 +1187,11 @@ async fn infer_with_sim_control_adds_truth_and_takes_the_rig_travel() {
     );
 
     // A control channel nobody listens on: a clear error before any frame.
-    let out = clf_rig_async(infer_args(&addr, &["--sim-control", "127.0.0.1:1", "--sim-token", "t"])).await;
+    let out = clf_rig_async(infer_args(
+        &addr,
+        &["--sim-control", "127.0.0.1:1", "--sim-token", "t"],
+    ))
+    .await;
     assert_ne!(out.status.code(), Some(0));
     assert!(
         stderr(&out).contains("control channel 127.0.0.1:1"),

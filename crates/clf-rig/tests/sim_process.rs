@@ -179,8 +179,14 @@ fn the_control_channel_refuses_foreign_clients() {
 
     // Before any recording: no token, wrong token, repetition 0, an endless line.
     let r = request(&control, &[r#"{"cmd":"remove_obstacle"}"#]);
-    assert!(r[0].contains("hello") && r[0].starts_with("{\"error\""), "{r:?}");
-    let r = request(&control, &[r#"{"cmd":"hello","token":"guess"}"#, r#"{"cmd":"ping"}"#]);
+    assert!(
+        r[0].contains("hello") && r[0].starts_with("{\"error\""),
+        "{r:?}"
+    );
+    let r = request(
+        &control,
+        &[r#"{"cmd":"hello","token":"guess"}"#, r#"{"cmd":"ping"}"#],
+    );
     assert_eq!(r, ["{\"error\":\"wrong token\"}", "<closed>"]);
     let r = request(
         &control,
@@ -191,7 +197,7 @@ fn the_control_channel_refuses_foreign_clients() {
     let r = request(&control, &[&hello, &long]);
     assert!(r[1].contains("longer than 4096"), "{r:?}");
 
-    let mut record = Command::new(env!("CARGO_BIN_EXE_clf-rig"))
+    let record = Command::new(env!("CARGO_BIN_EXE_clf-rig"))
         .args([
             "record",
             "--config",
@@ -238,5 +244,8 @@ fn the_control_channel_refuses_foreign_clients() {
     assert!(peak >= 0.09, "the obstacle stayed in place: {report}");
     let log = std::fs::read_to_string(&sim_log).unwrap();
     assert!(log.contains("not UTF-8"), "{log}");
-    assert!(log.contains("obstacle at cc4"), "the console went on: {log}");
+    assert!(
+        log.contains("obstacle at cc4"),
+        "the console went on: {log}"
+    );
 }

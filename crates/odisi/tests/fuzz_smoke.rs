@@ -134,7 +134,12 @@ fn mutate(rng: &mut Rng, input: &[u8]) -> Vec<u8> {
 fn metadata_fuzz_smoke() {
     let seeds = seeds();
     for s in &seeds {
-        assert_eq!(odisi::__fuzz_metadata(s), 2, "{}", String::from_utf8_lossy(s));
+        assert_eq!(
+            odisi::__fuzz_metadata(s),
+            2,
+            "{}",
+            String::from_utf8_lossy(s)
+        );
     }
     let mut rng = Rng(0x5EED_0D15_1000_0001);
     let mut delivered = 0;
@@ -146,5 +151,8 @@ fn metadata_fuzz_smoke() {
     }
     // The mutations must leave a share of valid messages, or the run tests only the parser's
     // first error.
-    assert!(delivered > iterations / 10, "only {delivered} metadata delivered");
+    assert!(
+        delivered > iterations / 10,
+        "only {delivered} metadata delivered"
+    );
 }

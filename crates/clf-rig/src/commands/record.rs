@@ -373,49 +373,50 @@ async fn prompt_operator(test: TestId, i: usize, n: usize) -> anyhow::Result<()>
 async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
     let cfg = &opts.config;
     let any_endpoint = opts.odisi.is_some() || opts.motor.is_some() || opts.gauge.is_some();
-    let (sim, odisi_addr, motor_path, gauge_path) =
-        if cfg.rig.kind == RigKind::Virtual && !any_endpoint {
-            let vo = match &opts.virtual_rig {
-                Some(vo) => vo.clone(),
-                None => rig::virtual_rig_config(cfg)?,
-            };
-            let vr = VirtualRig::start(vo)
-                .await
-                .context("starting the virtual rig")?;
-            let ep = vr.endpoints();
-            tracing::info!(
-                "virtual rig in-process: odisi {}, motor {}, gauge {} (seed {})",
-                ep.odisi,
-                ep.motor,
-                ep.gauge,
-                vr.seed()
-            );
-            let (a, m, g) = (ep.odisi.clone(), ep.motor.clone(), ep.gauge.clone());
-            (SimLink::InProcess(Box::new(vr)), a, m, g)
-        } else {
-            let a = opts
-                .odisi
-                .clone()
-                .unwrap_or_else(|| cfg.odisi.address.clone());
-            let m = opts
-                .motor
-                .clone()
-                .or_else(|| cfg.motor.port.clone())
-                .ok_or_else(|| {
-                    exit::usage(anyhow::anyhow!(
-                        "no motor port: set motor.port or pass --motor"
-                    ))
-                })?;
-            let g = opts
-                .gauge
-                .clone()
-                .or_else(|| cfg.gauge.port.clone())
-                .ok_or_else(|| {
-                    exit::usage(anyhow::anyhow!(
-                        "no gauge port: set gauge.port or pass --gauge"
-                    ))
-                })?;
-            let sim = match &opts.sim_control {
+    let (sim, odisi_addr, motor_path, gauge_path) = if cfg.rig.kind == RigKind::Virtual
+        && !any_endpoint
+    {
+        let vo = match &opts.virtual_rig {
+            Some(vo) => vo.clone(),
+            None => rig::virtual_rig_config(cfg)?,
+        };
+        let vr = VirtualRig::start(vo)
+            .await
+            .context("starting the virtual rig")?;
+        let ep = vr.endpoints();
+        tracing::info!(
+            "virtual rig in-process: odisi {}, motor {}, gauge {} (seed {})",
+            ep.odisi,
+            ep.motor,
+            ep.gauge,
+            vr.seed()
+        );
+        let (a, m, g) = (ep.odisi.clone(), ep.motor.clone(), ep.gauge.clone());
+        (SimLink::InProcess(Box::new(vr)), a, m, g)
+    } else {
+        let a = opts
+            .odisi
+            .clone()
+            .unwrap_or_else(|| cfg.odisi.address.clone());
+        let m = opts
+            .motor
+            .clone()
+            .or_else(|| cfg.motor.port.clone())
+            .ok_or_else(|| {
+                exit::usage(anyhow::anyhow!(
+                    "no motor port: set motor.port or pass --motor"
+                ))
+            })?;
+        let g = opts
+            .gauge
+            .clone()
+            .or_else(|| cfg.gauge.port.clone())
+            .ok_or_else(|| {
+                exit::usage(anyhow::anyhow!(
+                    "no gauge port: set gauge.port or pass --gauge"
+                ))
+            })?;
+        let sim = match &opts.sim_control {
                 Some(c) => SimLink::Remote(Box::new(
                     sim_control::Client::connect(
                         c,
@@ -433,8 +434,8 @@ async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
                 )),
                 None => SimLink::None,
             };
-            (sim, a, m, g)
-        };
+        (sim, a, m, g)
+    };
 
     // Interrogator: lossless queue for the recording; it must be streaming before we go on.
     let mut ifc = rig::connect_interrogator(cfg, &odisi_addr, Some(rig::RECORDING_QUEUE)).await?;

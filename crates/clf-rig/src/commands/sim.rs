@@ -55,7 +55,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         .worker_threads(2)
         .enable_all()
         .build()?;
-    rt.block_on(async move {
+    let result = rt.block_on(async move {
         let mut signals = OperatorSignals::listen().context("installing the Ctrl-C handler")?;
         let vr = VirtualRig::start(options)
             .await
@@ -94,7 +94,11 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         );
         drop(vr);
         Ok::<_, anyhow::Error>(())
-    })?;
+    });
+    // The console's read of stdin sits on a blocking thread that only a line or EOF ends: do
+    // not wait for it (a stop would otherwise hang until Enter is pressed).
+    rt.shutdown_timeout(std::time::Duration::from_millis(200));
+    result?;
     Ok(exit::code(exit::OK))
 }
 
