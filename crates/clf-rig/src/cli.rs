@@ -241,7 +241,12 @@ pub struct InferArgs {
     #[arg(long, value_name = "HOST:PORT")]
     pub sim_control: Option<String>,
     /// The control token of that `clf-rig sim` (`token` in its endpoints line).
-    #[arg(long, value_name = "TOKEN", env = "CLF_RIG_SIM_TOKEN", hide_env_values = true)]
+    #[arg(
+        long,
+        value_name = "TOKEN",
+        env = "CLF_RIG_SIM_TOKEN",
+        hide_env_values = true
+    )]
     pub sim_token: Option<String>,
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long, value_name = "SECONDS")]

@@ -54,7 +54,7 @@ pub fn render(e: &anyhow::Error) -> String {
 pub fn startup(e: impl Into<anyhow::Error>) -> anyhow::Error {
     anyhow::Error::new(WithCode {
         code: STARTUP,
-        source: e.into(),
+        error: e.into(),
     })
 }
 

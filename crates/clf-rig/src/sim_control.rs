@@ -17,8 +17,8 @@
 //! to every client that has said hello, `{"truth":{...}}` for every ground-truth sample of the
 //! mechanics (about 1 kHz while the gauge is polled) and `{"markers":{...}}` at 100 Hz.
 
-use std::sync::{Arc, Mutex, PoisonError};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
 use rig_sim::TestId;
@@ -104,7 +104,6 @@ pub async fn read_line_bounded<R: AsyncBufRead + Unpin>(
 fn memchr_newline(b: &[u8]) -> Option<usize> {
     b.iter().position(|&c| c == b'\n')
 }
-
 
 /// Markers at one host time.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
