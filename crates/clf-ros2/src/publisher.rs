@@ -165,6 +165,7 @@ fn payload(msg: &AnyMessage) -> Vec<u8> {
         AnyMessage::ProtocolEvent(m) => m.to_cdr(),
         AnyMessage::ContactEstimate(m) => m.to_cdr(),
         AnyMessage::ContactTruth(m) => m.to_cdr(),
+        AnyMessage::Shape(m) => m.to_cdr(),
     };
     bytes.drain(..recording::cdr::CDR_LE_HEADER.len().min(bytes.len()));
     bytes
@@ -181,6 +182,7 @@ fn log_time_ns(msg: &AnyMessage) -> u64 {
         AnyMessage::ProtocolEvent(m) => m.log_time_ns(),
         AnyMessage::ContactEstimate(m) => m.log_time_ns(),
         AnyMessage::ContactTruth(m) => m.log_time_ns(),
+        AnyMessage::Shape(m) => m.log_time_ns(),
     }
 }
 
