@@ -242,6 +242,8 @@ fn apply(rig: &SharedRig, req: &Request, me: u64, holder: &Holder) -> ServerLine
 
 /// The reply to a line from a connection that has (`authed`) or has not said hello; `Err`
 /// closes the connection with that reply.
+// Both sides are one reply line, sent at once; boxing the error would only add an allocation.
+#[allow(clippy::result_large_err)]
 fn handle_line(
     line: &[u8],
     authed: &mut bool,
