@@ -111,3 +111,38 @@ fn ros2_flags_are_refused_where_they_cannot_apply() {
         assert!(err.contains("built without ROS 2 support"), "{err}");
     }
 }
+
+/// Each refusal is said once on stderr: a usage error (carried with its exit code), a TOML
+/// syntax error, a configuration that cannot be read.
+#[test]
+fn each_error_message_is_printed_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "[rig]\nkind = \"virtual\"\n[safety]\nhard_force_limit_n = = 1\n",
+    )
+    .unwrap();
+    let missing = dir.path().join("missing.toml");
+    let cases: [(Vec<&str>, &str); 3] = [
+        (
+            vec!["record", "--config", "x.toml", "--test", "cv3", "--ros2"],
+            "it needs --infer MODEL",
+        ),
+        (
+            vec!["record", "--config", bad.to_str().unwrap(), "--test", "cv3"],
+            "expected nothing",
+        ),
+        (
+            vec!["record", "--config", missing.to_str().unwrap(), "--all"],
+            "No such file or directory",
+        ),
+    ];
+    for (args, message) in cases {
+        let out = clf_rig(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.matches(message).count(), 1, "{args:?}: {err}");
+        assert_eq!(err.matches("ERROR").count(), 1, "{args:?}: {err}");
+    }
+}

@@ -45,7 +45,7 @@
 //! file; a second one during the return turns the torque off.
 //!
 //! After the run the file gets a `clf_rig_outcome` metadata record (`outcome`, `reason`,
-//! `repetitions`, peak forces, stop latencies) and the last `/protocol/event` says why it ended.
+//! `repetitions`, peak forces, stop latencies, `interrogator_defects` by name) and the last `/protocol/event` says why it ended.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -129,6 +129,9 @@ pub struct TestReport {
     pub dropped: u64,
     /// `/clf/estimate` messages logged (`--infer`; `null` without).
     pub estimates: Option<u64>,
+    /// The interrogator stream's defects over the run (the decoder's non-zero defect counters
+    /// by name, e.g. `metadata dropped for its layout`; empty when the stream was clean).
+    pub interrogator_defects: BTreeMap<String, u64>,
     /// The interlock that ended the run, if one did.
     #[serde(skip)]
     pub stopped_by: Option<StopReason>,
@@ -1106,6 +1109,22 @@ async fn run_test(
         .clone()
         .unwrap_or(Outcome::Completed { repetitions: 0 });
     let summaries = run.runner.summaries().to_vec();
+    let interrogator_defects: BTreeMap<String, u64> = run
+        .dev
+        .odisi
+        .stats()
+        .decoder
+        .nonzero_defects()
+        .into_iter()
+        .map(|(what, n)| (what.to_string(), n))
+        .collect();
+    if !interrogator_defects.is_empty() {
+        let list: Vec<String> = interrogator_defects
+            .iter()
+            .map(|(what, n)| format!("{what} {n}"))
+            .collect();
+        tracing::warn!("{test}: interrogator stream defects: {}", list.join(", "));
+    }
     let (completed, kind, detail) = match &outcome {
         Outcome::Completed { .. } => (true, "completed".to_string(), outcome.to_string()),
         Outcome::Aborted { reason, .. } => (false, reason.kind().to_string(), outcome.to_string()),
@@ -1128,6 +1147,7 @@ async fn run_test(
         truth_samples: run.truth_samples,
         dropped: run.dropped,
         estimates: live.map(estimate::LiveEstimates::detach),
+        interrogator_defects,
         stopped_by: match &outcome {
             Outcome::Completed { .. } => None,
             Outcome::Aborted { reason, .. } => Some(reason.clone()),
@@ -1146,6 +1166,10 @@ async fn run_test(
         serde_json::to_string(&report.stop_latency).unwrap_or_default(),
     );
     map.insert("dropped".into(), report.dropped.to_string());
+    map.insert(
+        "interrogator_defects".into(),
+        serde_json::to_string(&report.interrogator_defects).unwrap_or_default(),
+    );
     if let Some(n) = report.estimates {
         map.insert("estimates".into(), n.to_string());
     }
