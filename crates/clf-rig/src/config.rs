@@ -226,6 +226,13 @@ pub const BOUNDS: &[Bound] = &[
         why: "the wait for the first strain frame",
     },
     Bound {
+        key: "odisi.stall_timeout_s",
+        min: 0.1,
+        max: 600.0,
+        unit: "s",
+        why: "a connection silent this long is closed and reopened (logged with its duration)",
+    },
+    Bound {
         key: "odisi.gauge_count",
         min: 1.0,
         max: 100_000.0,
@@ -304,6 +311,8 @@ pub struct OdisiSection {
     pub crc: odisi::CrcMode,
     /// Give up connecting after this long, s.
     pub connect_timeout_s: f64,
+    /// Close and reopen a connection on which nothing arrived for this long, s.
+    pub stall_timeout_s: f64,
 }
 
 impl Default for OdisiSection {
@@ -315,6 +324,7 @@ impl Default for OdisiSection {
             first_gauge: 0,
             crc: odisi::CrcMode::ArcWithCrlf,
             connect_timeout_s: 10.0,
+            stall_timeout_s: 15.0,
         }
     }
 }
@@ -584,6 +594,7 @@ impl Config {
         #[allow(clippy::cast_precision_loss)] // bounded far below 2^52 by the check itself
         in_bounds("odisi.gauge_count", o.gauge_count as f64)?;
         in_bounds("odisi.connect_timeout_s", o.connect_timeout_s)?;
+        in_bounds("odisi.stall_timeout_s", o.stall_timeout_s)?;
 
         let m = &self.motor;
         if actuator::control_table::baud_code(m.baud).is_none() {

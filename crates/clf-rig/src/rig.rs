@@ -91,7 +91,7 @@ pub fn gauge_driver_config(config: &Config) -> gauge::DriverConfig {
     }
 }
 
-/// The OMSP client's settings: `odisi.crc`, and a lossless queue of `lossless` events for a
+/// The OMSP client's settings: `odisi.crc`, `odisi.stall_timeout_s`, and a lossless queue of `lossless` events for a
 /// recording (`None`: newest-only, as `infer` alone uses it).
 pub fn odisi_client_config(config: &Config, lossless: Option<usize>) -> odisi::ClientConfig {
     odisi::ClientConfig {
@@ -100,6 +100,8 @@ pub fn odisi_client_config(config: &Config, lossless: Option<usize>) -> odisi::C
             ..odisi::DecoderConfig::default()
         },
         lossless_capacity: lossless,
+        // Bounded (0.1 – 600 s) by the configuration's check.
+        stall_timeout: Duration::from_secs_f64(config.odisi.stall_timeout_s),
         ..odisi::ClientConfig::default()
     }
 }

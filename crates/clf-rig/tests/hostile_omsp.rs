@@ -168,3 +168,81 @@ fn infer_survives_a_lying_server_and_names_every_defect() {
     }
     assert!(!stderr.contains("defects: none"), "{stderr}");
 }
+
+/// Serves good frames for 0.6 s on the first connection, then falls silent with it open for
+/// 1.5 s; every later connection gets good frames at once, for 5 s.
+fn staller() -> String {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap().to_string();
+    std::thread::spawn(move || {
+        for conn in 0..4 {
+            let Ok((mut s, _)) = listener.accept() else {
+                return;
+            };
+            std::thread::spawn(move || {
+                let mut send = |b: &[u8]| s.write_all(b).is_ok();
+                send(&metadata(263));
+                let serve = if conn == 0 { 600 } else { 5000 };
+                let start = Instant::now();
+                let mut seq = conn * 1000;
+                while start.elapsed() < Duration::from_millis(serve) {
+                    if !send(&measurement(1, seq, 2, 263)) {
+                        return;
+                    }
+                    seq += 1;
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                std::thread::sleep(Duration::from_millis(1500));
+            });
+        }
+    });
+    addr
+}
+
+#[test]
+fn a_stall_and_its_reconnect_are_logged_with_their_durations() {
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/virtual-rig.toml"),
+    )
+    .unwrap();
+    let edited = shipped.replace(
+        "crc = \"arc_with_crlf\"",
+        "crc = \"arc_with_crlf\"\nstall_timeout_s = 0.5",
+    );
+    assert_ne!(edited, shipped);
+    let cfg = dir.path().join("rig.toml");
+    std::fs::write(&cfg, edited).unwrap();
+    let addr = staller();
+    let out = Command::new(env!("CARGO_BIN_EXE_clf-rig"))
+        .args([
+            "infer",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--model",
+            bundle_dir().to_str().unwrap(),
+            "--odisi",
+            &addr,
+            "--motor-mm",
+            "3.0",
+            "--duration",
+            "3.0",
+        ])
+        .env_remove("RUST_LOG")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(
+        stderr.contains("OMSP stream stalled: no data for 0.5 s (stall timeout); reconnecting"),
+        "{stderr}"
+    );
+    // Down from the stall's close to the next connection: a positive, stated duration.
+    let reconnect = stderr
+        .lines()
+        .find_map(|l| l.split("OMSP stream reconnected after ").nth(1))
+        .unwrap_or_else(|| panic!("no reconnect warning in\n{stderr}"));
+    let secs: f64 = reconnect.split(" s ").next().unwrap().parse().unwrap();
+    assert!((0.0..2.0).contains(&secs), "{reconnect}");
+    assert!(stderr.contains("stalls 1"), "{stderr}");
+}
