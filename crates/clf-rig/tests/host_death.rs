@@ -8,7 +8,7 @@
 //! 100 Hz after the recorder is gone.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::io::{BufRead, BufReader, Read};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
@@ -54,6 +54,7 @@ struct Sim {
     motor: String,
     gauge: String,
     control: String,
+    token: String,
 }
 
 impl Drop for Sim {
@@ -81,6 +82,7 @@ fn start_sim(cfg: &std::path::Path, test: &str) -> Sim {
         motor: get("motor"),
         gauge: get("gauge"),
         control: get("control"),
+        token: get("token"),
         child,
     }
 }
@@ -93,9 +95,11 @@ struct Truth {
     force_n: f64,
 }
 
-/// Every truth line of the control channel, on a thread.
-fn watch(control: &str) -> mpsc::Receiver<Truth> {
-    let sock = TcpStream::connect(control).unwrap();
+/// Every truth line of the control channel, on a thread (after the hello with sim's token).
+fn watch(control: &str, token: &str) -> mpsc::Receiver<Truth> {
+    let mut sock = TcpStream::connect(control).unwrap();
+    sock.write_all(format!("{{\"cmd\":\"hello\",\"token\":\"{token}\"}}\n").as_bytes())
+        .unwrap();
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         for line in BufReader::new(sock).lines() {
@@ -138,6 +142,8 @@ fn record(sim: &Sim, cfg: &std::path::Path, out: &std::path::Path, extra: &[&str
         &sim.gauge,
         "--sim-control",
         &sim.control,
+        "--sim-token",
+        &sim.token,
         "--quiet",
         "--force",
     ])
@@ -166,7 +172,7 @@ fn kill_when(
     out: &std::path::Path,
     when: impl Fn(&Truth) -> bool,
 ) -> Result<AfterKill, String> {
-    let truth = watch(&sim.control);
+    let truth = watch(&sim.control, &sim.token);
     let mut rec = record(sim, cfg, out, &[])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
