@@ -133,7 +133,10 @@ fn mutate(rng: &mut Rng, input: &[u8]) -> Vec<u8> {
 #[test]
 fn metadata_fuzz_smoke() {
     let seeds = seeds();
-    for s in &seeds {
+    // The well-formed seeds are delivered (twice: acknowledgement, then metadata); the hostile
+    // one (sizes whose sum wraps to 263) is refused whole, without a panic.
+    let (hostile, valid) = seeds.split_last().expect("seeds");
+    for s in valid {
         assert_eq!(
             odisi::__fuzz_metadata(s),
             2,
@@ -141,6 +144,12 @@ fn metadata_fuzz_smoke() {
             String::from_utf8_lossy(s)
         );
     }
+    assert_eq!(
+        odisi::__fuzz_metadata(hostile),
+        0,
+        "{}",
+        String::from_utf8_lossy(hostile)
+    );
     let mut rng = Rng(0x5EED_0D15_1000_0001);
     let mut delivered = 0;
     let iterations = 4000;
