@@ -35,6 +35,7 @@ EXPECTED_TYPES = {
     "/protocol/event": "clf_msgs/msg/ProtocolEvent",
     "/clf/estimate": "clf_msgs/msg/ContactEstimate",
     "/sim/truth": "clf_msgs/msg/ContactTruth",
+    "/clf/shape": "clf_msgs/msg/Shape",
 }
 
 

@@ -226,6 +226,10 @@ class Procs:
                 p.wait()
 
 
+# The control token each started sim printed, by its control address.
+_TOKENS: dict[str, str] = {}
+
+
 def start_sim(procs: Procs, exe: Path) -> dict[str, Any]:
     sim = procs.start(
         [str(exe), "sim", "--config", str(RIG_CONFIG), "--test", "cv3"],
@@ -237,7 +241,9 @@ def start_sim(procs: Procs, exe: Path) -> dict[str, Any]:
     assert sim.stdout is not None
     line = sim.stdout.readline()
     assert line, "clf-rig sim printed no endpoints"
-    return json.loads(line)
+    endpoints: dict[str, Any] = json.loads(line)
+    _TOKENS[endpoints["control"]] = endpoints["token"]
+    return endpoints
 
 
 def start_fanout(procs: Procs, upstream: str, clients: int) -> str:
@@ -272,6 +278,8 @@ def infer_cmd(
         odisi,
         "--sim-control",
         control,
+        "--sim-token",
+        _TOKENS[control],
         "--duration",
         str(seconds),
         *extra,

@@ -131,6 +131,23 @@ fn main() {
         profile_velocity_mm_s: 0.0,
         reason: "force limit 0.10 N reached".into(),
     }));
+    // The shape from strain (no synthetic stream of its own).
+    messages.push(AnyMessage::Shape(Shape {
+        host_time_ns: start + 1_100_000_000,
+        frame_host_time_ns: start + 1_099_000_000,
+        sequence: 42,
+        s_mm: vec![0.0, 85.0, 170.0],
+        x_mm: vec![0.0, 84.6, 167.2],
+        y_mm: vec![0.0, 6.1, 24.3],
+        curvature_per_m: vec![0.0, 1.25, 2.5],
+        tip_x_mm: 167.2,
+        tip_y_mm: 24.3,
+        tip_angle_deg: 16.4,
+        contact_s_mm: 100.0,
+        contact_x_mm: 99.2,
+        contact_y_mm: 8.4,
+        force_n: 0.05,
+    }));
     let mut w = RecordingWriter::create(&mcap_path, &info, WriterOptions::default()).unwrap();
     let mut expected = Vec::new();
     for m in &messages {
