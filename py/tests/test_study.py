@@ -101,7 +101,7 @@ def test_clf2_bundle_runs_in_the_rust_cascade(tmp_path) -> None:
     out = tmp_path / "bundle"
     export.export_bundle(casc, prep.data, out, "tiny-clf2", "pytest clf2", golden_count=6)
     manifest = json.loads((out / "bundle.json").read_text())
-    assert manifest["format_version"] == 1
+    assert manifest["format_version"] == 2
     assert len(set(manifest["preprocessing"]["strain_std"])) == 1
     report = _native.Cascade(str(out)).verify_golden()
     assert report["passed"], report

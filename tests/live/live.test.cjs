@@ -79,6 +79,7 @@ function runInfer(extraArgs, seconds) {
       "--model", MODEL,
       "--odisi", endpoints.odisi,
       "--sim-control", endpoints.control,
+      "--sim-token", endpoints.token,
       "--duration", String(seconds),
       ...extraArgs,
     ],
