@@ -261,16 +261,34 @@ fn the_readme_lists_every_bound() {
 }
 
 /// The layering of the binary: `cli.rs` declares every command's arguments and imports nothing
-/// from the commands; no command imports another (shared work lives in the library modules).
+/// from the commands; no command imports another (shared work lives in the library modules). A
+/// command split into a folder (`commands/record/`) may use its own parts (`super::`), never a
+/// sibling's (`super::super::`).
 #[test]
 fn commands_import_no_sibling_and_cli_imports_no_command() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let cli = std::fs::read_to_string(src.join("cli.rs")).unwrap();
     assert!(!cli.contains("commands::"), "cli.rs imports from commands");
+    let mut files = Vec::new();
     for entry in std::fs::read_dir(src.join("commands")).unwrap() {
         let path = entry.unwrap().path();
+        if path.is_dir() {
+            for part in std::fs::read_dir(&path).unwrap() {
+                files.push((part.unwrap().path(), true));
+            }
+        } else {
+            files.push((path, false));
+        }
+    }
+    assert!(files.len() > 10, "{files:?}");
+    for (path, in_folder) in files {
         let text = std::fs::read_to_string(&path).unwrap();
-        for bad in ["crate::commands", "super::"] {
+        let bad: &[&str] = if in_folder {
+            &["crate::commands", "super::super"]
+        } else {
+            &["crate::commands", "super::"]
+        };
+        for bad in bad {
             let uses: Vec<&str> = text
                 .lines()
                 .filter(|l| l.contains(bad) && !l.trim_start().starts_with("//"))
