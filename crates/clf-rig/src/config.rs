@@ -408,36 +408,9 @@ impl Default for GaugeSection {
     }
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ProtocolSection {
-    pub approach_speed_mm_s: f64,
-    pub return_speed_mm_s: f64,
-    pub stop_force_n: f64,
-    pub contact_threshold_n: f64,
-    pub repetitions: u32,
-    pub start_position_mm: f64,
-    pub max_approach_mm: f64,
-    pub return_tolerance_mm: f64,
-    pub settle_s: f64,
-}
-
-impl Default for ProtocolSection {
-    fn default() -> Self {
-        let p = ProtocolParams::default();
-        Self {
-            approach_speed_mm_s: p.approach_speed_mm_s,
-            return_speed_mm_s: p.return_speed_mm_s,
-            stop_force_n: p.stop_force_n,
-            contact_threshold_n: p.contact_threshold_n,
-            repetitions: p.repetitions,
-            start_position_mm: p.start_position_mm,
-            max_approach_mm: p.max_approach_mm,
-            return_tolerance_mm: p.return_tolerance_mm,
-            settle_s: p.settle_s,
-        }
-    }
-}
+/// The `[protocol]` section: the experiment crate's [`experiment::Procedure`] itself (its
+/// defaults, its keys), range-checked by [`BOUNDS`].
+pub type ProtocolSection = experiment::Procedure;
 
 /// The safety limits. In a file every key is required (no defaults: the file states its
 /// limits); [`Default`] is for programs that build a configuration in code.
@@ -777,15 +750,7 @@ impl Config {
         let p = &self.protocol;
         let s = &self.safety;
         ProtocolParams {
-            approach_speed_mm_s: p.approach_speed_mm_s,
-            return_speed_mm_s: p.return_speed_mm_s,
-            stop_force_n: p.stop_force_n,
-            contact_threshold_n: p.contact_threshold_n,
-            repetitions: p.repetitions,
-            start_position_mm: p.start_position_mm,
-            max_approach_mm: p.max_approach_mm,
-            return_tolerance_mm: p.return_tolerance_mm,
-            settle_s: p.settle_s,
+            procedure: p.clone(),
             hard_force_limit_n: s.hard_force_limit_n,
             gauge_silence_s: s.gauge_silence_ms * 1e-3,
             strain_silence_s: s.strain_silence_ms * 1e-3,
@@ -844,7 +809,7 @@ mod tests {
         assert_eq!(h.odisi.crc, odisi::CrcMode::ArcWithCrlf);
         assert_eq!(h.motor.direction, actuator::units::Direction::Normal);
         assert_eq!(h.gauge.polarity, gauge::GaugeSign::CompressionPositive);
-        assert_eq!(h.protocol_params().stop_force_n, 0.10);
+        assert_eq!(h.protocol_params().procedure.stop_force_n, 0.10);
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         for other in [
             "scripts/demo-rig.toml",
@@ -868,9 +833,9 @@ mod tests {
         assert!(e.to_string().contains("strain_silence_ms"), "{e}");
         // With the section, the rest is the paper's protocol.
         let p = Config::parse(SAFETY).unwrap().protocol_params();
-        assert_eq!(p.stop_force_n, 0.10);
-        assert_eq!(p.contact_threshold_n, 0.01);
-        assert_eq!(p.repetitions, 3);
+        assert_eq!(p.procedure.stop_force_n, 0.10);
+        assert_eq!(p.procedure.contact_threshold_n, 0.01);
+        assert_eq!(p.procedure.repetitions, 3);
     }
 
     fn key_of(text: &str) -> String {

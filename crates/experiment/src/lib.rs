@@ -36,10 +36,12 @@
 
 use std::fmt;
 
-/// Protocol and safety parameters. `clf-rig` fills them from its configuration file and checks
-/// their ranges there.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ProtocolParams {
+/// The test procedure: speeds, forces, repetitions, positions and settle time. `clf-rig`'s
+/// `[protocol]` section deserializes into it (and checks the ranges there); the virtual rig's
+/// batch mode runs the same values.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Procedure {
     /// Tendon speed while approaching the obstacle, mm/s.
     pub approach_speed_mm_s: f64,
     /// Tendon speed when returning to the start position, mm/s.
@@ -58,6 +60,31 @@ pub struct ProtocolParams {
     pub return_tolerance_mm: f64,
     /// Time to let the manipulator settle before each approach, s.
     pub settle_s: f64,
+}
+
+impl Default for Procedure {
+    fn default() -> Self {
+        Self {
+            approach_speed_mm_s: 0.5,
+            return_speed_mm_s: 2.0,
+            stop_force_n: 0.10,
+            contact_threshold_n: 0.01,
+            repetitions: 3,
+            start_position_mm: 0.0,
+            max_approach_mm: 14.0,
+            return_tolerance_mm: 0.05,
+            settle_s: 2.0,
+        }
+    }
+}
+
+/// Protocol and safety parameters: the [`Procedure`] and the limits its interlocks enforce.
+/// `clf-rig` fills them from its configuration file and checks their ranges there.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProtocolParams {
+    /// The test procedure.
+    pub procedure: Procedure,
     /// Force that stops everything at once, N.
     pub hard_force_limit_n: f64,
     /// Longest tolerated gap between gauge readings, s.
@@ -80,15 +107,7 @@ pub struct ProtocolParams {
 impl Default for ProtocolParams {
     fn default() -> Self {
         Self {
-            approach_speed_mm_s: 0.5,
-            return_speed_mm_s: 2.0,
-            stop_force_n: 0.10,
-            contact_threshold_n: 0.01,
-            repetitions: 3,
-            start_position_mm: 0.0,
-            max_approach_mm: 14.0,
-            return_tolerance_mm: 0.05,
-            settle_s: 2.0,
+            procedure: Procedure::default(),
             hard_force_limit_n: 0.30,
             gauge_silence_s: 0.25,
             strain_silence_s: 0.5,
@@ -618,8 +637,8 @@ impl Runner {
         if matches!(self.phase, Phase::Approach | Phase::Stopping) {
             self.current.peak_force_n = self.current.peak_force_n.max(force_n);
         }
-        if self.phase == Phase::Approach && force_n >= self.params.stop_force_n {
-            let stop_force_n = self.params.stop_force_n;
+        if self.phase == Phase::Approach && force_n >= self.params.procedure.stop_force_n {
+            let stop_force_n = self.params.procedure.stop_force_n;
             out.push(Action::Stop {
                 cause: StopCause::StopForce {
                     force_n,
@@ -644,8 +663,8 @@ impl Runner {
         let p = &self.params;
         match self.phase {
             Phase::Approach => {
-                let travel = position_mm - p.start_position_mm;
-                if travel >= p.max_approach_mm - p.return_tolerance_mm && !moving {
+                let travel = position_mm - p.procedure.start_position_mm;
+                if travel >= p.procedure.max_approach_mm - p.procedure.return_tolerance_mm && !moving {
                     let force_n = self.last_force.map(|(_, f)| f).unwrap_or(f64::NAN);
                     self.trip(
                         StopReason::NoContact {
@@ -664,9 +683,9 @@ impl Runner {
                 // standing still at least once after the stop was commanded.
                 if now > self.phase_since_ns && !moving {
                     self.current.stop_position_mm = position_mm;
-                    let speed = p.return_speed_mm_s;
+                    let speed = p.procedure.return_speed_mm_s;
                     out.push(Action::MoveTo {
-                        position_mm: p.start_position_mm,
+                        position_mm: p.procedure.start_position_mm,
                         speed_mm_s: speed,
                         why: MoveReason::Return,
                     });
@@ -676,7 +695,7 @@ impl Runner {
             Phase::Returning | Phase::AbortReturning => {
                 if now > self.phase_since_ns
                     && !moving
-                    && (position_mm - p.start_position_mm).abs() <= p.return_tolerance_mm
+                    && (position_mm - p.procedure.start_position_mm).abs() <= p.procedure.return_tolerance_mm
                 {
                     if self.phase == Phase::AbortReturning {
                         self.finish(true, now, out);
@@ -690,7 +709,7 @@ impl Runner {
                             out,
                         );
                         self.summaries.push(self.current);
-                        if self.repetition >= p.repetitions {
+                        if self.repetition >= p.procedure.repetitions {
                             self.finish(true, now, out);
                         } else {
                             self.repetition += 1;
@@ -733,11 +752,11 @@ impl Runner {
                 out,
             );
         } else if self.phase == Phase::Settling
-            && secs(now.saturating_sub(self.phase_since_ns)) >= self.params.settle_s
+            && secs(now.saturating_sub(self.phase_since_ns)) >= self.params.procedure.settle_s
         {
             let from = self
                 .last_position_mm
-                .unwrap_or(self.params.start_position_mm);
+                .unwrap_or(self.params.procedure.start_position_mm);
             self.approach_goal_mm = f64::NEG_INFINITY;
             self.advance_approach(from, out);
             self.enter(Phase::Approach, now, out);
@@ -747,8 +766,8 @@ impl Runner {
     /// The approach goal for a servo at `position_mm`: the lead ahead, never past the end.
     pub fn approach_goal_mm(&self, position_mm: f64) -> f64 {
         let p = &self.params;
-        let end = p.start_position_mm + p.max_approach_mm;
-        (position_mm + p.approach_speed_mm_s * p.approach_lead_s).min(end)
+        let end = p.procedure.start_position_mm + p.procedure.max_approach_mm;
+        (position_mm + p.procedure.approach_speed_mm_s * p.approach_lead_s).min(end)
     }
 
     /// Move the approach goal on, if the servo has moved on enough to be worth a write.
@@ -759,13 +778,13 @@ impl Runner {
             return;
         }
         let goal = self.approach_goal_mm(position_mm);
-        let end = self.params.start_position_mm + self.params.max_approach_mm;
+        let end = self.params.procedure.start_position_mm + self.params.procedure.max_approach_mm;
         let last_step = goal >= end && self.approach_goal_mm < end;
         if goal > self.approach_goal_mm + MIN_STEP_MM || last_step {
             self.approach_goal_mm = goal;
             out.push(Action::MoveTo {
                 position_mm: goal,
-                speed_mm_s: self.params.approach_speed_mm_s,
+                speed_mm_s: self.params.procedure.approach_speed_mm_s,
                 why: MoveReason::Approach,
             });
         }
@@ -800,8 +819,8 @@ impl Runner {
             self.finish(false, now, out);
         } else if self.params.return_after_abort {
             out.push(Action::MoveTo {
-                position_mm: self.params.start_position_mm,
-                speed_mm_s: self.params.return_speed_mm_s,
+                position_mm: self.params.procedure.start_position_mm,
+                speed_mm_s: self.params.procedure.return_speed_mm_s,
                 why: MoveReason::AbortReturn,
             });
             self.enter(Phase::AbortReturning, now, out);
@@ -1009,13 +1028,13 @@ mod tests {
         assert_eq!(runner.summaries().len(), 3);
         for s in runner.summaries() {
             assert!(
-                s.peak_force_n >= params.stop_force_n && s.peak_force_n < 0.11,
+                s.peak_force_n >= params.procedure.stop_force_n && s.peak_force_n < 0.11,
                 "peak {}",
                 s.peak_force_n
             );
-            assert!(s.returned_position_mm.abs() <= params.return_tolerance_mm);
+            assert!(s.returned_position_mm.abs() <= params.procedure.return_tolerance_mm);
         }
-        assert!(plant.position.abs() <= params.return_tolerance_mm);
+        assert!(plant.position.abs() <= params.procedure.return_tolerance_mm);
         let stops = actions
             .iter()
             .filter(|a| {
@@ -1087,7 +1106,7 @@ mod tests {
                 plant.apply(&actions);
             }
         }
-        let lead_mm = params.approach_speed_mm_s * params.approach_lead_s;
+        let lead_mm = params.procedure.approach_speed_mm_s * params.approach_lead_s;
         assert!(
             max_lead <= lead_mm + 1e-9,
             "an approach goal led the servo by {max_lead} mm (> {lead_mm})"
@@ -1102,7 +1121,7 @@ mod tests {
     #[test]
     fn approach_goal_leads_the_servo_by_one_lead_at_most() {
         let params = ProtocolParams::default();
-        let lead_mm = params.approach_speed_mm_s * params.approach_lead_s;
+        let lead_mm = params.procedure.approach_speed_mm_s * params.approach_lead_s;
         // Dies in free travel, and in contact just below the stop force.
         for f in [0.0, 0.05, 0.09] {
             let (died, after, goal) = die_when(params.clone(), |p| {
@@ -1137,7 +1156,7 @@ mod tests {
                 _ => None,
             })
             .fold(f64::NEG_INFINITY, f64::max);
-        assert_eq!(furthest, params.start_position_mm + params.max_approach_mm);
+        assert_eq!(furthest, params.procedure.start_position_mm + params.procedure.max_approach_mm);
         assert!(plant.position.abs() <= 0.05);
     }
 
@@ -1292,7 +1311,10 @@ mod tests {
         let mut plant = Plant::new();
         plant.contact_mm = 1e9; // nothing to touch
         let params = ProtocolParams {
-            max_approach_mm: 20.0, // beyond the travel limit on purpose
+            procedure: Procedure {
+                max_approach_mm: 20.0, // beyond the travel limit on purpose
+                ..Procedure::default()
+            },
             ..ProtocolParams::default()
         };
         let (actions, plant, _) = simulate(params, plant, Faults::none(), None, 120.0);

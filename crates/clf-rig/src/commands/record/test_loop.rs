@@ -51,7 +51,7 @@ pub(super) async fn run_test(
     }
 
     let params = opts.config.protocol_params();
-    let reps = params.repetitions;
+    let reps = params.procedure.repetitions;
     let progress = progress_bar(opts.quiet);
     let mut metadata: Option<Arc<odisi::Metadata>> = None;
     let mut metadata_rx = dev.odisi.metadata();
