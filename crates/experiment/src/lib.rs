@@ -664,7 +664,9 @@ impl Runner {
         match self.phase {
             Phase::Approach => {
                 let travel = position_mm - p.procedure.start_position_mm;
-                if travel >= p.procedure.max_approach_mm - p.procedure.return_tolerance_mm && !moving {
+                if travel >= p.procedure.max_approach_mm - p.procedure.return_tolerance_mm
+                    && !moving
+                {
                     let force_n = self.last_force.map(|(_, f)| f).unwrap_or(f64::NAN);
                     self.trip(
                         StopReason::NoContact {
@@ -695,7 +697,8 @@ impl Runner {
             Phase::Returning | Phase::AbortReturning => {
                 if now > self.phase_since_ns
                     && !moving
-                    && (position_mm - p.procedure.start_position_mm).abs() <= p.procedure.return_tolerance_mm
+                    && (position_mm - p.procedure.start_position_mm).abs()
+                        <= p.procedure.return_tolerance_mm
                 {
                     if self.phase == Phase::AbortReturning {
                         self.finish(true, now, out);
@@ -1156,7 +1159,10 @@ mod tests {
                 _ => None,
             })
             .fold(f64::NEG_INFINITY, f64::max);
-        assert_eq!(furthest, params.procedure.start_position_mm + params.procedure.max_approach_mm);
+        assert_eq!(
+            furthest,
+            params.procedure.start_position_mm + params.procedure.max_approach_mm
+        );
         assert!(plant.position.abs() <= 0.05);
     }
 
