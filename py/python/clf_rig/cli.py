@@ -49,6 +49,9 @@ def _config(a: argparse.Namespace) -> Any:
         threshold=a.threshold,
         max_nan_fraction=a.max_nan_fraction,
         recipe=a.recipe,
+        pretrain=None if a.pretrain is None else str(a.pretrain),
+        pretrain_epochs=a.pretrain_epochs,
+        finetune_lr_scale=a.finetune_lr_scale,
     )
 
 
@@ -97,6 +100,23 @@ def _fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-nan-fraction", type=float, default=0.2)
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: torch default)")
     p.add_argument("--jobs", type=int, default=1, help="cv folds trained at once (processes)")
+    p.add_argument(
+        "--pretrain",
+        type=Path,
+        default=None,
+        metavar="SIM.npz",
+        help="pretrain the regressor on this dataset (e.g. `dataset --simulate --dense-sites 5`), "
+        "then fine-tune it on the training rows; pretrained once and cached",
+    )
+    p.add_argument(
+        "--pretrain-epochs", type=int, default=0, help="epochs of pretraining (0: --epochs)"
+    )
+    p.add_argument(
+        "--finetune-lr-scale",
+        type=float,
+        default=0.3,
+        help="with --pretrain: the fine-tuning learning rate is the recipe's times this",
+    )
 
 
 def _ray_arg(
@@ -169,6 +189,15 @@ def config_options(cfg: Any) -> list[str]:
         "--cnn-stride",
         str(cfg.cnn.frame_stride),
     ]
+    if cfg.pretrain is not None:
+        opts += [
+            "--pretrain",
+            cfg.pretrain,
+            "--pretrain-epochs",
+            str(cfg.pretrain_epochs),
+            "--finetune-lr-scale",
+            repr(float(cfg.finetune_lr_scale)),
+        ]
     return opts
 
 
@@ -219,6 +248,15 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         help="with --labels mocap: JSON file of a mocap::ProbeCalibration (mount_layout_mm, "
         "probe_centre_mm; default: the virtual rig's)",
+    )
+    p.add_argument(
+        "--dense-sites",
+        type=float,
+        default=None,
+        metavar="STEP_MM",
+        help="with --simulate: contacts at sites every STEP_MM along the robot (10 to 160 mm, "
+        "both sides, in groups of 8 jig locations) instead of the 8 jig sites: a pretraining "
+        "set for cv/train --pretrain (--test-ids does not apply)",
     )
     _ray_arg(p, "virtual-rig runs (one task per test id)")
     p.add_argument("--jobs", type=int, default=1, help="--simulate: test ids run at once")
@@ -274,6 +312,19 @@ def parser() -> argparse.ArgumentParser:
         type=Path,
         default=Path("data/study"),
         help="where the simulated data sets are written (and reused when present)",
+    )
+    p.add_argument(
+        "--pretrain-sim",
+        default=None,
+        metavar="FAMILY:SEED",
+        help="also score each recipe pretrained on this virtual robot's dense sites and "
+        "fine-tuned on each data set's training ids (rows `<recipe>+pretrain`)",
+    )
+    p.add_argument(
+        "--pretrain-step-mm", type=float, default=5.0, help="site spacing of --pretrain-sim"
+    )
+    p.add_argument(
+        "--pretrain-repetitions", type=int, default=1, help="repetitions per site of --pretrain-sim"
     )
     _fit_args(p)
     _ray_arg(p, "study's tasks (data sets, folds, cross pairs)")
@@ -426,7 +477,14 @@ def _study(a: argparse.Namespace, argv: list[str]) -> int:
 
     names = a.datasets or list(study.DEFAULT_DATASETS)
     specs = [study.DatasetSpec.parse(n) for n in names]
+    if a.pretrain is not None:
+        raise ClfError("study: pretrain on a virtual robot with --pretrain-sim FAMILY:SEED")
     base = _config(argparse.Namespace(**{**vars(a), "recipe": "paper"}))
+    pre = None
+    if a.pretrain_sim is not None:
+        pre = study.PretrainSpec(
+            study.DatasetSpec.parse(a.pretrain_sim), a.pretrain_step_mm, a.pretrain_repetitions
+        )
     with _executor(a.ray, a.jobs, base.cnn.threads) as ex:
         res = study.run_study(
             specs,
@@ -437,6 +495,7 @@ def _study(a: argparse.Namespace, argv: list[str]) -> int:
             repetitions=a.repetitions,
             rate_hz=a.rate_hz,
             cross_train=a.cross_train,
+            pretrain=pre,
             mapper=lambda fn, items: ex.map(fn, items, "study task"),
             log=lambda s: print(s, file=sys.stderr),
         )
@@ -468,10 +527,22 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
             raise ClfError("--ray and --jobs apply to --simulate")
         if a.overrides and not a.simulate:
             raise ClfError("--set overrides virtual-rig parameters: it needs --simulate")
+        if a.dense_sites is not None and not a.simulate:
+            raise ClfError("--dense-sites needs --simulate")
         if a.simulate:
             params = a.sim_params.read_text(encoding="utf-8") if a.sim_params else None
             params = sources.rig_params(dict(map(sources.parse_override, a.overrides)), params)
-            if a.ray is None and a.jobs == 1:
+            if a.dense_sites is not None:
+                with _executor(a.ray, a.jobs, 1) as ex:
+                    d = sources.simulate_dense(
+                        a.dense_sites,
+                        a.repetitions,
+                        a.seed,
+                        a.rate_hz,
+                        params,
+                        executor=None if a.ray is None and a.jobs == 1 else ex,
+                    )
+            elif a.ray is None and a.jobs == 1:
                 d = sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz, params)
             else:
                 with _executor(a.ray, a.jobs, 1) as ex:
@@ -539,6 +610,15 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
         if prep.dropped:
             print(
                 f"{prep.dropped} frames dropped (more than {cfg.max_nan_fraction:.0%} NaN gauges)",
+                file=sys.stderr,
+            )
+        if cfg.pretrain is not None:  # once, before any fold (cached for every fold)
+            import time
+
+            t0 = time.perf_counter()
+            train.pretrained(cfg, prep.filled.shape[1])
+            print(
+                f"regressor pretrained on {cfg.pretrain} ({time.perf_counter() - t0:.0f} s)",
                 file=sys.stderr,
             )
         if a.cmd == "train":

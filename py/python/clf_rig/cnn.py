@@ -253,13 +253,26 @@ def fit(
     tau: NDArray[np.float64],
     config: CnnConfig,
     progress: Iterable[int] | None = None,
+    init: CnnFilm | None = None,
 ) -> CnnFilm:
-    """Train a CNN-FiLM on normalised inputs and Gaussian targets ``tau`` (N). CPU, seeded."""
+    """Train a CNN-FiLM on normalised inputs and Gaussian targets ``tau`` (N). CPU, seeded.
+
+    ``init`` continues from a trained net (fine-tuning after pretraining) instead of a new one.
+    """
     _check(x_strain, x_motor, tau)
     if config.threads > 0:
         torch.set_num_threads(config.threads)
     set_seed(config.seed)
-    model = CnnFilm(x_strain.shape[2], tau.shape[1], config.dropout)
+    if init is None:
+        model = CnnFilm(x_strain.shape[2], tau.shape[1], config.dropout)
+    else:
+        if (init.gauge_count, init.regions) != (x_strain.shape[2], tau.shape[1]):
+            raise ShapeError(
+                f"the pretrained net has {init.gauge_count} gauges and {init.regions} regions, "
+                f"the data {x_strain.shape[2]} and {tau.shape[1]}"
+            )
+        model = init
+        model.scale_output(1.0 / config.force_scale_n)
     xs = torch.from_numpy(np.ascontiguousarray(x_strain))
     xm = torch.from_numpy(np.ascontiguousarray(x_motor))
     y = torch.from_numpy(np.ascontiguousarray(tau / config.force_scale_n, dtype=np.float32))

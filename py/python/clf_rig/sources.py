@@ -251,3 +251,73 @@ def simulate(
             "contact_frames_without_true_contact": int(np.sum(contact & ~cols["truth_in_contact"])),
         },
     )
+
+
+def dense_sites(step_mm: float, first_mm: float = 10.0, last_mm: float = 160.0) -> list[float]:
+    """Contact sites every ``step_mm`` from ``first_mm`` to ``last_mm`` along the robot (the
+    virtual rig's contact solve does not converge for a probe beyond about 160 mm)."""
+    import numpy as np
+
+    if not (np.isfinite(step_mm) and step_mm > 0):
+        raise SimulationError(f"the site spacing must be > 0 mm, got {step_mm}")
+    sites = np.arange(first_mm, last_mm + 1e-9, step_mm)
+    return [round(float(s), 6) for s in sites]
+
+
+def simulate_dense(
+    step_mm: float,
+    repetitions: int = 1,
+    seed: int = 0,
+    rate_hz: float = 20.0,
+    params_json: str | None = None,
+    executor: Executor | None = None,
+    progress: Callable[[Any], Any] | None = None,
+) -> Dataset:
+    """Contacts at dense, continuous sites along the robot, on both sides (a pretraining set).
+
+    The robot's 8 jig sites leave a network to interpolate a site it has never seen; the virtual
+    rig can put the probe anywhere. The sites of :func:`dense_sites` are run in groups of 8, each
+    group as the jig locations of one protocol (``cv1..cv8`` and ``cc1..cc8``: both bending
+    directions), rig seed ``seed + group``; a group's repetitions are numbered after the
+    previous group's so that (test id, repetition) stays one run. ``meta["dense_sites_mm"]``
+    lists the groups.
+    """
+    import json
+
+    from clf_rig.dataset import PAPER_TEST_IDS
+
+    sites = dense_sites(step_mm)
+    groups = [sites[i : i + 8] for i in range(0, len(sites), 8)]
+    if len(groups[-1]) < 8:  # fill the last group with sites of the first, half a step off
+        extra = [s + step_mm / 2.0 for s in sites[: 8 - len(groups[-1])]]
+        groups[-1] = groups[-1] + extra
+    base = json.loads(rig_params(None, params_json) or "{}")
+    parts = []
+    for k, group in enumerate(groups):
+        p = json.loads(json.dumps(base))
+        p.setdefault("probe", {})["jig_locations_mm"] = group
+        d = simulate(
+            list(PAPER_TEST_IDS),
+            repetitions,
+            seed + k,
+            rate_hz,
+            json.dumps(p),
+            executor=executor,
+            progress=progress,
+        )
+        d.repetition = d.repetition + k * repetitions
+        parts.append(d)
+    out = Dataset.concat(parts)
+    out.meta.update(
+        {
+            "source": "rig-sim batch mode, dense sites",
+            "seed": seed,
+            "repetitions": repetitions * len(groups),
+            "dense_step_mm": step_mm,
+            "dense_sites_mm": groups,
+            "params_json": params_json,
+            "frames_with_true_contact": int(sum(p.meta["frames_with_true_contact"] for p in parts)),
+        }
+    )
+    out.meta["test_ids"] = list(PAPER_TEST_IDS)
+    return out

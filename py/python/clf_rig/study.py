@@ -100,12 +100,26 @@ class DatasetSpec:
 
 
 @dataclass(frozen=True)
+class PretrainSpec:
+    """A pretraining set: one virtual robot's contacts at sites every ``step_mm``."""
+
+    spec: DatasetSpec
+    step_mm: float = 5.0
+    repetitions: int = 1
+
+    @property
+    def name(self) -> str:
+        return f"dense-{self.spec.name}-{self.step_mm:g}mm-{self.repetitions}rep"
+
+
+@dataclass(frozen=True)
 class DatasetTask:
     spec: DatasetSpec
     test_ids: tuple[str, ...]
     repetitions: int
     rate_hz: float
     path: str
+    dense_step_mm: float | None = None  # dense sites (a pretraining set) instead of the jig's
 
 
 @dataclass(frozen=True)
@@ -139,9 +153,14 @@ def make_dataset(task: DatasetTask) -> str:
     if p.exists():
         return str(p)
     params = sources.rig_params(task.spec.overrides)
-    d = sources.simulate(
-        list(task.test_ids), task.repetitions, task.spec.seed, task.rate_hz, params
-    )
+    if task.dense_step_mm is not None:
+        d = sources.simulate_dense(
+            task.dense_step_mm, task.repetitions, task.spec.seed, task.rate_hz, params
+        )
+    else:
+        d = sources.simulate(
+            list(task.test_ids), task.repetitions, task.spec.seed, task.rate_hz, params
+        )
     d.meta["study_family"] = task.spec.family
     d.meta["study_overrides"] = task.spec.overrides
     p.parent.mkdir(parents=True, exist_ok=True)
@@ -288,6 +307,7 @@ def run_study(
     repetitions: int = 3,
     rate_hz: float = 20.0,
     cross_train: Sequence[str] | None = None,
+    pretrain: PretrainSpec | None = None,
     mapper: Mapper = serial_map,
     log: Callable[[str], None] = lambda s: None,
 ) -> StudyResult:
@@ -296,7 +316,8 @@ def run_study(
     ``configs`` maps a recipe label to its :class:`clf_rig.train.TrainConfig`. ``hold_out``
     restricts the CV to those folds (default: every test id). ``cross_train`` names the data
     sets trained on for the cross-robot scores (each then scored on every other data set; default
-    the first data set; empty: none).
+    the first data set; empty: none). ``pretrain`` adds, for each recipe, the same recipe
+    pretrained on that robot's dense sites and fine-tuned (label ``<recipe>+pretrain``).
     """
     t0 = time.perf_counter()
     names = [s.name for s in specs]
@@ -316,7 +337,26 @@ def run_study(
         DatasetTask(s, tuple(test_ids), repetitions, rate_hz, str(ddir / f"{s.name}-{tag}.npz"))
         for s in specs
     ]
-    paths = dict(zip(names, mapper(make_dataset, dtasks)))
+    if pretrain is not None:
+        dtasks.append(
+            DatasetTask(
+                pretrain.spec,
+                tuple(PAPER_TEST_IDS),
+                pretrain.repetitions,
+                rate_hz,
+                str(ddir / f"{pretrain.name}-{rate_hz:g}hz.npz"),
+                pretrain.step_mm,
+            )
+        )
+    made = list(mapper(make_dataset, dtasks))
+    paths = dict(zip(names, made))
+    if pretrain is not None:
+        configs = dict(configs) | {
+            f"{k}+pretrain": replace(c, pretrain=made[-1]) for k, c in configs.items()
+        }
+        pre = [c.to_json() for k, c in configs.items() if k.endswith("+pretrain")]
+        for _ in mapper(_pretrain_task, pre):  # once per recipe, cached for every fold
+            pass
     t1 = time.perf_counter()
     log(f"{len(paths)} data sets ready ({t1 - t0:.0f} s)")
     cj = {k: c.to_json() for k, c in configs.items()}
@@ -354,10 +394,20 @@ def run_study(
         "repetitions": repetitions,
         "rate_hz": rate_hz,
         "cross_train": cross,
+        "pretrain": None if pretrain is None else asdict(pretrain) | {"name": pretrain.name},
         "configs": cj,
     }
     timings = {"datasets_s": t1 - t0, "training_s": t2 - t1, "total_s": time.perf_counter() - t0}
     return StudyResult(rows, names, list(configs), settings, timings)
+
+
+def _pretrain_task(config: dict[str, Any]) -> str:
+    """Pretrain one recipe's regressor (cached on disk for every later fold)."""
+    from clf_rig import train
+
+    cfg = train.TrainConfig.from_json(config)
+    train.pretrained(cfg, Dataset.load(str(cfg.pretrain)).gauge_count)
+    return str(cfg.pretrain)
 
 
 def _run_any(task: FoldTask | CrossTask) -> Any:

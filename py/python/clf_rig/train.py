@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import pickle
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,12 +37,22 @@ class TrainConfig:
     # the regressor's recipe (clf_rig.recipes): "paper" (Table IV) or "clf2"
     recipe: str = "paper"
     clf2: recipes.Clf2Config = field(default_factory=recipes.Clf2Config)
+    # pretraining (:func:`pretrained`): the regressor is first trained on this dataset (e.g.
+    # virtual-rig contacts at dense sites), then fine-tuned on the training rows at the recipe's
+    # learning rate times ``finetune_lr_scale``; ``pretrain_epochs`` 0 takes ``cnn.epochs``
+    pretrain: str | None = None
+    pretrain_epochs: int = 0
+    finetune_lr_scale: float = 0.3
 
     def __post_init__(self) -> None:
         if self.recipe not in recipes.RECIPES:
             raise ValueError(
                 f"recipe must be one of {', '.join(recipes.RECIPES)}, got {self.recipe!r}"
             )
+        if self.pretrain_epochs < 0:
+            raise ValueError(f"pretrain_epochs must be >= 0, got {self.pretrain_epochs}")
+        if not (np.isfinite(self.finetune_lr_scale) and self.finetune_lr_scale > 0):
+            raise ValueError(f"finetune_lr_scale must be > 0, got {self.finetune_lr_scale}")
 
     @property
     def grid(self) -> targets.RegionGrid:
@@ -211,29 +221,30 @@ def fit_cascade(
     if c.sum() < 2:
         raise ModelError(f"only {int(c.sum())} training frames in contact: cannot train the CNN")
     epochs = progress(config.cnn.epochs) if progress else None
-    if config.recipe == "clf2":
-        stats = recipes.norm_stats(filled[c], motor[c])
-        xs, xm = cnn_input(np.ascontiguousarray(filled[c]), np.ascontiguousarray(motor[c]), stats)
-        net: cnn.CnnFilm | cnn.LocalNet = recipes.fit_local(
-            xs,
-            xm,
-            d.force_n[rows][c],
-            d.location_mm[rows][c],
-            stats,
-            config.cnn,
-            config.clf2,
-            config.regions,
-            config.length_mm,
-            gauge_pitch_mm(d),
-            epochs,
+    init: cnn.CnnFilm | cnn.LocalNet | None = None
+    cnn_cfg, clf2_cfg = config.cnn, config.clf2
+    if config.pretrain is not None:
+        init, stats = pretrained(config, prep.filled.shape[1])
+        cnn_cfg = replace(cnn_cfg, learning_rate=cnn_cfg.learning_rate * config.finetune_lr_scale)
+        clf2_cfg = replace(
+            clf2_cfg, learning_rate=clf2_cfg.learning_rate * config.finetune_lr_scale
         )
+    elif config.recipe == "clf2":
+        stats = recipes.norm_stats(filled[c], motor[c])
     else:
         stats = NormStats.fit(filled, motor)
-        xs, xm = cnn_input(np.ascontiguousarray(filled[c]), np.ascontiguousarray(motor[c]), stats)
-        tau = targets.encode(
-            d.force_n[rows][c], d.location_mm[rows][c], config.grid, config.sigma_mm
-        )
-        net = cnn.fit(xs, xm, tau, config.cnn, epochs)
+    xs, xm = cnn_input(np.ascontiguousarray(filled[c]), np.ascontiguousarray(motor[c]), stats)
+    net = _fit_regressor(
+        xs,
+        xm,
+        d.force_n[rows][c],
+        d.location_mm[rows][c],
+        stats,
+        replace(config, cnn=cnn_cfg, clf2=clf2_cfg),
+        gauge_pitch_mm(d),
+        epochs,
+        init,
+    )
     return Cascade(
         clf,
         net,
@@ -243,6 +254,157 @@ def fit_cascade(
         int(rows.sum()),
         int(c.sum()),
     )
+
+
+def _fit_regressor(
+    xs: NDArray[np.float32],
+    xm: NDArray[np.float32],
+    force_n: NDArray[np.float64],
+    location_mm: NDArray[np.float64],
+    stats: NormStats,
+    config: TrainConfig,
+    pitch_mm: float,
+    epochs: Any = None,
+    init: cnn.CnnFilm | cnn.LocalNet | None = None,
+) -> cnn.CnnFilm | cnn.LocalNet:
+    """The recipe's regressor trained on normalised contact frames (from ``init`` if given)."""
+    if config.recipe == "clf2":
+        if init is not None and not isinstance(init, cnn.LocalNet):
+            raise ModelError("a clf2 regressor fine-tunes a pretrained LocalNet only")
+        return recipes.fit_local(
+            xs,
+            xm,
+            force_n,
+            location_mm,
+            stats,
+            config.cnn,
+            config.clf2,
+            config.regions,
+            config.length_mm,
+            pitch_mm,
+            epochs,
+            init=init,
+        )
+    if init is not None and not isinstance(init, cnn.CnnFilm):
+        raise ModelError("a paper regressor fine-tunes a pretrained CnnFilm only")
+    tau = targets.encode(force_n, location_mm, config.grid, config.sigma_mm)
+    return cnn.fit(xs, xm, tau, config.cnn, epochs, init=init)
+
+
+def _pretrain_key(config: TrainConfig) -> str:
+    """What a pretrained regressor depends on: the pretraining file's bytes and the options."""
+    import hashlib
+
+    assert config.pretrain is not None
+    h = hashlib.sha256()
+    try:
+        with open(config.pretrain, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    except OSError as e:
+        raise DatasetError(
+            f"{config.pretrain}: cannot read the pretraining dataset ({e})"
+        ) from None
+    opts = {
+        "recipe": config.recipe,
+        "cnn": asdict(config.cnn),
+        "clf2": asdict(config.clf2),
+        "regions": config.regions,
+        "length_mm": config.length_mm,
+        "sigma_mm": config.sigma_mm,
+        "max_nan_fraction": config.max_nan_fraction,
+        "pretrain_epochs": config.pretrain_epochs,
+    }
+    h.update(json.dumps(opts, sort_keys=True).encode())
+    return h.hexdigest()[:24]
+
+
+def _pretrain_dir() -> Path:
+    import os
+
+    root = os.environ.get("CLF_RIG_CACHE")
+    base = Path(root) if root else Path.home() / ".cache" / "clf-rig"
+    return base / "pretrained"
+
+
+_PRETRAINED: dict[str, tuple[dict[str, Any], NormStats]] = {}
+
+
+def pretrained(
+    config: TrainConfig, gauge_count: int
+) -> tuple[cnn.CnnFilm | cnn.LocalNet, NormStats]:
+    """The regressor pretrained on ``config.pretrain`` and its input normalisation.
+
+    Pretraining does not depend on the fold: it runs once per pretraining file and options and
+    is cached (in this process and under ``$CLF_RIG_CACHE/pretrained``, default
+    ``~/.cache/clf-rig``; a file lock keeps two processes from training it twice). Each call
+    returns a fresh copy to fine-tune. The normalisation is the pretraining set's (fitted as the
+    recipe fits it on training rows), kept for fine-tuning: the pretrained first layers expect it.
+    """
+    import fcntl
+
+    import torch
+
+    key = _pretrain_key(config)
+    if key not in _PRETRAINED:
+        folder = _pretrain_dir()
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{key}.pt"
+        with open(folder / f"{key}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not path.exists():
+                net, stats = _pretrain(config)
+                tmp = path.with_suffix(".tmp")
+                torch.save({"state": net.state_dict(), "stats": stats.to_json()}, tmp)
+                tmp.replace(path)
+        saved = torch.load(path, weights_only=True)
+        s = saved["stats"]
+        _PRETRAINED[key] = (
+            saved["state"],
+            NormStats(
+                np.asarray(s["strain_mean"]),
+                np.asarray(s["strain_std"]),
+                float(s["motor_mean_mm"]),
+                float(s["motor_std_mm"]),
+            ),
+        )
+    state, stats = _PRETRAINED[key]
+    if stats.strain_mean.shape != (gauge_count,):
+        raise DatasetError(
+            f"{config.pretrain}: pretrained on {stats.strain_mean.shape[0]} gauges, the training "
+            f"data has {gauge_count}"
+        )
+    net = regressor_for(config, gauge_count)
+    net.load_state_dict(state)
+    return net, stats
+
+
+def _pretrain(config: TrainConfig) -> tuple[cnn.CnnFilm | cnn.LocalNet, NormStats]:
+    assert config.pretrain is not None
+    d = Dataset.load(config.pretrain)
+    filled, ok = preprocess.fill_nan(d.strain, config.max_nan_fraction)
+    if not ok.any():
+        raise DatasetError(f"{config.pretrain}: no frame can be preprocessed (all too NaN)")
+    filled = np.ascontiguousarray(filled[ok])
+    d = d.subset(ok)
+    c = d.contact & np.isfinite(d.location_mm)
+    if config.cnn.frame_stride > 1:
+        keep = np.zeros_like(c)
+        keep[np.flatnonzero(c)[:: config.cnn.frame_stride]] = True
+        c = keep
+    if c.sum() < 2:
+        raise DatasetError(f"{config.pretrain}: fewer than 2 frames in contact to pretrain on")
+    if config.recipe == "clf2":
+        stats = recipes.norm_stats(filled[c], d.motor_mm[c])
+    else:
+        stats = NormStats.fit(filled, d.motor_mm)
+    xs, xm = preprocess.cnn_input(
+        np.ascontiguousarray(filled[c]), np.ascontiguousarray(d.motor_mm[c]), stats
+    )
+    epochs = config.pretrain_epochs or config.cnn.epochs
+    cfg = replace(config, cnn=replace(config.cnn, epochs=epochs))
+    net = _fit_regressor(xs, xm, d.force_n[c], d.location_mm[c], stats, cfg, gauge_pitch_mm(d))
+    return net, stats
 
 
 @dataclass

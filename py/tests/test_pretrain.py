@@ -1,0 +1,131 @@
+"""Pretraining the regressor on another data set (``--pretrain``), then fine-tuning: dense
+virtual-rig sites, the cache, determinism, the command line, and refusals."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from clf_rig import cli, cnn, sources, train
+from clf_rig.cnn import CnnConfig
+from clf_rig.dataset import Dataset
+from clf_rig.errors import DatasetError, SimulationError
+from clf_rig.gb import GbConfig
+
+from .conftest import synthetic_dataset
+
+
+def _cfg(recipe: str, pretrain: str | None = None) -> train.TrainConfig:
+    return train.TrainConfig(
+        gb=GbConfig(dims=(8,), n_estimators=5, inner_folds=2),
+        cnn=CnnConfig(epochs=2, batch_size=32),
+        recipe=recipe,
+        pretrain=pretrain,
+    )
+
+
+def test_dense_sites_cover_the_robot() -> None:
+    s = sources.dense_sites(5.0)
+    assert s[0] == 10.0
+    assert s[-1] == 160.0
+    np.testing.assert_allclose(np.diff(s), 5.0)
+    with pytest.raises(SimulationError, match="spacing"):
+        sources.dense_sites(0.0)
+
+
+@pytest.mark.parametrize("recipe", ["paper", "clf2"])
+def test_pretraining_is_cached_deterministic_and_changes_the_fit(
+    recipe: str, tmp_path, monkeypatch
+) -> None:
+    monkeypatch.setenv("CLF_RIG_CACHE", str(tmp_path / "cache"))
+    train._PRETRAINED.clear()
+    sim = synthetic_dataset(["cv1", "cv2", "cc1", "cc2"], frames_per_id=40, seed=7)
+    sim.save(tmp_path / "sim.npz")
+    lab = synthetic_dataset(["cv3", "cc3"], frames_per_id=30, seed=8)
+    cfg = _cfg(recipe, str(tmp_path / "sim.npz"))
+    prep = train.prepare(lab, cfg)
+    rows = np.ones(len(prep.data), bool)
+    a = train.fit_cascade(prep, rows, cfg)
+    files = sorted(p.name for p in (tmp_path / "cache" / "pretrained").glob("*.pt"))
+    assert len(files) == 1
+    # the normalisation is the pretraining set's, not the lab's
+    _, stats = train.pretrained(cfg, lab.gauge_count)
+    np.testing.assert_array_equal(a.stats.strain_std, stats.strain_std)
+    # a second process (an empty in-memory cache) reads the file and gets the same result
+    train._PRETRAINED.clear()
+    b = train.fit_cascade(prep, rows, cfg)
+    assert sorted(p.name for p in (tmp_path / "cache" / "pretrained").glob("*.pt")) == files
+    xs, xm = train.preprocess.cnn_input(prep.filled, prep.data.motor_mm, a.stats)
+    ya = cnn.predict(a.regressor, xs, xm)
+    np.testing.assert_array_equal(ya, cnn.predict(b.regressor, xs, xm))
+    # without pretraining the fit differs
+    c = train.fit_cascade(prep, rows, _cfg(recipe))
+    xc, mc = train.preprocess.cnn_input(prep.filled, prep.data.motor_mm, c.stats)
+    assert not np.allclose(ya, cnn.predict(c.regressor, xc, mc))
+    # other options, another pretrained net
+    train.pretrained(replace(cfg, pretrain_epochs=1), lab.gauge_count)
+    assert len(list((tmp_path / "cache" / "pretrained").glob("*.pt"))) == 2
+
+
+def test_pretraining_refuses_a_mismatched_or_missing_set(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("CLF_RIG_CACHE", str(tmp_path / "cache"))
+    train._PRETRAINED.clear()
+    sim = synthetic_dataset(["cv1", "cc1"], frames_per_id=30, seed=3)
+    short = Dataset(
+        np.ascontiguousarray(sim.strain[:, :200]),
+        sim.motor_mm,
+        sim.force_n,
+        sim.contact,
+        sim.location_mm,
+        sim.test_id,
+        sim.repetition,
+        sim.time_ns,
+    )
+    short.save(tmp_path / "short.npz")
+    with pytest.raises(DatasetError, match="200 gauges"):
+        train.pretrained(_cfg("paper", str(tmp_path / "short.npz")), 263)
+    with pytest.raises(DatasetError, match="cannot read"):
+        train.pretrained(_cfg("paper", str(tmp_path / "none.npz")), 263)
+    with pytest.raises(ValueError, match="finetune_lr_scale"):
+        train.TrainConfig(finetune_lr_scale=0.0)
+
+
+def test_cv_and_train_accept_pretrain(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("CLF_RIG_CACHE", str(tmp_path / "cache"))
+    train._PRETRAINED.clear()
+    synthetic_dataset(["cv1", "cv2", "cc1"], frames_per_id=30, seed=5).save(tmp_path / "sim.npz")
+    synthetic_dataset(["cv3", "cv4", "cc3"], frames_per_id=30, seed=6).save(tmp_path / "lab.npz")
+    common = [
+        "--recipe",
+        "clf2",
+        "--pretrain",
+        str(tmp_path / "sim.npz"),
+        "--pretrain-epochs",
+        "1",
+        "--epochs",
+        "1",
+        "--dims",
+        "8",
+        "--trees",
+        "5",
+        "--inner-folds",
+        "2",
+    ]
+    assert cli.main(["cv", str(tmp_path / "lab.npz"), *common, "--out", str(tmp_path / "cv")]) == 0
+    rep = json.loads((tmp_path / "cv" / "report.json").read_text())
+    assert set(rep) == {"cv3", "cv4", "cc3", "mean"}
+    assert rep["mean"]["loc_mae_mm"] is not None
+    assert (
+        cli.main(["train", str(tmp_path / "lab.npz"), *common, "--out", str(tmp_path / "t")]) == 0
+    )
+    casc = train.Cascade.load(tmp_path / "t")
+    assert casc.config.pretrain == str(tmp_path / "sim.npz")
+    assert casc.config.pretrain_epochs == 1
+    # the options that give a configuration name the pretraining set
+    opts = cli.config_options(casc.config)
+    i = opts.index("--pretrain")
+    assert opts[i + 1] == str(tmp_path / "sim.npz")
+    assert opts[opts.index("--finetune-lr-scale") + 1] == "0.3"
