@@ -129,3 +129,40 @@ def test_cv_and_train_accept_pretrain(tmp_path, monkeypatch) -> None:
     i = opts.index("--pretrain")
     assert opts[i + 1] == str(tmp_path / "sim.npz")
     assert opts[opts.index("--finetune-lr-scale") + 1] == "0.3"
+
+
+def test_norm_frames_and_motor_input_options() -> None:
+    d = synthetic_dataset(["cv1", "cc1", "cv2"], frames_per_id=30, seed=9)
+    cfg = _cfg("paper")
+    prep = train.prepare(d, cfg)
+    rows = np.ones(len(prep.data), bool)
+    c = prep.data.contact & np.isfinite(prep.data.location_mm)
+    m = prep.data.motor_mm
+    every = train.fit_stats(cfg, prep.filled, m, c)
+    contact = train.fit_stats(replace(cfg, norm_frames="contact"), prep.filled, m, c)
+    np.testing.assert_allclose(contact.strain_mean, prep.filled[c].mean(axis=0), rtol=1e-6)
+    assert not np.allclose(every.strain_mean, contact.strain_mean)
+    off = train.fit_stats(replace(cfg, motor_input=False), prep.filled, m, c)
+    _, xm = train.preprocess.cnn_input(prep.filled, m, off)
+    assert np.abs(xm).max() < 1e-6
+    casc = train.fit_cascade(prep, rows, replace(cfg, motor_input=False))
+    assert casc.stats.motor_std_mm == train.MOTOR_OFF_STD_MM
+    with pytest.raises(ValueError, match="norm_frames"):
+        replace(cfg, norm_frames="some")
+
+
+def test_study_variants_parse_fields_by_name() -> None:
+    from clf_rig import study
+    from clf_rig.errors import ClfError
+
+    base = _cfg("paper")
+    label, cfg = study.parse_variant('p-c=paper:norm_frames="contact",cnn.epochs=7', base)
+    assert label == "p-c"
+    assert cfg.norm_frames == "contact"
+    assert cfg.cnn.epochs == 7
+    label, cfg = study.parse_variant("flip=clf2:clf2.flip=true", base)
+    assert cfg.recipe == "clf2"
+    assert cfg.clf2.flip is True
+    for bad in ("x=paper:cnn.epoch=3", "x=nope", "x=paper:cnn=3", "x=paper:norm_frames=1"):
+        with pytest.raises(ClfError):
+            study.parse_variant(bad, base)

@@ -52,6 +52,8 @@ def _config(a: argparse.Namespace) -> Any:
         pretrain=None if a.pretrain is None else str(a.pretrain),
         pretrain_epochs=a.pretrain_epochs,
         finetune_lr_scale=a.finetune_lr_scale,
+        norm_frames=a.norm_frames,
+        motor_input=a.motor_input,
     )
 
 
@@ -110,6 +112,20 @@ def _fit_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--pretrain-epochs", type=int, default=0, help="epochs of pretraining (0: --epochs)"
+    )
+    p.add_argument(
+        "--norm-frames",
+        choices=("all", "contact"),
+        default="all",
+        help="paper recipe: fit the per-gauge normalisation on all training frames (Table IV) "
+        "or on the frames in contact the CNN trains on",
+    )
+    p.add_argument(
+        "--no-motor-input",
+        dest="motor_input",
+        action="store_false",
+        help="the regressor sees a constant motor input (the motor position cannot "
+        "identify a test id)",
     )
     p.add_argument(
         "--finetune-lr-scale",
@@ -189,6 +205,9 @@ def config_options(cfg: Any) -> list[str]:
         "--cnn-stride",
         str(cfg.cnn.frame_stride),
     ]
+    opts += ["--norm-frames", cfg.norm_frames]
+    if not cfg.motor_input:
+        opts.append("--no-motor-input")
     if cfg.pretrain is not None:
         opts += [
             "--pretrain",
@@ -322,6 +341,17 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--pretrain-step-mm", type=float, default=5.0, help="site spacing of --pretrain-sim"
+    )
+    p.add_argument(
+        "--variant",
+        dest="variants",
+        action="append",
+        default=[],
+        metavar="LABEL=RECIPE[:FIELD=VALUE,...]",
+        help="one more row per data set: a recipe with training options changed (fields of "
+        "TrainConfig, dotted for its parts, values as JSON), e.g. "
+        'paper-contact-norm=paper:norm_frames="contact" or clf2-flip=clf2:clf2.flip=true '
+        "(repeatable)",
     )
     p.add_argument(
         "--pretrain-repetitions", type=int, default=1, help="repetitions per site of --pretrain-sim"
@@ -485,10 +515,16 @@ def _study(a: argparse.Namespace, argv: list[str]) -> int:
         pre = study.PretrainSpec(
             study.DatasetSpec.parse(a.pretrain_sim), a.pretrain_step_mm, a.pretrain_repetitions
         )
+    configs = study.recipe_configs(base, a.recipes)
+    for v in a.variants:
+        label, cfg = study.parse_variant(v, base)
+        if label in configs:
+            raise ClfError(f"study: the row label {label!r} is used twice")
+        configs[label] = cfg
     with _executor(a.ray, a.jobs, base.cnn.threads) as ex:
         res = study.run_study(
             specs,
-            study.recipe_configs(base, a.recipes),
+            configs,
             a.data_dir,
             test_ids=a.test_ids,
             hold_out=a.hold_out,

@@ -554,6 +554,44 @@ def write(res: StudyResult, out: str | Path, command: str) -> list[Path]:
     return files
 
 
+def parse_variant(text: str, base: Any) -> tuple[str, Any]:
+    """``LABEL=RECIPE[:FIELD=VALUE,...]`` -> ``(label, TrainConfig)``: ``base`` with the recipe
+    and the fields set (``cnn.epochs=36``, ``clf2.flip=true``, ``norm_frames="contact"``)."""
+    from clf_rig.recipes import RECIPES
+
+    label, eq, rest = text.partition("=")
+    recipe, _, changes = rest.partition(":")
+    if not eq or not label.strip() or recipe not in RECIPES:
+        raise ClfError(
+            f"a study variant is LABEL=RECIPE[:FIELD=VALUE,...] with RECIPE one of "
+            f"{', '.join(RECIPES)}, got {text!r}"
+        )
+    d = replace(base, recipe=recipe).to_json()
+    for item in filter(None, changes.split(",")):
+        name, eq, value = item.partition("=")
+        if not eq:
+            raise ClfError(f"variant {label}: {item!r} is not FIELD=VALUE")
+        try:
+            v = json.loads(value)
+        except ValueError:
+            raise ClfError(f"variant {label}: {value!r} is not a JSON value") from None
+        node = d
+        parts = name.strip().split(".")
+        for key in parts[:-1]:
+            if not isinstance(node.get(key), dict):
+                raise ClfError(f"variant {label}: unknown field {name!r}")
+            node = node[key]
+        if parts[-1] not in node or isinstance(node[parts[-1]], dict):
+            raise ClfError(f"variant {label}: unknown field {name!r}")
+        node[parts[-1]] = v
+    from clf_rig.train import TrainConfig
+
+    try:
+        return label.strip(), TrainConfig.from_json(d)
+    except (TypeError, ValueError) as e:
+        raise ClfError(f"variant {label}: {e}") from None
+
+
 def recipe_configs(base: Any, recipes: Sequence[str]) -> dict[str, Any]:
     """One :class:`clf_rig.train.TrainConfig` per recipe from shared options."""
     return {r: replace(base, recipe=r) for r in recipes}

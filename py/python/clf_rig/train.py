@@ -24,6 +24,10 @@ from clf_rig.dataset import Dataset, id_order
 from clf_rig.errors import DatasetError, ModelError
 from clf_rig.preprocess import NormStats
 
+NORM_FRAMES = ("all", "contact")
+# the motor normalisation of motor_input=False: every position maps to |x| < 1e-6
+MOTOR_OFF_STD_MM = 1.0e9
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -43,11 +47,22 @@ class TrainConfig:
     pretrain: str | None = None
     pretrain_epochs: int = 0
     finetune_lr_scale: float = 0.3
+    # the frames the paper recipe's per-gauge normalisation is fitted on: "all" training rows
+    # (as Table IV was made) or the "contact" frames the regressor trains on (clf2 always uses
+    # its contact frames)
+    norm_frames: str = "all"
+    # False: the regressor sees a constant motor input (its normalisation maps every position to
+    # 0), so the motor position cannot identify a test id; the bundle format is unchanged
+    motor_input: bool = True
 
     def __post_init__(self) -> None:
         if self.recipe not in recipes.RECIPES:
             raise ValueError(
                 f"recipe must be one of {', '.join(recipes.RECIPES)}, got {self.recipe!r}"
+            )
+        if self.norm_frames not in NORM_FRAMES:
+            raise ValueError(
+                f"norm_frames must be one of {', '.join(NORM_FRAMES)}, got {self.norm_frames!r}"
             )
         if self.pretrain_epochs < 0:
             raise ValueError(f"pretrain_epochs must be >= 0, got {self.pretrain_epochs}")
@@ -229,10 +244,8 @@ def fit_cascade(
         clf2_cfg = replace(
             clf2_cfg, learning_rate=clf2_cfg.learning_rate * config.finetune_lr_scale
         )
-    elif config.recipe == "clf2":
-        stats = recipes.norm_stats(filled[c], motor[c])
     else:
-        stats = NormStats.fit(filled, motor)
+        stats = fit_stats(config, filled, motor, c)
     xs, xm = cnn_input(np.ascontiguousarray(filled[c]), np.ascontiguousarray(motor[c]), stats)
     net = _fit_regressor(
         xs,
@@ -254,6 +267,24 @@ def fit_cascade(
         int(rows.sum()),
         int(c.sum()),
     )
+
+
+def fit_stats(
+    config: TrainConfig,
+    filled: NDArray[np.float32],
+    motor_mm: NDArray[np.float64],
+    contact: NDArray[np.bool_],
+) -> NormStats:
+    """The regressor's input normalisation from training rows (``contact``: its frames)."""
+    if config.recipe == "clf2":
+        stats = recipes.norm_stats(filled[contact], motor_mm[contact])
+    elif config.norm_frames == "contact":
+        stats = NormStats.fit(filled[contact], motor_mm[contact])
+    else:
+        stats = NormStats.fit(filled, motor_mm)
+    if not config.motor_input:
+        stats = replace(stats, motor_mean_mm=0.0, motor_std_mm=MOTOR_OFF_STD_MM)
+    return stats
 
 
 def _fit_regressor(
@@ -394,10 +425,7 @@ def _pretrain(config: TrainConfig) -> tuple[cnn.CnnFilm | cnn.LocalNet, NormStat
         c = keep
     if c.sum() < 2:
         raise DatasetError(f"{config.pretrain}: fewer than 2 frames in contact to pretrain on")
-    if config.recipe == "clf2":
-        stats = recipes.norm_stats(filled[c], d.motor_mm[c])
-    else:
-        stats = NormStats.fit(filled, d.motor_mm)
+    stats = fit_stats(config, filled, d.motor_mm, c)
     xs, xm = preprocess.cnn_input(
         np.ascontiguousarray(filled[c]), np.ascontiguousarray(d.motor_mm[c]), stats
     )
