@@ -166,3 +166,44 @@ def test_study_variants_parse_fields_by_name() -> None:
     for bad in ("x=paper:cnn.epoch=3", "x=nope", "x=paper:cnn=3", "x=paper:norm_frames=1"):
         with pytest.raises(ClfError):
             study.parse_variant(bad, base)
+
+
+def test_study_scores_a_recipe_with_and_without_pretraining(tmp_path, monkeypatch) -> None:
+    """run_study with a pretraining robot: its dense set is made once, the chosen recipes get
+    a ``+pretrain`` row per data set (the virtual rig replaced by synthetic data: quick)."""
+    from clf_rig import study
+
+    monkeypatch.setenv("CLF_RIG_CACHE", str(tmp_path / "cache"))
+    train._PRETRAINED.clear()
+    made: list[str] = []
+
+    def fake_simulate(test_ids, repetitions, seed, rate_hz, params_json=None, **_kw):
+        made.append("jig")
+        return synthetic_dataset(list(test_ids), frames_per_id=25, seed=seed)
+
+    def fake_dense(step_mm, repetitions, seed, rate_hz, params_json=None, **_kw):
+        made.append(f"dense {step_mm}")
+        return synthetic_dataset(["cv1", "cv2", "cc1", "cc2"], frames_per_id=25, seed=seed + 50)
+
+    monkeypatch.setattr(sources, "simulate", fake_simulate)
+    monkeypatch.setattr(sources, "simulate_dense", fake_dense)
+    pre = study.PretrainSpec(study.DatasetSpec.parse("calibrated:7"), 5.0, 1)
+    cfg = _cfg("paper")
+    res = study.run_study(
+        [study.DatasetSpec.parse("bending-only:1")],
+        study.recipe_configs(cfg, ["paper", "clf2"]),
+        tmp_path / "data",
+        test_ids=["cv3", "cc3", "cv4"],
+        hold_out=["cv3"],
+        pretrain=pre,
+        pretrain_recipes=["clf2"],
+    )
+    assert sorted(made) == ["dense 5.0", "jig"]
+    assert {r["recipe"] for r in res.rows} == {"paper", "clf2", "clf2+pretrain"}
+    assert res.settings["pretrain"]["name"] == "dense-calibrated-s7-5mm-1rep"
+    assert res.settings["configs"]["clf2+pretrain"]["pretrain"].endswith(
+        "dense-calibrated-s7-5mm-1rep-20hz.npz"
+    )
+    assert len(list((tmp_path / "cache" / "pretrained").glob("*.pt"))) == 1
+    for r in res.rows:
+        assert np.isfinite(r["mean"]["loc_mae_mm"])

@@ -343,6 +343,13 @@ def parser() -> argparse.ArgumentParser:
         "--pretrain-step-mm", type=float, default=5.0, help="site spacing of --pretrain-sim"
     )
     p.add_argument(
+        "--pretrain-recipes",
+        nargs="+",
+        choices=RECIPES,
+        default=None,
+        help="the recipes scored with --pretrain-sim too (default: every one of --recipes)",
+    )
+    p.add_argument(
         "--variant",
         dest="variants",
         action="append",
@@ -532,6 +539,7 @@ def _study(a: argparse.Namespace, argv: list[str]) -> int:
             rate_hz=a.rate_hz,
             cross_train=a.cross_train,
             pretrain=pre,
+            pretrain_recipes=a.pretrain_recipes,
             mapper=lambda fn, items: ex.map(fn, items, "study task"),
             log=lambda s: print(s, file=sys.stderr),
         )

@@ -308,6 +308,7 @@ def run_study(
     rate_hz: float = 20.0,
     cross_train: Sequence[str] | None = None,
     pretrain: PretrainSpec | None = None,
+    pretrain_recipes: Sequence[str] | None = None,
     mapper: Mapper = serial_map,
     log: Callable[[str], None] = lambda s: None,
 ) -> StudyResult:
@@ -317,7 +318,8 @@ def run_study(
     restricts the CV to those folds (default: every test id). ``cross_train`` names the data
     sets trained on for the cross-robot scores (each then scored on every other data set; default
     the first data set; empty: none). ``pretrain`` adds, for each recipe, the same recipe
-    pretrained on that robot's dense sites and fine-tuned (label ``<recipe>+pretrain``).
+    pretrained on that robot's dense sites and fine-tuned (label ``<recipe>+pretrain``);
+    ``pretrain_recipes`` limits that to some recipes.
     """
     t0 = time.perf_counter()
     names = [s.name for s in specs]
@@ -351,8 +353,11 @@ def run_study(
     made = list(mapper(make_dataset, dtasks))
     paths = dict(zip(names, made))
     if pretrain is not None:
+        pick = set(configs if pretrain_recipes is None else pretrain_recipes)
+        if not pick <= set(configs):
+            raise ClfError(f"pretrain recipes {sorted(pick - set(configs))} are not in the study")
         configs = dict(configs) | {
-            f"{k}+pretrain": replace(c, pretrain=made[-1]) for k, c in configs.items()
+            f"{k}+pretrain": replace(c, pretrain=made[-1]) for k, c in configs.items() if k in pick
         }
         pre = [c.to_json() for k, c in configs.items() if k.endswith("+pretrain")]
         for _ in mapper(_pretrain_task, pre):  # once per recipe, cached for every fold
