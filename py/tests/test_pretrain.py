@@ -207,3 +207,28 @@ def test_study_scores_a_recipe_with_and_without_pretraining(tmp_path, monkeypatc
     assert len(list((tmp_path / "cache" / "pretrained").glob("*.pt"))) == 1
     for r in res.rows:
         assert np.isfinite(r["mean"]["loc_mae_mm"])
+
+
+def test_study_tasks_are_kept_and_reused(tmp_path, monkeypatch) -> None:
+    """With a task cache a study run again reuses its finished folds (nothing is trained)."""
+    from clf_rig import study
+
+    monkeypatch.setattr(
+        sources,
+        "simulate",
+        lambda test_ids, repetitions, seed, rate_hz, params_json=None, **_kw: synthetic_dataset(
+            list(test_ids), frames_per_id=25, seed=seed
+        ),
+    )
+    kw = {
+        "test_ids": ["cv3", "cc3", "cv4"],
+        "hold_out": ["cv3", "cc3"],
+        "task_cache": tmp_path / "tasks",
+    }
+    specs = [study.DatasetSpec.parse("calibrated:1")]
+    cfgs = study.recipe_configs(_cfg("paper"), ["paper"])
+    first = study.run_study(specs, cfgs, tmp_path / "data", **kw)
+    assert len(list((tmp_path / "tasks").glob("*.pkl"))) == 2
+    monkeypatch.setattr(train, "fit_cascade", lambda *a, **k: pytest.fail("trained again"))
+    again = study.run_study(specs, cfgs, tmp_path / "data", **{**kw, "hold_out": ["cc3"]})
+    assert again.rows[0]["per_test_id"]["cc3"] == first.rows[0]["per_test_id"]["cc3"]

@@ -330,7 +330,8 @@ def parser() -> argparse.ArgumentParser:
         "--data-dir",
         type=Path,
         default=Path("data/study"),
-        help="where the simulated data sets are written (and reused when present)",
+        help="where the simulated data sets are written (and reused when present); finished "
+        "folds and cross pairs are kept under DIR/tasks, so a study stopped part-way resumes",
     )
     p.add_argument(
         "--pretrain-sim",
@@ -540,6 +541,7 @@ def _study(a: argparse.Namespace, argv: list[str]) -> int:
             cross_train=a.cross_train,
             pretrain=pre,
             pretrain_recipes=a.pretrain_recipes,
+            task_cache=a.data_dir / "tasks",
             mapper=lambda fn, items: ex.map(fn, items, "study task"),
             log=lambda s: print(s, file=sys.stderr),
         )

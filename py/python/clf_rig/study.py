@@ -23,6 +23,7 @@ set x metric), ``results.json`` (every fold of every run) and ``command.txt``.
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -309,6 +310,7 @@ def run_study(
     cross_train: Sequence[str] | None = None,
     pretrain: PretrainSpec | None = None,
     pretrain_recipes: Sequence[str] | None = None,
+    task_cache: str | Path | None = None,
     mapper: Mapper = serial_map,
     log: Callable[[str], None] = lambda s: None,
 ) -> StudyResult:
@@ -319,7 +321,9 @@ def run_study(
     sets trained on for the cross-robot scores (each then scored on every other data set; default
     the first data set; empty: none). ``pretrain`` adds, for each recipe, the same recipe
     pretrained on that robot's dense sites and fine-tuned (label ``<recipe>+pretrain``);
-    ``pretrain_recipes`` limits that to some recipes.
+    ``pretrain_recipes`` limits that to some recipes. ``task_cache`` keeps each finished fold
+    and cross task there (by its content), so that a study stopped part-way, or run again with
+    fewer data sets or folds, reuses what was done.
     """
     t0 = time.perf_counter()
     names = [s.name for s in specs]
@@ -372,11 +376,16 @@ def run_study(
         if len(names) > 1
     ]
     results: list[Any] = []
-    for done, r in enumerate(mapper(_run_any, [*ftasks, *ctasks]), start=1):
+    # the cross pairs first: a study stopped part-way (task_cache) has them and whole data sets
+    tasks: list[Any] = [*ctasks, *ftasks]
+    if task_cache is not None:
+        tasks = [(t, str(task_cache)) for t in tasks]
+    run = _run_any if task_cache is None else _run_cached
+    for done, r in enumerate(mapper(run, tasks), start=1):
         results.append(r)
         log(f"task {done}/{len(ftasks) + len(ctasks)} done ({time.perf_counter() - t1:.0f} s)")
     t2 = time.perf_counter()
-    fold_out, cross_out = results[: len(ftasks)], results[len(ftasks) :]
+    cross_out, fold_out = results[: len(ctasks)], results[len(ctasks) :]
     threshold = {k: c.threshold for k, c in configs.items()}
     rows: list[dict[str, Any]] = []
     for label in configs:
@@ -413,6 +422,36 @@ def _pretrain_task(config: dict[str, Any]) -> str:
     cfg = train.TrainConfig.from_json(config)
     train.pretrained(cfg, Dataset.load(str(cfg.pretrain)).gauge_count)
     return str(cfg.pretrain)
+
+
+def _task_key(task: FoldTask | CrossTask) -> str:
+    import hashlib
+
+    doc: dict[str, Any] = {"kind": type(task).__name__, **asdict(task)}
+    # a data set simulated again at the same path (another build of the rig) is another task
+    files = [task.path] if isinstance(task, FoldTask) else [task.train_path]
+    if isinstance(task, CrossTask):
+        files += [p for _, p in task.tests]
+    doc["files"] = [(f, os.stat(f).st_size, os.stat(f).st_mtime_ns) for f in files]
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def _run_cached(item: tuple[FoldTask | CrossTask, str]) -> Any:
+    """:func:`_run_any` with its result kept under the cache folder (by the task's content)."""
+    import pickle
+
+    task, folder = item
+    path = Path(folder) / f"{_task_key(task)}.pkl"
+    if path.exists():
+        with open(path, "rb") as f:
+            return pickle.load(f)  # written by this function, never a download
+    out = _run_any(task)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "wb") as f:
+        pickle.dump(out, f)
+    tmp.replace(path)
+    return out
 
 
 def _run_any(task: FoldTask | CrossTask) -> Any:
