@@ -75,5 +75,5 @@ pub use golden::{Golden, GoldenError, GoldenReport};
 pub use metrics::{ReplayAccumulator, ReplayMetrics, Truth};
 pub use preprocess::{PreprocessError, Preprocessed, Preprocessing};
 pub use regressor::{CnnFilm, Readout, Regions, RegressorError};
-pub use shape::{Shape, ShapeError, ShapeParams};
+pub use shape::{Shape, ShapeError, ShapeParams, ShapeTracker, TendonKinematics};
 pub use trees::{TreeEnsemble, TreeError};

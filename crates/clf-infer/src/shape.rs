@@ -308,6 +308,186 @@ impl ShapeParams {
     }
 }
 
+/// Tendon kinematics (docs/physics.md 2.2): an inextensible tendon routed straight at offset
+/// d fixes the tip angle, `Δl = d·θ(L)`, plus the tendon's stretch `T/k_t`. In free bending
+/// `T = EI·θ(L)/(L·d)`, so past the take-up the travel grows as `θ(L)·(d + EI/(L·d·k_t))`:
+/// [`TendonKinematics::mm_per_rad`]. The defaults are the rig's design values (rig-sim
+/// `TendonParams`, `RodParams`: d = 5.5 mm, k_t = 5 N/mm, EI = 1e-3 N·m²).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TendonKinematics {
+    /// Tendon offset d from the neutral axis, mm.
+    pub offset_mm: f64,
+    /// Tendon axial stiffness k_t, N/mm (`f64::INFINITY`: inextensible).
+    pub stiffness_n_per_mm: f64,
+    /// Bending stiffness EI of the body, N·m².
+    pub ei_nm2: f64,
+}
+
+impl Default for TendonKinematics {
+    fn default() -> Self {
+        Self {
+            offset_mm: 5.5,
+            stiffness_n_per_mm: 5.0,
+            ei_nm2: 1.0e-3,
+        }
+    }
+}
+
+impl TendonKinematics {
+    /// Tendon travel per radian of tip angle in free bending, mm.
+    pub fn mm_per_rad(&self, length_mm: f64) -> f64 {
+        let stretch = if self.stiffness_n_per_mm.is_finite() {
+            // EI in N·mm² over L·d·k_t in mm·mm·N/mm.
+            self.ei_nm2 * 1e6 / (length_mm * self.offset_mm * self.stiffness_n_per_mm)
+        } else {
+            0.0
+        };
+        self.offset_mm + stretch
+    }
+
+    pub fn validate(&self) -> Result<(), ShapeError> {
+        check("offset_mm", self.offset_mm, self.offset_mm > 0.0, "> 0")?;
+        check("ei_nm2", self.ei_nm2, self.ei_nm2 > 0.0, "> 0")?;
+        if self.stiffness_n_per_mm.is_infinite() && self.stiffness_n_per_mm > 0.0 {
+            return Ok(());
+        }
+        check(
+            "stiffness_n_per_mm",
+            self.stiffness_n_per_mm,
+            self.stiffness_n_per_mm > 0.0,
+            "> 0",
+        )
+    }
+}
+
+/// Frames of one approach that the scale fit needs before it is used.
+const SCALE_MIN_FRAMES: u32 = 8;
+/// Tendon travel the fitted frames must span, mm.
+const SCALE_MIN_SPAN_MM: f64 = 1.0;
+/// Tip angle below which a frame is not fitted (the take-up, where the tendon is slack), rad.
+const SCALE_MIN_ANGLE_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
+/// Motor positions within this of home end an approach: the next one starts a new fit, mm.
+const SCALE_HOME_MM: f64 = 0.05;
+/// Range of the fitted scale that is believed (δ·pickup within a factor of 2 of nominal).
+const SCALE_RANGE: (f64, f64) = (0.5, 2.0);
+
+/// Shape from a stream of frames: [`ShapeParams::reconstruct`] with the fiber's strain scale
+/// (δ·pickup, which spreads a few % from run to run as the ribbon reseats in its channel)
+/// measured against the tendon's travel.
+///
+/// With the motor position of each frame, the tip angle from strain is fitted, frame by frame,
+/// as a straight line of the tendon travel over the frames of the current approach without
+/// contact and past the take-up (|θ| ≥ 5°). Its slope times
+/// [`TendonKinematics::mm_per_rad`] is the ratio of the strain's scale to the nominal one;
+/// once 8 frames over at least 1 mm of travel give a ratio within 0.5..2, the curvature is
+/// divided by it. The motor back home ends the approach (the next starts a new fit; the last
+/// scale stays until then). Without motor positions the tracker is the nominal reconstruction.
+#[derive(Debug, Clone)]
+pub struct ShapeTracker {
+    params: ShapeParams,
+    kinematics: Option<TendonKinematics>,
+    fit: LineFit,
+    scale: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct LineFit {
+    n: u32,
+    sx: f64,
+    sy: f64,
+    sxx: f64,
+    sxy: f64,
+    min_x: f64,
+    max_x: f64,
+}
+
+impl LineFit {
+    fn add(&mut self, x: f64, y: f64) {
+        if self.n == 0 {
+            self.min_x = x;
+            self.max_x = x;
+        }
+        self.n += 1;
+        self.sx += x;
+        self.sy += y;
+        self.sxx += x * x;
+        self.sxy += x * y;
+        self.min_x = self.min_x.min(x);
+        self.max_x = self.max_x.max(x);
+    }
+
+    fn slope(&self) -> Option<f64> {
+        if self.n < SCALE_MIN_FRAMES || self.max_x - self.min_x < SCALE_MIN_SPAN_MM {
+            return None;
+        }
+        let n = f64::from(self.n);
+        let den = n * self.sxx - self.sx * self.sx;
+        (den > 0.0).then(|| (n * self.sxy - self.sx * self.sy) / den)
+    }
+}
+
+impl ShapeTracker {
+    /// `kinematics: None` keeps the nominal scale whatever the motor does.
+    pub fn new(
+        params: ShapeParams,
+        kinematics: Option<TendonKinematics>,
+    ) -> Result<Self, ShapeError> {
+        params.validate()?;
+        if let Some(k) = &kinematics {
+            k.validate()?;
+        }
+        Ok(Self {
+            params,
+            kinematics,
+            fit: LineFit::default(),
+            scale: 1.0,
+        })
+    }
+
+    pub fn params(&self) -> &ShapeParams {
+        &self.params
+    }
+
+    /// The strain scale in use relative to the nominal δ·pickup (1 until a fit holds).
+    pub fn scale(&self) -> f64 {
+        self.scale
+    }
+
+    /// The shape of one frame. `motor_mm` is the tendon travel from home of the same moment,
+    /// `contact_mm` the estimated contact location (frames with one are not fitted).
+    pub fn update(
+        &mut self,
+        strain_ue: &[f32],
+        motor_mm: Option<f64>,
+        contact_mm: Option<f64>,
+    ) -> Result<Shape, ShapeError> {
+        let nominal = self.params.reconstruct(strain_ue, contact_mm)?;
+        if let (Some(k), Some(m)) = (self.kinematics, motor_mm.filter(|m| m.is_finite())) {
+            let theta = nominal.theta_rad.last().copied().unwrap_or(0.0);
+            if m.abs() <= SCALE_HOME_MM {
+                self.fit = LineFit::default();
+            } else if contact_mm.is_none() && theta.abs() >= SCALE_MIN_ANGLE_RAD {
+                self.fit.add(m, theta);
+                if let Some(a) = self.fit.slope() {
+                    let ratio = a.abs() * k.mm_per_rad(self.params.length_mm);
+                    if (SCALE_RANGE.0..=SCALE_RANGE.1).contains(&ratio) {
+                        self.scale = ratio;
+                    }
+                }
+            }
+        }
+        if (self.scale - 1.0).abs() < 1e-12 {
+            return Ok(nominal);
+        }
+        ShapeParams {
+            fiber_offset_mm: self.params.fiber_offset_mm * self.scale,
+            ..self.params
+        }
+        .reconstruct(strain_ue, contact_mm)
+    }
+}
+
 /// Replace the values that are NaN or `masked` by a straight line between the nearest kept
 /// neighbours (the nearest one at either end).
 fn fill_gaps(v: &mut [f64], masked: impl Fn(usize) -> bool) {
@@ -418,6 +598,76 @@ mod tests {
             (a.1 - c.1).abs() > 1.0,
             "the imprint bends a shape that ignores it"
         );
+    }
+
+    /// Frames of one approach: free bending past a take-up of 0.4 mm, the tip angle fixed by
+    /// the tendon's travel, read by a fiber whose scale is `ratio` times the nominal one.
+    fn approach(p: &ShapeParams, k: &TendonKinematics, ratio: f64) -> Vec<(f64, Vec<f32>, f64)> {
+        (0..60)
+            .map(|i| {
+                let travel = 0.15 * f64::from(i);
+                let theta = (travel - 0.4).max(0.0) / k.mm_per_rad(p.length_mm);
+                let kappa = theta / (p.length_mm * 1e-3);
+                let scaled = ShapeParams {
+                    fiber_offset_mm: p.fiber_offset_mm * ratio,
+                    ..*p
+                };
+                let l = p.length_mm * 1e-3;
+                let tip_y = (1.0 - (kappa * l).cos()) / kappa.max(1e-12) * 1e3;
+                (travel, frame(&scaled, |_| kappa), tip_y)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_tracker_measures_the_strain_scale_against_the_tendon_travel() {
+        let p = ShapeParams::default();
+        let k = TendonKinematics::default();
+        let frames = approach(&p, &k, 1.06);
+        let mut tracked = ShapeTracker::new(p, Some(k)).unwrap();
+        let mut blind = ShapeTracker::new(p, None).unwrap();
+        let (mut err_tracked, mut err_blind) = (0.0f64, 0.0f64);
+        for (travel, strain, tip_y) in &frames {
+            let a = tracked.update(strain, Some(*travel), None).unwrap();
+            let b = blind.update(strain, Some(*travel), None).unwrap();
+            err_tracked = (a.tip().1 - tip_y).abs();
+            err_blind = (b.tip().1 - tip_y).abs();
+        }
+        assert!((tracked.scale() - 1.06).abs() < 0.01, "{}", tracked.scale());
+        assert!((blind.scale() - 1.0).abs() < 1e-12);
+        assert!(err_tracked < 0.3, "tracked tip off by {err_tracked} mm");
+        assert!(err_blind > 2.0, "a 6 % scale error moves the tip: {err_blind} mm");
+        // Home ends the approach; a contact frame is not fitted; the scale stays.
+        tracked.update(&frames[0].1, Some(0.0), None).unwrap();
+        let (t, strain, _) = &frames[40];
+        tracked.update(strain, Some(*t + 3.0), Some(100.0)).unwrap();
+        assert!((tracked.scale() - 1.06).abs() < 0.01);
+        // The next approach, with another scale, is fitted afresh.
+        for (travel, strain, _) in &approach(&p, &k, 0.95) {
+            tracked.update(strain, Some(*travel), None).unwrap();
+        }
+        assert!((tracked.scale() - 0.95).abs() < 0.01, "{}", tracked.scale());
+    }
+
+    #[test]
+    fn bad_kinematics_are_refused_by_name() {
+        let k = TendonKinematics {
+            offset_mm: -1.0,
+            ..TendonKinematics::default()
+        };
+        assert!(matches!(
+            ShapeTracker::new(ShapeParams::default(), Some(k)),
+            Err(ShapeError::Parameter {
+                name: "offset_mm",
+                ..
+            })
+        ));
+        let inextensible = TendonKinematics {
+            stiffness_n_per_mm: f64::INFINITY,
+            ..TendonKinematics::default()
+        };
+        assert!(inextensible.validate().is_ok());
+        assert!((inextensible.mm_per_rad(170.0) - 5.5).abs() < 1e-12);
     }
 
     #[test]
