@@ -36,7 +36,32 @@ EXPECTED_TYPES = {
     "/clf/estimate": "clf_msgs/msg/ContactEstimate",
     "/sim/truth": "clf_msgs/msg/ContactTruth",
     "/clf/shape": "clf_msgs/msg/Shape",
+    "/clf/scene": "visualization_msgs/msg/MarkerArray",
 }
+
+
+# visualization_msgs/msg/Marker in ROS 2 Jazzy (common_interfaces 5.3).
+MARKER_FIELDS = [
+    "header",
+    "ns",
+    "id",
+    "type",
+    "action",
+    "pose",
+    "scale",
+    "color",
+    "lifetime",
+    "frame_locked",
+    "points",
+    "colors",
+    "texture_resource",
+    "texture",
+    "uv_coordinates",
+    "text",
+    "mesh_resource",
+    "mesh_file",
+    "mesh_use_embedded_materials",
+]
 
 
 def _cargo_target_dir() -> Path:
@@ -190,10 +215,13 @@ def test_schema_texts_are_the_msg_files_and_parse(fixture) -> None:
             assert spec.fields, type_name
             if pkg == "clf_msgs":
                 assert definition == (MSG_DIR / f"{msg}.msg").read_text(), type_name
-            else:
+            elif type_name == "std_msgs/msg/String":
                 assert [(f.type.type, f.name) for f in spec.fields] == [
                     ("string", "data")
                 ]
+            elif type_name == "visualization_msgs/msg/Marker":
+                # ROS 2 Jazzy's field order (the CDR follows it).
+                assert [f.name for f in spec.fields] == MARKER_FIELDS, type_name
     strain = next(s for s in summary.schemas.values() if s.name.endswith("StrainFrame"))
     spec = parse_message_string("clf_msgs", "StrainFrame", strain.data.decode())
     assert [f.name for f in spec.fields][:3] == ["host_time_ns", "sequence", "channel"]
@@ -204,6 +232,12 @@ def test_schema_texts_are_the_msg_files_and_parse(fixture) -> None:
     markers = next(s for s in summary.schemas.values() if s.name.endswith("/Markers"))
     names = [n for n, _ in _split_ros2msg(markers.name, markers.data.decode())]
     assert names == ["clf_msgs/msg/Markers", "clf_msgs/msg/Marker"]
+    scene = next(s for s in summary.schemas.values() if s.name.endswith("MarkerArray"))
+    names = [n for n, _ in _split_ros2msg(scene.name, scene.data.decode())]
+    assert names[:2] == [
+        "visualization_msgs/msg/MarkerArray",
+        "visualization_msgs/msg/Marker",
+    ]
 
 
 def test_dataset_tables_read_with_pyarrow_and_csv(fixture) -> None:

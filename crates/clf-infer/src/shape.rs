@@ -636,7 +636,10 @@ mod tests {
         assert!((tracked.scale() - 1.06).abs() < 0.01, "{}", tracked.scale());
         assert!((blind.scale() - 1.0).abs() < 1e-12);
         assert!(err_tracked < 0.3, "tracked tip off by {err_tracked} mm");
-        assert!(err_blind > 2.0, "a 6 % scale error moves the tip: {err_blind} mm");
+        assert!(
+            err_blind > 2.0,
+            "a 6 % scale error moves the tip: {err_blind} mm"
+        );
         // Home ends the approach; a contact frame is not fitted; the scale stays.
         tracked.update(&frames[0].1, Some(0.0), None).unwrap();
         let (t, strain, _) = &frames[40];

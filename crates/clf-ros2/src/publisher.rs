@@ -166,6 +166,7 @@ fn payload(msg: &AnyMessage) -> Vec<u8> {
         AnyMessage::ContactEstimate(m) => m.to_cdr(),
         AnyMessage::ContactTruth(m) => m.to_cdr(),
         AnyMessage::Shape(m) => m.to_cdr(),
+        AnyMessage::Scene(m) => m.to_cdr(),
     };
     bytes.drain(..recording::cdr::CDR_LE_HEADER.len().min(bytes.len()));
     bytes
@@ -183,6 +184,7 @@ fn log_time_ns(msg: &AnyMessage) -> u64 {
         AnyMessage::ContactEstimate(m) => m.log_time_ns(),
         AnyMessage::ContactTruth(m) => m.log_time_ns(),
         AnyMessage::Shape(m) => m.log_time_ns(),
+        AnyMessage::Scene(m) => m.log_time_ns(),
     }
 }
 

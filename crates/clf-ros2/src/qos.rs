@@ -47,9 +47,12 @@ pub const SENSOR_DATA: TopicQos = TopicQos {
 /// The QoS of a topic's publisher.
 pub const fn topic_qos(topic: Topic) -> TopicQos {
     match topic {
-        Topic::Strain | Topic::ActuatorState | Topic::Force | Topic::Markers | Topic::Shape => {
-            SENSOR_DATA
-        }
+        Topic::Strain
+        | Topic::ActuatorState
+        | Topic::Force
+        | Topic::Markers
+        | Topic::Shape
+        | Topic::Scene => SENSOR_DATA,
         Topic::ContactEstimate
         | Topic::OdisiMetadata
         | Topic::ActuatorCommand

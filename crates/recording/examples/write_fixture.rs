@@ -79,6 +79,37 @@ fn fields(m: &AnyMessage) -> Value {
             "contact_x_mm": f(x.contact_x_mm), "contact_y_mm": f(x.contact_y_mm),
             "force_n": f(x.force_n),
         }),
+        AnyMessage::Scene(x) => json!({
+            "markers": x.markers.iter().map(|m| json!({
+                "header": {
+                    "stamp": {
+                        "sec": m.stamp_ns / 1_000_000_000,
+                        "nanosec": m.stamp_ns % 1_000_000_000,
+                    },
+                    "frame_id": m.frame_id,
+                },
+                "ns": m.ns, "id": m.id, "type": m.kind, "action": m.action,
+                "pose": {
+                    "position": {"x": m.position[0], "y": m.position[1], "z": m.position[2]},
+                    "orientation": {
+                        "x": m.orientation[0], "y": m.orientation[1],
+                        "z": m.orientation[2], "w": m.orientation[3],
+                    },
+                },
+                "scale": {"x": m.scale[0], "y": m.scale[1], "z": m.scale[2]},
+                "color": {
+                    "r": f(f64::from(m.color[0])), "g": f(f64::from(m.color[1])),
+                    "b": f(f64::from(m.color[2])), "a": f(f64::from(m.color[3])),
+                },
+                "frame_locked": m.frame_locked,
+                "points": m.points.iter()
+                    .map(|p| json!({"x": p[0], "y": p[1], "z": p[2]}))
+                    .collect::<Vec<_>>(),
+                "text": m.text,
+                "texture_resource": "", "mesh_resource": "",
+                "mesh_use_embedded_materials": false,
+            })).collect::<Vec<_>>(),
+        }),
     }
 }
 
@@ -147,6 +178,42 @@ fn main() {
         contact_x_mm: 99.2,
         contact_y_mm: 8.4,
         force_n: 0.05,
+    }));
+    // The 3D scene drawn from that shape (`visualization_msgs/msg/MarkerArray`).
+    let t = start + 1_100_000_000;
+    messages.push(AnyMessage::Scene(Scene {
+        host_time_ns: t,
+        markers: vec![
+            VizMarker {
+                stamp_ns: t,
+                action: scene::action::DELETE_ALL,
+                ..VizMarker::default()
+            },
+            VizMarker {
+                stamp_ns: t,
+                ns: "shape".into(),
+                id: 1,
+                kind: scene::kind::LINE_STRIP,
+                scale: [0.004, 0.0, 0.0],
+                color: [0.25, 0.5, 1.0, 1.0],
+                points: vec![
+                    [0.0, 0.0, 0.0],
+                    [0.0846, 0.0061, 0.0],
+                    [0.1672, 0.0243, 0.0],
+                ],
+                ..VizMarker::default()
+            },
+            VizMarker {
+                stamp_ns: t,
+                ns: "contact".into(),
+                id: 2,
+                position: [0.0992, 0.0084, 0.0],
+                scale: [0.006, 0.006, 0.006],
+                color: [1.0, 0.2, 0.1, 1.0],
+                text: "0.050 N".into(),
+                ..VizMarker::default()
+            },
+        ],
     }));
     let mut w = RecordingWriter::create(&mcap_path, &info, WriterOptions::default()).unwrap();
     let mut expected = Vec::new();

@@ -13,6 +13,8 @@
 pub mod cdr;
 pub mod error;
 pub mod msg;
+pub mod scene;
+pub use scene::{SCENE_FRAME, Scene, SceneGeometry, VizMarker};
 
 pub use error::{CdrError, RecordingError, Result};
 pub use msg::*;

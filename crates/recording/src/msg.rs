@@ -63,10 +63,11 @@ pub enum Topic {
     ContactEstimate,
     ContactTruth,
     Shape,
+    Scene,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 10] = [
+    pub const ALL: [Topic; 11] = [
         Topic::Strain,
         Topic::OdisiMetadata,
         Topic::ActuatorState,
@@ -77,6 +78,7 @@ impl Topic {
         Topic::ContactEstimate,
         Topic::ContactTruth,
         Topic::Shape,
+        Topic::Scene,
     ];
 
     /// Topic name in the MCAP channel.
@@ -92,6 +94,7 @@ impl Topic {
             Topic::ContactEstimate => "/clf/estimate",
             Topic::ContactTruth => "/sim/truth",
             Topic::Shape => "/clf/shape",
+            Topic::Scene => "/clf/scene",
         }
     }
 
@@ -108,6 +111,7 @@ impl Topic {
             Topic::ContactEstimate => "clf_msgs/msg/ContactEstimate",
             Topic::ContactTruth => "clf_msgs/msg/ContactTruth",
             Topic::Shape => "clf_msgs/msg/Shape",
+            Topic::Scene => "visualization_msgs/msg/MarkerArray",
         }
     }
 
@@ -125,6 +129,10 @@ impl Topic {
             Topic::ContactEstimate => ros2msg_schema(s::CONTACT_ESTIMATE, &[]),
             Topic::ContactTruth => ros2msg_schema(s::CONTACT_TRUTH, &[]),
             Topic::Shape => ros2msg_schema(s::SHAPE, &[]),
+            Topic::Scene => ros2msg_schema(
+                crate::scene::schema_text::MARKER_ARRAY,
+                &crate::scene::schema_text::DEPENDENCIES,
+            ),
         }
     }
 
@@ -771,6 +779,7 @@ pub enum AnyMessage {
     ContactEstimate(ContactEstimate),
     ContactTruth(ContactTruth),
     Shape(Shape),
+    Scene(crate::scene::Scene),
 }
 
 macro_rules! any_message_from {
@@ -821,6 +830,7 @@ impl AnyMessage {
                 AnyMessage::ContactTruth(ContactTruth::from_cdr(bytes, log_time_ns)?)
             }
             Topic::Shape => AnyMessage::Shape(Shape::from_cdr(bytes, log_time_ns)?),
+            Topic::Scene => AnyMessage::Scene(crate::scene::Scene::from_cdr(bytes, log_time_ns)?),
         })
     }
 
@@ -836,6 +846,7 @@ impl AnyMessage {
             AnyMessage::ContactEstimate(_) => Topic::ContactEstimate,
             AnyMessage::ContactTruth(_) => Topic::ContactTruth,
             AnyMessage::Shape(_) => Topic::Shape,
+            AnyMessage::Scene(_) => Topic::Scene,
         }
     }
 
@@ -852,6 +863,7 @@ impl AnyMessage {
             AnyMessage::ContactEstimate(m) => m.log_time_ns(),
             AnyMessage::ContactTruth(m) => m.log_time_ns(),
             AnyMessage::Shape(m) => m.log_time_ns(),
+            AnyMessage::Scene(m) => m.log_time_ns(),
         }
     }
 
@@ -870,6 +882,7 @@ impl AnyMessage {
             AnyMessage::ContactEstimate(m) => m.encode(w),
             AnyMessage::ContactTruth(m) => m.encode(w),
             AnyMessage::Shape(m) => m.encode(w),
+            AnyMessage::Scene(m) => m.encode(w),
         }
     }
 
