@@ -175,7 +175,7 @@ test("live topics decode from the advertised schemas alone and match infer's JSO
   const seconds = Math.min(SECONDS, 10);
   const run = runInfer(["--live", "127.0.0.1:0"], seconds);
   const url = await waitFor(() => liveUrl(run.infer), "the live view's address");
-  const topics = ["/clf/estimate", "/odisi/strain", "/clf/shape"];
+  const topics = ["/clf/estimate", "/odisi/strain", "/clf/shape", "/clf/scene"];
   const healthy = decodingClient(url, topics);
   const res = await run.done;
   assert.equal(res.code, 0, res.summary);
@@ -187,6 +187,7 @@ test("live topics decode from the advertised schemas alone and match infer's JSO
   assert.equal(healthy.advertised.get("/clf/estimate").schemaName, "clf_msgs/msg/ContactEstimate");
   assert.equal(healthy.advertised.get("/clf/shape").schemaName, "clf_msgs/msg/Shape");
   assert.equal(healthy.advertised.get("/sim/truth").schemaName, "clf_msgs/msg/ContactTruth");
+  assert.equal(healthy.advertised.get("/clf/scene").schemaName, "visualization_msgs/msg/MarkerArray");
 
   const lines = res.lines;
   const byTime = new Map([...lines.values()].map((l) => [l.time_ns, l]));
@@ -233,10 +234,31 @@ test("live topics decode from the advertised schemas alone and match infer's JSO
     }
     assert.equal(Number.isNaN(msg.contact_s_mm), !line.contact || line.location_mm === null);
   }
+  // The 3D scene: drawn from the shape of the same moment, in metres, in the base frame.
+  const scenes = healthy.decoded.get("/clf/scene");
+  assert.ok(scenes.length >= minimum, `too few scenes: ${scenes.length}`);
+  const shapeByTime = new Map(shapes.map(({ msg }) => [String(msg.host_time_ns), msg]));
+  let matched = 0;
+  for (const { msg } of scenes) {
+    const m = msg.markers;
+    assert.equal(m[0].action, 3, "the first marker deletes the previous scene");
+    const backbone = m.find((k) => k.ns === "backbone");
+    assert.ok(backbone && backbone.type === 4 && backbone.header.frame_id === "clf_base");
+    const stamp = BigInt(backbone.header.stamp.sec) * 1000000000n + BigInt(backbone.header.stamp.nanosec);
+    const shape = shapeByTime.get(String(stamp));
+    if (!shape) continue; // its shape was not among the ones decoded
+    matched++;
+    assert.equal(backbone.points.length, shape.x_mm.length);
+    backbone.points.forEach((p, i) => {
+      assert.ok(Math.abs(p.x * 1000 - shape.x_mm[i]) < 1e-3 && Math.abs(p.y * 1000 - shape.y_mm[i]) < 1e-3 && p.z === 0);
+    });
+    assert.equal(m.some((k) => k.ns === "probe"), !Number.isNaN(shape.contact_s_mm));
+  }
+  assert.ok(matched >= minimum, `only ${matched} scenes matched a shape`);
   const clients = clientLines(res.summary);
   assert.equal(clients.length, 1, res.summary);
   assert.equal(clients[0].dropped, 0, res.summary);
-  assert.equal(clients[0].sent, strain.length + estimates.length + shapes.length, "every frame sent was decoded");
+  assert.equal(clients[0].sent, strain.length + estimates.length + shapes.length + scenes.length, "every frame sent was decoded");
 });
 
 test("a stalled client loses messages, counted, and the estimator does not notice", async () => {

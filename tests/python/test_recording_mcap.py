@@ -209,8 +209,12 @@ def test_schema_texts_are_the_msg_files_and_parse(fixture) -> None:
     for schema in summary.schemas.values():
         text = schema.data.decode()
         for type_name, definition in _split_ros2msg(schema.name, text):
-            pkg, kind, msg = type_name.split("/")
-            assert kind == "msg"
+            # `pkg/msg/Type` (clf_msgs) or `pkg/Type` (the dependencies of a ROS type, named
+            # as its fields refer to them).
+            parts = type_name.split("/")
+            assert len(parts) in (2, 3) and (len(parts) == 2 or parts[1] == "msg")
+            pkg, msg = parts[0], parts[-1]
+            type_name = f"{pkg}/msg/{msg}"
             spec = parse_message_string(pkg, msg, definition)
             assert spec.fields, type_name
             if pkg == "clf_msgs":
@@ -234,10 +238,7 @@ def test_schema_texts_are_the_msg_files_and_parse(fixture) -> None:
     assert names == ["clf_msgs/msg/Markers", "clf_msgs/msg/Marker"]
     scene = next(s for s in summary.schemas.values() if s.name.endswith("MarkerArray"))
     names = [n for n, _ in _split_ros2msg(scene.name, scene.data.decode())]
-    assert names[:2] == [
-        "visualization_msgs/msg/MarkerArray",
-        "visualization_msgs/msg/Marker",
-    ]
+    assert names[:2] == ["visualization_msgs/msg/MarkerArray", "visualization_msgs/Marker"]
 
 
 def test_dataset_tables_read_with_pyarrow_and_csv(fixture) -> None:

@@ -5,7 +5,7 @@
 use std::net::SocketAddr;
 
 use anyhow::Context;
-use clf_infer::{Shape, ShapeParams};
+use clf_infer::{Shape, ShapeError, ShapeParams, ShapeTracker, TendonKinematics};
 use live::{LiveConfig, LiveServer, LiveStats};
 use recording::Topic;
 
@@ -83,6 +83,100 @@ pub fn shape_message(
         contact_x_mm,
         contact_y_mm,
         force_n,
+    }
+}
+
+/// The shape from each strain frame of one stream, its `/clf/shape` message and its 3D scene
+/// (`/clf/scene`), the same in `infer`, `record --infer` and `replay`. The strain scale is
+/// measured against the tendon's travel ([`ShapeTracker`]) when the frames come with the motor
+/// position; a change of the gauge layout starts a new tracker.
+#[derive(Debug, Default)]
+pub struct ShapeStream {
+    tracker: Option<(ShapeTracker, GaugeLayout)>,
+}
+
+/// Gauge 0's arc length and the pitch, mm, as the metadata gave them.
+type GaugeLayout = (Option<f64>, Option<f64>);
+
+/// One frame of a [`ShapeStream`].
+#[derive(Debug, Clone)]
+pub struct ShapeFrame<'a> {
+    pub strain_ue: &'a [f32],
+    /// Gauge 0's arc length and the pitch, mm, from the metadata when it has them.
+    pub first_gauge_mm: Option<f64>,
+    pub pitch_mm: Option<f64>,
+    /// Tendon travel from home at the frame, mm.
+    pub motor_mm: Option<f64>,
+    /// Estimated contact location, mm, and force, N.
+    pub contact: Option<(f64, f64)>,
+    /// The virtual rig's true contact location, mm (drawn in the scene).
+    pub truth_contact_mm: Option<f64>,
+    pub host_time_ns: u64,
+    pub frame_host_time_ns: u64,
+    pub sequence: u32,
+}
+
+/// What a [`ShapeStream`] makes of one frame.
+#[derive(Debug, Clone)]
+pub struct ShapeOut {
+    pub shape: Shape,
+    pub message: recording::Shape,
+    pub scene: recording::Scene,
+}
+
+impl ShapeStream {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The strain scale in use (1 until the tendon's travel has measured it).
+    pub fn scale(&self) -> f64 {
+        self.tracker.as_ref().map_or(1.0, |(t, _)| t.scale())
+    }
+
+    pub fn frame(&mut self, f: &ShapeFrame<'_>) -> Result<ShapeOut, ShapeError> {
+        let layout = (
+            f.first_gauge_mm.filter(|_| f.pitch_mm.is_some()),
+            f.pitch_mm,
+        );
+        let tracker = match &mut self.tracker {
+            Some((t, l)) if *l == layout => t,
+            _ => {
+                let t = ShapeTracker::new(
+                    shape_params(layout.0, layout.1),
+                    Some(TendonKinematics::default()),
+                )?;
+                &mut self.tracker.insert((t, layout)).0
+            }
+        };
+        let shape = tracker.update(f.strain_ue, f.motor_mm, f.contact.map(|c| c.0))?;
+        let message = shape_message(
+            &shape,
+            f.host_time_ns,
+            f.frame_host_time_ns,
+            f.sequence,
+            f.contact,
+        );
+        let scene = recording::Scene::from_shape(
+            &message,
+            f.truth_contact_mm,
+            recording::SceneGeometry::default(),
+        );
+        Ok(ShapeOut {
+            shape,
+            message,
+            scene,
+        })
+    }
+}
+
+/// The tendon travel of a motor input, when there is one.
+pub fn motor_mm(m: clf_infer::MotorInput) -> Option<f64> {
+    match m {
+        clf_infer::MotorInput::Measured(p)
+        | clf_infer::MotorInput::Assumed(p)
+        | clf_infer::MotorInput::LastKnown { position_mm: p, .. } => Some(p),
+        clf_infer::MotorInput::Missing => None,
     }
 }
 

@@ -15,7 +15,9 @@ use crate::msg::{RosMessage, Shape, Topic};
 pub const SCENE_FRAME: &str = "clf_base";
 
 /// ros2msg texts of `visualization_msgs/msg/MarkerArray` and its dependencies (ROS 2 Jazzy,
-/// comment lines left out), in the order the schema concatenates them.
+/// comment lines left out), in the order the schema concatenates them. The dependencies are
+/// named `pkg/Type`, as the fields refer to them (Foxglove's parser matches a qualified field
+/// type to a `MSG:` name exactly).
 pub mod schema_text {
     pub const MARKER_ARRAY: &str = "visualization_msgs/Marker[] markers\n";
     pub const MARKER: &str = "\
@@ -70,18 +72,18 @@ bool mesh_use_embedded_materials
 
     /// (type name, text) of every dependency of the array.
     pub const DEPENDENCIES: [(&str, &str); 12] = [
-        ("visualization_msgs/msg/Marker", MARKER),
-        ("std_msgs/msg/Header", HEADER),
-        ("builtin_interfaces/msg/Time", TIME),
-        ("geometry_msgs/msg/Pose", POSE),
-        ("geometry_msgs/msg/Point", POINT),
-        ("geometry_msgs/msg/Quaternion", QUATERNION),
-        ("geometry_msgs/msg/Vector3", VECTOR3),
-        ("std_msgs/msg/ColorRGBA", COLOR_RGBA),
-        ("builtin_interfaces/msg/Duration", DURATION),
-        ("sensor_msgs/msg/CompressedImage", COMPRESSED_IMAGE),
-        ("visualization_msgs/msg/UVCoordinate", UV_COORDINATE),
-        ("visualization_msgs/msg/MeshFile", MESH_FILE),
+        ("visualization_msgs/Marker", MARKER),
+        ("std_msgs/Header", HEADER),
+        ("builtin_interfaces/Time", TIME),
+        ("geometry_msgs/Pose", POSE),
+        ("geometry_msgs/Point", POINT),
+        ("geometry_msgs/Quaternion", QUATERNION),
+        ("geometry_msgs/Vector3", VECTOR3),
+        ("std_msgs/ColorRGBA", COLOR_RGBA),
+        ("builtin_interfaces/Duration", DURATION),
+        ("sensor_msgs/CompressedImage", COMPRESSED_IMAGE),
+        ("visualization_msgs/UVCoordinate", UV_COORDINATE),
+        ("visualization_msgs/MeshFile", MESH_FILE),
     ];
 }
 

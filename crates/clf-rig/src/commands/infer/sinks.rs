@@ -22,6 +22,7 @@ pub(super) struct Sinks {
     pub(super) live: Option<LiveServer>,
     /// Reconstruct the shape from strain (for the live view, the file or the truth's tip).
     want_shape: bool,
+    shapes: crate::live_view::ShapeStream,
     /// The metadata last handed to the writer (it is logged when it changes).
     md_logged: Option<Arc<Metadata>>,
 }
@@ -36,6 +37,7 @@ impl Sinks {
             writer,
             live,
             want_shape,
+            shapes: crate::live_view::ShapeStream::new(),
             md_logged: None,
         }
     }
@@ -46,9 +48,8 @@ impl Sinks {
         s: &mut Summary,
         frame: &Received,
         last_md: Option<&Arc<Metadata>>,
-        est: &Estimate,
+        (est, made_ns, motor_mm): (&Estimate, u64, Option<f64>),
         frame_truth: Option<&FrameTruth>,
-        made_ns: u64,
     ) {
         let m = &frame.measurement;
         let now = odisi::system_now_ns();
@@ -62,14 +63,23 @@ impl Sinks {
             // Gauge positions from the metadata when the frame has them (a pitch), else the
             // defaults of the shape parameters.
             let (pitch, first) = messages::gauge_layout(last_md.map(Arc::as_ref), m.channel);
-            crate::live_view::shape_params(first.filter(|_| pitch.is_some()), pitch)
-                .reconstruct(&m.data, contact_at)
+            self.shapes.frame(&crate::live_view::ShapeFrame {
+                strain_ue: &m.data,
+                first_gauge_mm: first,
+                pitch_mm: pitch,
+                motor_mm,
+                contact: contact_at.map(|c| (c, est.force_n.unwrap_or(f64::NAN))),
+                truth_contact_mm: frame_truth.and_then(|t| t.location_mm),
+                host_time_ns: now,
+                frame_host_time_ns: frame.host_time_ns,
+                sequence: m.sequence,
+            })
         });
         match &shape {
-            Some(Ok(sh)) => {
+            Some(Ok(out)) => {
                 s.shapes += 1;
                 if let Some((tx, ty)) = frame_truth.and_then(|t| t.tip_mm) {
-                    let (x, y) = sh.tip();
+                    let (x, y) = out.shape.tip();
                     s.tip_errors_mm.push((x - tx).hypot(y - ty));
                 }
             }
@@ -81,19 +91,14 @@ impl Sinks {
             }
             None => {}
         }
-        let shape_msg = match &shape {
-            Some(Ok(sh)) => Some(crate::live_view::shape_message(
-                sh,
-                now,
-                frame.host_time_ns,
-                m.sequence,
-                contact_at.map(|c| (c, est.force_n.unwrap_or(f64::NAN))),
-            )),
+        let shape_msgs = match shape {
+            Some(Ok(out)) => Some((out.message, out.scene)),
             _ => None,
         };
         if let Some(l) = &self.live {
-            if let Some(sm) = &shape_msg {
+            if let Some((sm, scene)) = &shape_msgs {
                 l.offer(recording::AnyMessage::Shape(sm.clone()));
+                l.offer(recording::AnyMessage::Scene(scene.clone()));
             }
             if let Some(t) = frame_truth {
                 l.offer(recording::AnyMessage::ContactTruth(
@@ -126,8 +131,9 @@ impl Sinks {
                 w.send(sm);
             }
             w.send(messages::estimate(frame.host_time_ns, made_ns, est));
-            if let Some(sm) = shape_msg {
+            if let Some((sm, scene)) = shape_msgs {
                 w.send(recording::AnyMessage::Shape(sm));
+                w.send(recording::AnyMessage::Scene(scene));
             }
             w.poll(now);
         }

@@ -234,6 +234,7 @@ pub(super) async fn live(
         recording::Topic::Strain,
         recording::Topic::ContactEstimate,
         recording::Topic::Shape,
+        recording::Topic::Scene,
     ];
     if truth_feed.is_some() {
         live_topics.push(recording::Topic::ContactTruth);
@@ -408,9 +409,8 @@ pub(super) async fn live(
             &mut s,
             &frame,
             last_md.as_ref(),
-            &est,
+            (&est, made_ns, crate::live_view::motor_mm(motor_in)),
             frame_truth.as_ref(),
-            made_ns,
         );
     };
     s.end = end;
