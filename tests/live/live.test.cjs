@@ -8,6 +8,8 @@
 //    the estimator's frame count and latency percentiles match a run without the live view.
 // 2. `--live` without an address listens on loopback only (the listening socket in
 //    /proc/net/tcp*).
+// 3. `replay --live --speed X` serves a recording at X times its pace: the recorded messages
+//    and the estimates, shapes and scenes made from it, decoded from the advertised schemas.
 //
 // Environment: CLF_RIG (the binary; default target/debug/clf-rig), LIVE_SECONDS (30).
 "use strict";
@@ -292,6 +294,49 @@ test("a stalled client loses messages, counted, and the estimator does not notic
     assert.ok(l[q] <= b[q] * 1.5 + 100, `${q} ${l[q]} µs with the stalled client vs ${b[q]} µs without`);
   }
   assert.ok(l.p99 <= b.p99 * 2 + 500, `p99 ${l.p99} µs with the stalled client vs ${b.p99} µs without`);
+});
+
+test("replay --live --speed serves a recording at its pace, with its shapes and scenes", async () => {
+  // Slow enough that the replay without pacing (a few s in a debug build) could not pass.
+  const speed = 1.5;
+  const file = path.join(ROOT, "tests", "fixtures", "recordings", "cv3.mcap");
+  const replay = start(["replay", file, "--model", MODEL, "--json", "--live", "127.0.0.1:0", "--speed", String(speed)], "replay");
+  let out = "";
+  replay.stdout.on("data", (d) => { out += d.toString(); });
+  const t0 = Date.now();
+  const url = await waitFor(() => liveUrl(replay), "the replay's live address");
+  const topics = ["/odisi/strain", "/clf/shape", "/clf/scene", "/gauge/force", "/clf/estimate"];
+  const client = decodingClient(url, topics);
+  const res = await replay.exited;
+  const wall = (Date.now() - t0) / 1000;
+  client.client.close();
+  assert.equal(res.code, 0, replay.stderrText);
+  assert.deepEqual(client.errors, []);
+  const report = JSON.parse(out);
+  for (const [topic, type] of [["/gauge/force", "clf_msgs/msg/Force"], ["/actuator/state", "clf_msgs/msg/ActuatorState"], ["/sim/truth", "clf_msgs/msg/ContactTruth"], ["/clf/scene", "visualization_msgs/msg/MarkerArray"]]) {
+    assert.equal(client.advertised.get(topic)?.schemaName, type, topic);
+  }
+  const strain = client.decoded.get("/odisi/strain");
+  const shapes = client.decoded.get("/clf/shape");
+  const scenes = client.decoded.get("/clf/scene");
+  const force = client.decoded.get("/gauge/force");
+  // Connected after the first few frames at most; nothing is lost after that.
+  assert.ok(strain.length >= 0.8 * report.strain_frames, `${strain.length} of ${report.strain_frames} strain frames`);
+  assert.ok(force.length > 0 && shapes.length >= 0.8 * report.shapes && scenes.length === shapes.length);
+  // At its pace: the frames received span this much recorded time, the run took at least
+  // that over the speed.
+  const span = Number(strain[strain.length - 1].msg.host_time_ns - strain[0].msg.host_time_ns) / 1e9;
+  assert.ok(span > 5, `${span} s of recording`);
+  assert.ok(wall >= 0.95 * span / speed, `${wall} s for ${span} s of recording at ${speed}x`);
+  // Each shape belongs to a frame of the recording, and keeps its time base.
+  const frames = new Map(strain.map(({ msg }) => [msg.sequence, msg]));
+  for (const { msg } of shapes) {
+    const f = frames.get(msg.sequence);
+    if (!f) continue;
+    assert.equal(String(msg.frame_host_time_ns), String(f.host_time_ns));
+    assert.equal(String(msg.host_time_ns), String(f.host_time_ns));
+  }
+  assert.match(replay.stderrText, /live view ws:\/\/127\.0\.0\.1:\d+: 1 clients/);
 });
 
 function listeners(port) {

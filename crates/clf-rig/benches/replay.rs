@@ -23,6 +23,8 @@ fn bench(c: &mut Criterion) {
         channel: None,
         contact_threshold: 0.01,
         max_label_age_ms: 250.0,
+        live: Default::default(),
+        speed: None,
     };
     let frames = replay(&args(Labels::Gauge)).unwrap().metrics.frames;
     let mut g = c.benchmark_group("replay");

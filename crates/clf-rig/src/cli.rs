@@ -335,6 +335,12 @@ pub struct ReplayArgs {
     /// Oldest label (force or truth) still paired with a frame, ms.
     #[arg(long, default_value_t = 250.0, value_name = "MS")]
     pub max_label_age_ms: f64,
+    #[command(flatten)]
+    pub live: crate::live_view::LiveArgs,
+    /// With --live: replay at X times the recorded pace (default 1, as recorded; 0 = as fast as
+    /// the cascade runs).
+    #[arg(long, value_name = "X", requires = "live")]
+    pub speed: Option<f64>,
 }
 
 #[cfg(test)]

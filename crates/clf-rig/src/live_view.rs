@@ -10,7 +10,7 @@ use live::{LiveConfig, LiveServer, LiveStats};
 use recording::Topic;
 
 /// The `--live` argument, shared by the commands that have it.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone, Default, clap::Args)]
 pub struct LiveArgs {
     /// Serve the topics live to Foxglove or Lichtblick (Foxglove WebSocket protocol) on ADDR
     /// (default 127.0.0.1:8765, loopback only; give 0.0.0.0:PORT to serve other machines).

@@ -28,7 +28,17 @@
 //! ground-truth contact frames is defined as in the paper; `cascade_*` MAEs are over true
 //! positives only. Latency is the cascade time per frame (`Instant` around the call);
 //! `frames_per_s` is frames over the time spent in the cascade loop (reading and decoding the
-//! file are timed apart as `read_s`).
+//! file are timed apart as `read_s`; waiting for the recorded pace is left out).
+//!
+//! # Live (`--live [ADDR]`, `--speed X`)
+//!
+//! With `--live` the replay runs at the recorded pace (times `--speed`; 0 = as fast as it
+//! runs) and serves the recording's own messages (strain, actuator state, gauge force,
+//! protocol events, the virtual rig's truth: the recorded payloads) beside what it computes
+//! for each labelled frame: `/clf/estimate`, and the shape from the frame's strain
+//! (`/clf/shape`, `/clf/scene`, [`crate::live_view::ShapeStream`] with the recorded motor
+//! position), the same topics, schemas and CDR as `infer --live`. The server's counts go to
+//! stderr at the end.
 
 use std::io::Write;
 use std::process::ExitCode;
@@ -37,7 +47,7 @@ use std::time::Instant;
 use anyhow::{Context, anyhow, bail};
 use clf_infer::{MotorInput, ReplayAccumulator, ReplayMetrics, Truth};
 use recording::{
-    ActuatorState, ContactTruth, Force, LocationSource, MocapLocation, RecordingError,
+    ActuatorState, AnyMessage, ContactTruth, Force, LocationSource, MocapLocation, RecordingError,
     RecordingReader, RosMessage, StrainFrame, Topic, TruthLocation,
 };
 use serde::Serialize;
@@ -77,6 +87,8 @@ pub struct ReplayReport {
     pub cascade_s: f64,
     /// Time spent reading and decoding the file, s.
     pub read_s: f64,
+    /// Shapes made from strain (with `--live`; 0 otherwise).
+    pub shapes: u64,
     #[serde(flatten)]
     pub metrics: ReplayMetrics,
 }
@@ -148,6 +160,66 @@ impl RawTrack {
     }
 }
 
+/// The recorded pace of `--live`: frame time `t` is due `(t − t0)/speed` after the start.
+struct Pace {
+    t0: u64,
+    start: Instant,
+    speed: f64,
+    /// Time spent waiting, left out of the cascade loop's time.
+    waited: std::time::Duration,
+}
+
+impl Pace {
+    fn wait_for(&mut self, t: u64) {
+        if self.speed <= 0.0 {
+            return;
+        }
+        #[allow(clippy::cast_precision_loss)]
+        let due_s = t.saturating_sub(self.t0) as f64 * 1e-9 / self.speed;
+        let due = std::time::Duration::from_secs_f64(due_s.min(1e9));
+        let now = self.start.elapsed();
+        if due > now {
+            let w0 = Instant::now();
+            std::thread::sleep(due - now);
+            self.waited += w0.elapsed();
+        }
+    }
+}
+
+/// What `--live` serves and remembers during a replay.
+struct LiveReplay {
+    server: live::LiveServer,
+    pace: Pace,
+    /// The recording's own messages to serve, in time order, and the next one due.
+    recorded: Vec<AnyMessage>,
+    next: usize,
+    shapes: crate::live_view::ShapeStream,
+    made: u64,
+    shape_errors: u64,
+}
+
+impl LiveReplay {
+    /// Offer every recorded message up to time `t`.
+    fn catch_up(&mut self, t: u64) {
+        while let Some(m) = self.recorded.get(self.next) {
+            if m.log_time_ns() > t {
+                break;
+            }
+            self.server.offer(m.clone());
+            self.next += 1;
+        }
+    }
+}
+
+/// The topics of a recording that `--live` serves as recorded.
+const LIVE_RECORDED: [Topic; 5] = [
+    Topic::ActuatorState,
+    Topic::Force,
+    Topic::ProtocolEvent,
+    Topic::ContactTruth,
+    Topic::Markers,
+];
+
 #[derive(Debug, Clone, Copy)]
 struct TruthSample {
     contact: bool,
@@ -169,6 +241,13 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
             args.max_label_age_ms
         )));
     }
+    if let Some(x) = args.speed
+        && !(x.is_finite() && x >= 0.0)
+    {
+        return Err(exit::usage(anyhow!(
+            "--speed must be a non-negative number (1 = as recorded, 0 = as fast as it runs), got {x}"
+        )));
+    }
     // f64 ms to whole ns; the range is checked above and saturates far beyond any recording.
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     let max_label_age_ns = (args.max_label_age_ms * 1e6) as u64;
@@ -185,6 +264,8 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
     // Raw payloads of the location topics, labelled lazily (a backbone fit per used frame).
     let mut truth_raw: Vec<(u64, Vec<u8>)> = Vec::new();
     let mut markers_raw: Vec<(u64, Vec<u8>)> = Vec::new();
+    // The recorded messages `--live` serves as they are.
+    let mut recorded: Vec<AnyMessage> = Vec::new();
     let mut channels = std::collections::BTreeSet::new();
     let path = args.file.clone();
     let read = reader.for_each_message(|m| {
@@ -199,6 +280,9 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
             log_time_ns: t,
             source,
         };
+        if args.live.live.is_some() && LIVE_RECORDED.contains(&topic) {
+            recorded.push(AnyMessage::decode(topic, m.data, t).map_err(decode_err)?);
+        }
         match topic {
             Topic::Strain => {
                 let f = StrainFrame::from_cdr(m.data, t).map_err(decode_err)?;
@@ -249,6 +333,7 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
     truth.sort_by_key(|(t, _)| *t);
     truth_raw.sort_by_key(|(t, _)| *t);
     markers_raw.sort_by_key(|(t, _)| *t);
+    recorded.sort_by_key(AnyMessage::log_time_ns);
     let channel = match args.channel {
         Some(c) => c,
         None if channels.len() <= 1 => channels.first().copied().unwrap_or(1),
@@ -335,9 +420,47 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
     let mut refusals_logged = 0u32;
     let strain_frames = strain.len() as u64;
 
+    let mut live = match args.live.live {
+        Some(addr) => {
+            let mut topics = vec![
+                Topic::Strain,
+                Topic::ContactEstimate,
+                Topic::Shape,
+                Topic::Scene,
+            ];
+            for t in LIVE_RECORDED {
+                if recorded.iter().any(|m| m.topic() == t) {
+                    topics.push(t);
+                }
+            }
+            let server = crate::live_view::start(Some(addr), "clf-rig replay", &topics)?
+                .ok_or_else(|| anyhow!("the live view did not start"))?;
+            Some(LiveReplay {
+                server,
+                pace: Pace {
+                    t0: strain.first().map_or(0, |f| f.host_time_ns),
+                    start: Instant::now(),
+                    speed: args.speed.unwrap_or(1.0),
+                    waited: std::time::Duration::ZERO,
+                },
+                recorded,
+                next: 0,
+                shapes: crate::live_view::ShapeStream::new(),
+                made: 0,
+                shape_errors: 0,
+            })
+        }
+        None => None,
+    };
+
     let loop_start = Instant::now();
     for frame in &strain {
         let t = frame.host_time_ns;
+        if let Some(l) = &mut live {
+            l.pace.wait_for(t);
+            l.catch_up(t);
+            l.server.offer(AnyMessage::Strain(frame.clone()));
+        }
         let fresh = |lt: u64| t.saturating_sub(lt) <= max_label_age_ns;
         let truth_now = truth.at(t).copied().filter(|(lt, _)| fresh(*lt));
         let label = match args.labels {
@@ -392,7 +515,12 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
         let dt = t0.elapsed();
         acc.push_latency_ns(u64::try_from(dt.as_nanos()).unwrap_or(u64::MAX));
         match result {
-            Ok(est) => acc.push(&label, &est),
+            Ok(est) => {
+                acc.push(&label, &est);
+                if let Some(l) = &mut live {
+                    publish(l, frame, &est, motor_in, truth_now.map(|(_, s)| s));
+                }
+            }
             Err(e) => {
                 if refusals_logged < 5 {
                     tracing::warn!("frame {} at {t} ns: {e}", frame.sequence);
@@ -402,7 +530,21 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
             }
         }
     }
-    let cascade_s = loop_start.elapsed().as_secs_f64();
+    let mut shapes = 0;
+    let mut cascade_s = loop_start.elapsed().as_secs_f64();
+    if let Some(mut l) = live {
+        cascade_s -= l.pace.waited.as_secs_f64();
+        l.catch_up(u64::MAX);
+        shapes = l.made;
+        if l.shape_errors > 0 {
+            tracing::warn!("{} frames gave no shape", l.shape_errors);
+        }
+        let url = l.server.url();
+        let mut stats = l.server.shutdown();
+        // Recorded frames are not received now: their age says nothing about the server.
+        stats.frame_latency_ns.clear();
+        eprint!("{}", stats.text(&url));
+    }
     let metrics = acc.finish();
     if metrics.frames == 0 {
         bail!(
@@ -429,8 +571,53 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
         frames_per_s,
         cascade_s,
         read_s,
+        shapes,
         metrics,
     })
+}
+
+/// Serve one frame's estimate, shape and scene (`--live`).
+fn publish(
+    l: &mut LiveReplay,
+    frame: &StrainFrame,
+    est: &clf_infer::Estimate,
+    motor_in: MotorInput,
+    truth: Option<TruthSample>,
+) {
+    // Everything served keeps the recording's time base: the estimate is stamped with its frame.
+    let t = frame.host_time_ns;
+    l.server
+        .offer(AnyMessage::ContactEstimate(crate::messages::estimate(
+            t, t, est,
+        )));
+    let contact_at = est
+        .contact
+        .then(|| est.refined_location_mm.or(est.location_mm))
+        .flatten();
+    let first = f64::from(frame.first_gauge_location_mm);
+    match l.shapes.frame(&crate::live_view::ShapeFrame {
+        strain_ue: &frame.strain,
+        first_gauge_mm: first.is_finite().then_some(first),
+        pitch_mm: known_pitch(frame.gauge_pitch_mm),
+        motor_mm: crate::live_view::motor_mm(motor_in),
+        contact: contact_at.map(|c| (c, est.force_n.unwrap_or(f64::NAN))),
+        truth_contact_mm: truth.filter(|s| s.contact).map(|s| s.location_mm),
+        host_time_ns: t,
+        frame_host_time_ns: t,
+        sequence: frame.sequence,
+    }) {
+        Ok(out) => {
+            l.made += 1;
+            l.server.offer(AnyMessage::Shape(out.message));
+            l.server.offer(AnyMessage::Scene(out.scene));
+        }
+        Err(e) => {
+            l.shape_errors += 1;
+            if l.shape_errors <= 3 {
+                tracing::warn!("frame {}: no shape: {e}", frame.sequence);
+            }
+        }
+    }
 }
 
 fn opt(v: Option<f64>, decimals: usize, unit: &str) -> String {
