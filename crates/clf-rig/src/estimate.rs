@@ -111,6 +111,11 @@ pub struct EstimatorStats {
     pub contact: u64,
     pub refused: u64,
     pub latencies_ns: Vec<u64>,
+    /// The latencies of the estimates during which the thread was not preempted (no
+    /// involuntary context switch): the cascade's own time, without other processes' work.
+    pub undisturbed_ns: Vec<u64>,
+    /// What the thread's scheduling is ([`prioritise_current_thread`]).
+    pub priority: String,
     /// Estimates lost per sink.
     pub dropped: Vec<(&'static str, u64)>,
     /// The ROS 2 publisher's summary (`--ros2`).
@@ -123,9 +128,19 @@ impl EstimatorStats {
         let lat = clf_infer::metrics::LatencySummary::from_ns(&self.latencies_ns).map_or_else(
             || "no estimate".to_string(),
             |l| {
+                let clean = clf_infer::metrics::LatencySummary::from_ns(&self.undisturbed_ns)
+                    .map_or_else(
+                        || "none".to_string(),
+                        |u| {
+                            format!(
+                                "{} of {}: p50 {:.1}, p99 {:.1}, max {:.1}",
+                                u.count, l.count, u.p50_us, u.p99_us, u.max_us
+                            )
+                        },
+                    );
                 format!(
-                    "cascade µs p50 {:.1}, p99 {:.1}, max {:.1}",
-                    l.p50_us, l.p99_us, l.max_us
+                    "cascade µs p50 {:.1}, p99 {:.1}, max {:.1} (not preempted, {clean}; {})",
+                    l.p50_us, l.p99_us, l.max_us, self.priority
                 )
             },
         );
@@ -185,7 +200,11 @@ pub fn spawn_estimator(
     let join = std::thread::Builder::new()
         .name("clf-rig-estimator".into())
         .spawn(move || {
-            let mut stats = EstimatorStats::default();
+            let mut stats = EstimatorStats {
+                priority: prioritise_current_thread(),
+                ..EstimatorStats::default()
+            };
+            tracing::debug!("estimator thread: {}", stats.priority);
             // Only what arrives from now on.
             newest.mark_unchanged();
             rt.block_on(async {
@@ -216,14 +235,19 @@ pub fn spawn_estimator(
                             }
                         }
                     };
+                    let preempted0 = involuntary_switches();
                     let t0 = Instant::now();
                     let result = cascade.estimate(&frame.measurement.data, motor_in);
                     let latency_ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
+                    let preempted = preempted0.is_none() || involuntary_switches() != preempted0;
                     match result {
                         Ok(estimate) => {
                             stats.estimates += 1;
                             stats.contact += u64::from(estimate.contact);
                             stats.latencies_ns.push(latency_ns);
+                            if !preempted {
+                                stats.undisturbed_ns.push(latency_ns);
+                            }
                             fanout.publish(&Arc::new(EstimateMsg {
                                 frame_host_time_ns: frame.host_time_ns,
                                 sequence: frame.measurement.sequence,
@@ -249,6 +273,63 @@ pub fn spawn_estimator(
             stats
         })?;
     Ok(Estimator { stop, wake, join })
+}
+
+/// Asks the OS to run the calling thread ahead of ordinary work: real-time `SCHED_FIFO` at
+/// the lowest real-time priority, else a nice value of -10, else nothing. Without root these
+/// need `CAP_SYS_NICE` or an `RLIMIT_RTPRIO` / `RLIMIT_NICE` allowance (e.g. `@realtime -
+/// rtprio 10` in `/etc/security/limits.conf`); when both are refused the thread runs as
+/// before and the answer says so. Returns what was obtained, for the summary.
+pub fn prioritise_current_thread() -> String {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: sched_param is a plain struct; 0 means the calling thread; the return value
+        // is checked. No memory is shared with the kernel past the call.
+        #[allow(unsafe_code)]
+        let fifo = unsafe {
+            let param = libc::sched_param { sched_priority: 1 };
+            libc::sched_setscheduler(0, libc::SCHED_FIFO, &raw const param)
+        };
+        if fifo == 0 {
+            return "priority SCHED_FIFO 1".to_string();
+        }
+        let fifo_err = std::io::Error::last_os_error();
+        // SAFETY: gettid has no arguments and cannot fail.
+        #[allow(unsafe_code)]
+        let tid = unsafe { libc::gettid() };
+        // SAFETY: setpriority on this thread's id (Linux applies nice per thread); checked.
+        #[allow(unsafe_code, clippy::cast_sign_loss)]
+        let nice = unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, -10) };
+        if nice == 0 {
+            return format!("priority nice -10 (SCHED_FIFO refused: {fifo_err})");
+        }
+        let nice_err = std::io::Error::last_os_error();
+        format!("priority unchanged (SCHED_FIFO and nice -10 refused: {fifo_err}; {nice_err})")
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        "priority unchanged (not Linux)".to_string()
+    }
+}
+
+/// Involuntary context switches of the calling thread so far (`getrusage(RUSAGE_THREAD)`),
+/// `None` where the OS does not count them: a change across an estimate means the thread
+/// was preempted during it and its latency includes other work.
+pub fn involuntary_switches() -> Option<i64> {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: an all-zero rusage is valid; the kernel fills it; the return value is checked.
+        #[allow(unsafe_code)]
+        let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: `ru` is a valid, writable rusage.
+        #[allow(unsafe_code)]
+        let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &raw mut ru) };
+        (rc == 0).then_some(ru.ru_nivcsw)
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        None
+    }
 }
 
 /// Live estimates while recording: the estimator, its MCAP sink (into whichever file is being
@@ -420,6 +501,41 @@ mod tests {
                 },
             },
         })
+    }
+
+    #[test]
+    fn thread_priority_is_obtained_or_its_refusal_named() {
+        let got = std::thread::spawn(prioritise_current_thread)
+            .join()
+            .unwrap();
+        assert!(
+            got.starts_with("priority SCHED_FIFO")
+                || got.starts_with("priority nice -10 (SCHED_FIFO refused: ")
+                || got.starts_with("priority unchanged (SCHED_FIFO and nice -10 refused: "),
+            "{got}"
+        );
+    }
+
+    #[test]
+    fn preemption_count_is_read_and_never_decreases() {
+        let a = involuntary_switches().expect("Linux counts involuntary switches");
+        std::thread::yield_now();
+        let b = involuntary_switches().unwrap();
+        assert!(a >= 0 && b >= a, "{a} -> {b}");
+    }
+
+    #[test]
+    fn the_summary_shows_undisturbed_latencies_and_the_priority() {
+        let stats = EstimatorStats {
+            estimates: 3,
+            latencies_ns: vec![10_000, 20_000, 900_000],
+            undisturbed_ns: vec![10_000, 20_000],
+            priority: "priority unchanged (x)".into(),
+            ..EstimatorStats::default()
+        };
+        let t = stats.text();
+        assert!(t.contains("max 900.0 (not preempted, 2 of 3: p50"), "{t}");
+        assert!(t.contains("max 20.0; priority unchanged (x))"), "{t}");
     }
 
     #[test]
