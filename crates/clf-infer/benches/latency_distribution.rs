@@ -20,7 +20,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use clf_infer::metrics::LatencySummary;
-use clf_infer::{CascadeConfig, MotorInput, RegressorPolicy, ReplayAccumulator};
+use clf_infer::{BatchFrame, CascadeConfig, MotorInput, RegressorPolicy, ReplayAccumulator};
 
 const ITERATIONS: usize = 10_000;
 const WARMUP: usize = 1_000;
@@ -192,6 +192,46 @@ fn main() {
         let rate = frames.len() as f64 / secs;
         println!(
             "{name:<28} {} frames ({contacts} contact) in {secs:.3} s: {rate:.0} frames/s",
+            frames.len()
+        );
+        let m = acc.finish();
+        assert_eq!(m.force_samples, m.contact_frames);
+    }
+
+    // The same frames with the regressor planned for batches (`Cascade::enable_batches`):
+    // every frame regressed, the frames going through the CNN–FiLM a batch at a time.
+    cascade.set_config(CascadeConfig {
+        regressor: RegressorPolicy::Always,
+        ..CascadeConfig::default()
+    });
+    for batch in [16usize, 64] {
+        cascade.enable_batches(&golden, batch).unwrap();
+        let input: Vec<BatchFrame<'_>> = frames
+            .iter()
+            .map(|(f, m, truth)| BatchFrame {
+                data: f,
+                motor: MotorInput::Measured(*m),
+                regress_anyway: truth.contact,
+            })
+            .collect();
+        let mut out = Vec::with_capacity(batch);
+        let mut acc = ReplayAccumulator::new();
+        let t = Instant::now();
+        let mut contacts = 0usize;
+        for (chunk, truths) in input.chunks(batch).zip(frames.chunks(batch)) {
+            cascade.estimate_batch(black_box(chunk), &mut out);
+            for (e, (_, _, truth)) in out.iter().zip(truths) {
+                let e = e.as_ref().unwrap();
+                acc.push(truth, e);
+                contacts += usize::from(e.contact);
+            }
+        }
+        let secs = t.elapsed().as_secs_f64();
+        #[allow(clippy::cast_precision_loss)]
+        let rate = frames.len() as f64 / secs;
+        println!(
+            "{:<28} {} frames ({contacts} contact) in {secs:.3} s: {rate:.0} frames/s",
+            format!("replay (every frame, batch {batch})"),
             frames.len()
         );
         let m = acc.finish();

@@ -6,7 +6,7 @@ use thiserror::Error;
 
 use crate::bundle::{Bundle, BundleError, Manifest, StreamMismatch};
 use crate::preprocess::{PreprocessError, Preprocessed, Preprocessing};
-use crate::regressor::{CnnFilm, Regions, RegressorError};
+use crate::regressor::{CnnFilm, CnnFilmBatch, Regions, RegressorError};
 use crate::trees::{TreeEnsemble, TreeError};
 
 /// The motor (tendon) position that goes with a strain frame.
@@ -118,6 +118,29 @@ pub struct Cascade {
     threshold: f64,
     config: CascadeConfig,
     scratch: Preprocessed,
+    /// The regressor planned for batches of frames ([`Cascade::enable_batches`]).
+    batched: Option<Batched>,
+}
+
+/// The batch plan and its buffers.
+#[derive(Debug)]
+struct Batched {
+    plan: CnnFilmBatch,
+    strain: Vec<f32>,
+    motor: Vec<f32>,
+    tau: Vec<f32>,
+    /// For each frame in the batch, its index among the frames given.
+    owner: Vec<usize>,
+}
+
+/// One frame of [`Cascade::estimate_batch`]: the channel's measurement, its motor position,
+/// and whether to regress it even without classifier contact (as in
+/// [`Cascade::estimate_with`]).
+#[derive(Debug, Clone, Copy)]
+pub struct BatchFrame<'a> {
+    pub data: &'a [f32],
+    pub motor: MotorInput,
+    pub regress_anyway: bool,
 }
 
 impl Cascade {
@@ -162,6 +185,7 @@ impl Cascade {
             regressor,
             config,
             scratch: Preprocessed::default(),
+            batched: None,
         }
     }
 
@@ -226,16 +250,164 @@ impl Cascade {
         self.estimate_with(data, motor, false)
     }
 
-    /// As [`Cascade::estimate`], and run the regressor also when `regress_anyway` is set even if
-    /// the classifier says no contact (`contact` stays the classifier's decision). Replay passes
-    /// the ground-truth label here: every true-contact frame gets a regressor output for the
-    /// paper's force and localisation MAE, at the cost of regressing only those frames.
-    pub fn estimate_with(
+    /// Plan the regressor for `batch` frames at once and use it in
+    /// [`Cascade::estimate_batch`], after checking it against the single-frame plan on the
+    /// bundle's golden cases (every case regressed both ways, in one batch; the force
+    /// distributions must agree within 1e-5 N). On an error the cascade is unchanged and
+    /// `estimate_batch` runs frame by frame.
+    pub fn enable_batches(
+        &mut self,
+        golden: &crate::Golden,
+        batch: usize,
+    ) -> Result<(), BundleError> {
+        let plan = self.regressor.batched(batch)?;
+        let saved = self.batched.replace(Batched {
+            strain: Vec::with_capacity(plan.batch() * self.pre.gauge_count),
+            motor: Vec::with_capacity(plan.batch()),
+            tau: vec![0.0; plan.batch() * self.regions.count],
+            owner: Vec::with_capacity(plan.batch()),
+            plan,
+        });
+        let first = self.pre.first_gauge;
+        let frames: Vec<Vec<f32>> = golden
+            .cases
+            .iter()
+            .map(|c| {
+                let mut f = vec![0.0f32; first];
+                f.extend(c.frame());
+                f
+            })
+            .collect();
+        let mut check = || -> Result<(), String> {
+            for (chunk, frames) in golden
+                .cases
+                .chunks(batch.max(1))
+                .zip(frames.chunks(batch.max(1)))
+            {
+                let input: Vec<BatchFrame<'_>> = chunk
+                    .iter()
+                    .zip(frames)
+                    .map(|(c, f)| BatchFrame {
+                        data: f,
+                        motor: MotorInput::Measured(c.motor_mm),
+                        regress_anyway: true,
+                    })
+                    .collect();
+                let mut out = Vec::new();
+                self.estimate_batch(&input, &mut out);
+                for ((c, f), got) in chunk.iter().zip(frames).zip(out) {
+                    let got = got.map_err(|e| format!("{}: {e}", c.name))?;
+                    let want = self
+                        .estimate_with(f, MotorInput::Measured(c.motor_mm), true)
+                        .map_err(|e| format!("{}: {e}", c.name))?;
+                    let (Some(a), Some(b)) = (&got.tau, &want.tau) else {
+                        return Err(format!("{}: no force distribution", c.name));
+                    };
+                    let worst = a
+                        .iter()
+                        .zip(b)
+                        .map(|(x, y)| (x - y).abs())
+                        .fold(0.0f32, f32::max);
+                    if a.len() != b.len() || !(worst <= 1e-5) {
+                        return Err(format!(
+                            "{}: batched force distribution differs by {worst:e} N",
+                            c.name
+                        ));
+                    }
+                    if got.contact != want.contact
+                        || got.contact_probability != want.contact_probability
+                    {
+                        return Err(format!("{}: batched classification differs", c.name));
+                    }
+                }
+            }
+            Ok(())
+        };
+        match check() {
+            Ok(()) => Ok(()),
+            Err(what) => {
+                self.batched = saved;
+                Err(BundleError::GoldenCase {
+                    case: "batched regressor".to_string(),
+                    what,
+                })
+            }
+        }
+    }
+
+    /// Frames per batch of the regressor, if [`Cascade::enable_batches`] made a batch plan.
+    pub fn batch_size(&self) -> Option<usize> {
+        self.batched.as_ref().map(|b| b.plan.batch())
+    }
+
+    /// [`Cascade::estimate_with`] on each of `frames`, results in order into `out` (cleared
+    /// first). With a batch plan ([`Cascade::enable_batches`]) the frames to regress go
+    /// through the CNN–FiLM together, a batch at a time; the results are those of
+    /// `estimate_with` within the check's 1e-5 N. Without one, frame by frame.
+    pub fn estimate_batch(
+        &mut self,
+        frames: &[BatchFrame<'_>],
+        out: &mut Vec<Result<Estimate, EstimateError>>,
+    ) {
+        out.clear();
+        let Some(mut b) = self.batched.take() else {
+            out.extend(
+                frames
+                    .iter()
+                    .map(|f| self.estimate_with(f.data, f.motor, f.regress_anyway)),
+            );
+            return;
+        };
+        let cap = b.plan.batch();
+        for (start, chunk) in (0..frames.len()).step_by(cap).zip(frames.chunks(cap)) {
+            b.strain.clear();
+            b.motor.clear();
+            b.owner.clear();
+            for (k, f) in chunk.iter().enumerate() {
+                let r = self.classify(f.data, f.motor, f.regress_anyway);
+                if let Ok((_, Some(m))) = &r {
+                    if let Err(e) = self.pre.cnn_input_into(&mut self.scratch) {
+                        out.push(Err(e.into()));
+                        continue;
+                    }
+                    b.strain.extend_from_slice(&self.scratch.cnn_strain);
+                    b.motor.push(*m);
+                    b.owner.push(start + k);
+                }
+                out.push(r.map(|(e, _)| e));
+            }
+            if b.owner.is_empty() {
+                continue;
+            }
+            let n = b.owner.len();
+            let tau = &mut b.tau[..n * self.regions.count];
+            if let Err(e) = b.plan.run_into(&b.strain, &b.motor, tau) {
+                let msg = e.to_string();
+                for &i in &b.owner {
+                    if let Some(slot) = out.get_mut(i) {
+                        *slot = Err(EstimateError::Regressor(RegressorError::Run(msg.clone())));
+                    }
+                }
+                continue;
+            }
+            for (&i, t) in b.owner.iter().zip(tau.chunks(self.regions.count)) {
+                if let Some(Ok(est)) = out.get_mut(i) {
+                    self.finish(est, t.to_vec());
+                }
+            }
+        }
+        self.batched = Some(b);
+    }
+
+    /// Preprocess and classify one frame; the estimate without regression, and the
+    /// normalised motor input when the regressor is to run (the CNN input is then still to
+    /// be computed from `self.scratch`).
+    fn classify(
         &mut self,
         data: &[f32],
         motor: MotorInput,
         regress_anyway: bool,
-    ) -> Result<Estimate, EstimateError> {
+    ) -> Result<(Estimate, Option<f32>), EstimateError> {
         let (motor_status, motor_mm) = self.motor(motor);
         self.pre.run_into(data, false, &mut self.scratch)?;
         let p = self.classifier.predict_proba(&self.scratch.features)?;
@@ -257,17 +429,17 @@ impl Cascade {
             },
         };
         if !want_regression {
-            return Ok(est);
+            return Ok((est, None));
         }
         let Some(mm) = motor_mm else {
             est.flags.regressor_skipped = true;
-            return Ok(est);
+            return Ok((est, None));
         };
-        self.pre.cnn_input_into(&mut self.scratch)?;
-        let m = self.pre.motor_input(mm);
-        let mut tau = vec![0.0f32; self.regions.count];
-        self.regressor
-            .run_into(&self.scratch.cnn_strain, m, &mut tau)?;
+        Ok((est, Some(self.pre.motor_input(mm))))
+    }
+
+    /// Fill the regressor's part of `est` from its force distribution.
+    fn finish(&self, est: &mut Estimate, tau: Vec<f32>) {
         if let Some(r) = self.regions.readout(&tau) {
             est.force_n = Some(r.force_n);
             est.location_mm = Some(r.location_mm);
@@ -275,6 +447,27 @@ impl Cascade {
             est.region = Some(r.region);
         }
         est.tau = Some(tau);
+    }
+
+    /// As [`Cascade::estimate`], and run the regressor also when `regress_anyway` is set even if
+    /// the classifier says no contact (`contact` stays the classifier's decision). Replay passes
+    /// the ground-truth label here: every true-contact frame gets a regressor output for the
+    /// paper's force and localisation MAE, at the cost of regressing only those frames.
+    pub fn estimate_with(
+        &mut self,
+        data: &[f32],
+        motor: MotorInput,
+        regress_anyway: bool,
+    ) -> Result<Estimate, EstimateError> {
+        let (mut est, motor_in) = self.classify(data, motor, regress_anyway)?;
+        let Some(m) = motor_in else {
+            return Ok(est);
+        };
+        self.pre.cnn_input_into(&mut self.scratch)?;
+        let mut tau = vec![0.0f32; self.regions.count];
+        self.regressor
+            .run_into(&self.scratch.cnn_strain, m, &mut tau)?;
+        self.finish(&mut est, tau);
         Ok(est)
     }
 }

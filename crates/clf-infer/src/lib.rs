@@ -68,12 +68,12 @@ pub mod trees;
 
 pub use bundle::{Bundle, BundleError, Manifest, StreamMismatch};
 pub use cascade::{
-    Cascade, CascadeConfig, Estimate, EstimateError, EstimateLine, Flags, MotorInput, MotorStatus,
-    RegressorPolicy,
+    BatchFrame, Cascade, CascadeConfig, Estimate, EstimateError, EstimateLine, Flags, MotorInput,
+    MotorStatus, RegressorPolicy,
 };
 pub use golden::{Golden, GoldenError, GoldenReport};
 pub use metrics::{ReplayAccumulator, ReplayMetrics, Truth};
 pub use preprocess::{PreprocessError, Preprocessed, Preprocessing};
-pub use regressor::{CnnFilm, Readout, Regions, RegressorError};
+pub use regressor::{CnnFilm, CnnFilmBatch, Readout, Regions, RegressorError};
 pub use shape::{Shape, ShapeError, ShapeParams, ShapeTracker, TendonKinematics};
 pub use trees::{TreeEnsemble, TreeError};

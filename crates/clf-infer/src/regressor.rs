@@ -135,6 +135,54 @@ pub struct CnnFilm {
     output_pos: usize,
     gauge_count: usize,
     regions: usize,
+    /// Where the model came from, to make plans for batches of frames ([`CnnFilm::batched`]).
+    file: String,
+    onnx: std::sync::Arc<[u8]>,
+    spec: RegressorSpec,
+}
+
+/// A prepared plan: the state and the positions of the interface tensors.
+struct Plan {
+    state: TypedSimpleState,
+    strain_pos: usize,
+    motor_pos: usize,
+    output_pos: usize,
+}
+
+/// ONNX element type of `int64`.
+const ONNX_INT64: i32 = 7;
+
+/// Rewrites every `Reshape` whose target shape is an `int64` initializer starting with the
+/// batch size the model was exported with (1) to start with -1, so that the graph takes
+/// `batch` frames. `false` if a `Reshape` has a shape this cannot rewrite (computed, or a
+/// `Constant` node): the batched plan is then not made.
+fn free_batch_dimension(graph: &mut pb::GraphProto) -> bool {
+    let shapes: Vec<String> = graph
+        .node
+        .iter()
+        .filter(|n| n.op_type == "Reshape")
+        .filter_map(|n| n.input.get(1).cloned())
+        .collect();
+    for name in shapes {
+        let Some(init) = graph.initializer.iter_mut().find(|i| i.name == name) else {
+            return false;
+        };
+        if init.data_type != ONNX_INT64 {
+            return false;
+        }
+        if let Some(first) = init.int64_data.first_mut() {
+            if *first == 1 {
+                *first = -1;
+            }
+        } else if let Some(first) = init.raw_data.get_mut(..8) {
+            if first == 1i64.to_le_bytes() {
+                first.copy_from_slice(&(-1i64).to_le_bytes());
+            }
+        } else {
+            return false;
+        }
+    }
+    true
 }
 
 impl CnnFilm {
@@ -145,103 +193,37 @@ impl CnnFilm {
         bytes: &[u8],
         spec: &RegressorSpec,
     ) -> Result<Self, RegressorError> {
-        let onnx = tract_onnx::onnx().with_ignore_value_info(true);
-        let proto =
-            onnx.proto_model_for_read(&mut &bytes[..])
-                .map_err(|e| RegressorError::Decode {
-                    file: file.to_string(),
-                    message: format!("{e:#}"),
-                })?;
-        let graph = proto.graph.as_ref().ok_or_else(|| RegressorError::Decode {
-            file: file.to_string(),
-            message: "no graph".to_string(),
-        })?;
-        for init in &graph.initializer {
-            if init.data_location == Some(pb::tensor_proto::DataLocation::External as i32) {
-                return Err(RegressorError::ExternalData {
-                    file: file.to_string(),
-                    tensor: init.name.clone(),
-                });
-            }
-        }
-        // Older exporters list initializers among the inputs: they are not model inputs.
-        let inputs: Vec<&pb::ValueInfoProto> = graph
-            .input
-            .iter()
-            .filter(|v| !graph.initializer.iter().any(|i| i.name == v.name))
-            .collect();
-        let outputs: Vec<&pb::ValueInfoProto> = graph.output.iter().collect();
-        let strain_pos = check_value(
-            file,
-            "input",
-            &inputs,
-            &spec.strain_input,
-            &[1, 1, spec.gauge_count],
-        )?;
-        let motor_pos = check_value(file, "input", &inputs, &spec.motor_input, &[1, 1])?;
-        let output_pos = check_value(file, "output", &outputs, &spec.output, &[1, spec.regions])?;
-        if inputs.len() != 2 {
-            return Err(RegressorError::TensorMismatch {
-                file: file.to_string(),
-                role: "input",
-                name: "<all>".to_string(),
-                expected: "exactly 2 inputs".to_string(),
-                found: format!("{:?}", inputs.iter().map(|v| &v.name).collect::<Vec<_>>()),
-            });
-        }
-        let prepare = |e: TractError| RegressorError::Prepare {
-            file: file.to_string(),
-            message: format!("{e:#}"),
-        };
-        let parsed = onnx.parse(&proto, None).map_err(prepare)?;
-        if !parsed.unresolved_inputs.is_empty() {
-            return Err(RegressorError::Prepare {
-                file: file.to_string(),
-                message: format!("unresolved inputs {:?}", parsed.unresolved_inputs),
-            });
-        }
-        let mut model = parsed.model;
-        model = model
-            .with_input_fact(
-                strain_pos,
-                InferenceFact::dt_shape(f32::datum_type(), tvec!(1, 1, spec.gauge_count)),
-            )
-            .map_err(prepare)?
-            .with_input_fact(
-                motor_pos,
-                InferenceFact::dt_shape(f32::datum_type(), tvec!(1, 1)),
-            )
-            .map_err(prepare)?;
-        let plan = model
-            .into_optimized()
-            .map_err(prepare)?
-            .into_runnable()
-            .map_err(prepare)?;
-        let out_shape: Vec<TDim> = plan
-            .model()
-            .output_fact(output_pos)
-            .map_err(prepare)?
-            .shape
-            .iter()
-            .cloned()
-            .collect();
-        if out_shape != [TDim::from(1), TDim::from(spec.regions)] {
-            return Err(RegressorError::TensorMismatch {
-                file: file.to_string(),
-                role: "output",
-                name: spec.output.clone(),
-                expected: format!("[1, {}] after typing", spec.regions),
-                found: format!("{out_shape:?}"),
-            });
-        }
-        let state = plan.spawn().map_err(prepare)?;
+        let plan = prepare(file, bytes, spec, 1)?;
         Ok(Self {
-            state,
-            strain_pos,
-            motor_pos,
-            output_pos,
+            state: plan.state,
+            strain_pos: plan.strain_pos,
+            motor_pos: plan.motor_pos,
+            output_pos: plan.output_pos,
             gauge_count: spec.gauge_count,
             regions: spec.regions,
+            file: file.to_string(),
+            onnx: bytes.into(),
+            spec: spec.clone(),
+        })
+    }
+
+    /// A plan of the same model for `batch` frames at once (replay, offline evaluation): the
+    /// batch dimension is freed in the graph ([`free_batch_dimension`]), typed as `batch`,
+    /// optimised and planned once. Checked against this single-frame plan by
+    /// [`crate::Cascade::enable_batches`] before it is used.
+    pub fn batched(&self, batch: usize) -> Result<CnnFilmBatch, RegressorError> {
+        let batch = batch.max(1);
+        let plan = prepare(&self.file, &self.onnx, &self.spec, batch)?;
+        Ok(CnnFilmBatch {
+            state: plan.state,
+            strain_pos: plan.strain_pos,
+            motor_pos: plan.motor_pos,
+            output_pos: plan.output_pos,
+            gauge_count: self.gauge_count,
+            regions: self.regions,
+            batch,
+            strain: vec![0.0; batch * self.gauge_count],
+            motor: vec![0.0; batch],
         })
     }
 
@@ -313,6 +295,211 @@ impl CnnFilm {
         let mut out = vec![0.0; self.regions];
         self.run_into(strain, motor, &mut out)?;
         Ok(out)
+    }
+}
+
+/// Decode, check and plan the model for `batch` frames (the file's interface is checked as
+/// exported, batch 1).
+fn prepare(
+    file: &str,
+    bytes: &[u8],
+    spec: &RegressorSpec,
+    batch: usize,
+) -> Result<Plan, RegressorError> {
+    let onnx = tract_onnx::onnx().with_ignore_value_info(true);
+    let mut proto =
+        onnx.proto_model_for_read(&mut &bytes[..])
+            .map_err(|e| RegressorError::Decode {
+                file: file.to_string(),
+                message: format!("{e:#}"),
+            })?;
+    let graph = proto.graph.as_ref().ok_or_else(|| RegressorError::Decode {
+        file: file.to_string(),
+        message: "no graph".to_string(),
+    })?;
+    for init in &graph.initializer {
+        if init.data_location == Some(pb::tensor_proto::DataLocation::External as i32) {
+            return Err(RegressorError::ExternalData {
+                file: file.to_string(),
+                tensor: init.name.clone(),
+            });
+        }
+    }
+    // Older exporters list initializers among the inputs: they are not model inputs.
+    let inputs: Vec<&pb::ValueInfoProto> = graph
+        .input
+        .iter()
+        .filter(|v| !graph.initializer.iter().any(|i| i.name == v.name))
+        .collect();
+    let outputs: Vec<&pb::ValueInfoProto> = graph.output.iter().collect();
+    let strain_pos = check_value(
+        file,
+        "input",
+        &inputs,
+        &spec.strain_input,
+        &[1, 1, spec.gauge_count],
+    )?;
+    let motor_pos = check_value(file, "input", &inputs, &spec.motor_input, &[1, 1])?;
+    let output_pos = check_value(file, "output", &outputs, &spec.output, &[1, spec.regions])?;
+    if inputs.len() != 2 {
+        return Err(RegressorError::TensorMismatch {
+            file: file.to_string(),
+            role: "input",
+            name: "<all>".to_string(),
+            expected: "exactly 2 inputs".to_string(),
+            found: format!("{:?}", inputs.iter().map(|v| &v.name).collect::<Vec<_>>()),
+        });
+    }
+    let prepare = |e: TractError| RegressorError::Prepare {
+        file: file.to_string(),
+        message: format!("{e:#}"),
+    };
+    if batch > 1 && !proto.graph.as_mut().is_some_and(free_batch_dimension) {
+        return Err(RegressorError::Prepare {
+            file: file.to_string(),
+            message: "a Reshape's target shape is not an int64 initializer: no batch plan"
+                .to_string(),
+        });
+    }
+    let parsed = onnx.parse(&proto, None).map_err(prepare)?;
+    if !parsed.unresolved_inputs.is_empty() {
+        return Err(RegressorError::Prepare {
+            file: file.to_string(),
+            message: format!("unresolved inputs {:?}", parsed.unresolved_inputs),
+        });
+    }
+    let mut model = parsed.model;
+    model = model
+        .with_input_fact(
+            strain_pos,
+            InferenceFact::dt_shape(f32::datum_type(), tvec!(batch, 1, spec.gauge_count)),
+        )
+        .map_err(prepare)?
+        .with_input_fact(
+            motor_pos,
+            InferenceFact::dt_shape(f32::datum_type(), tvec!(batch, 1)),
+        )
+        .map_err(prepare)?;
+    let plan = model
+        .into_optimized()
+        .map_err(prepare)?
+        .into_runnable()
+        .map_err(prepare)?;
+    let out_shape: Vec<TDim> = plan
+        .model()
+        .output_fact(output_pos)
+        .map_err(prepare)?
+        .shape
+        .iter()
+        .cloned()
+        .collect();
+    if out_shape != [TDim::from(batch), TDim::from(spec.regions)] {
+        return Err(RegressorError::TensorMismatch {
+            file: file.to_string(),
+            role: "output",
+            name: spec.output.clone(),
+            expected: format!("[{batch}, {}] after typing", spec.regions),
+            found: format!("{out_shape:?}"),
+        });
+    }
+    let state = plan.spawn().map_err(prepare)?;
+    Ok(Plan {
+        state,
+        strain_pos,
+        motor_pos,
+        output_pos,
+    })
+}
+
+/// The CNN–FiLM planned for a batch of frames ([`CnnFilm::batched`]).
+#[derive(Debug)]
+pub struct CnnFilmBatch {
+    state: TypedSimpleState,
+    strain_pos: usize,
+    motor_pos: usize,
+    output_pos: usize,
+    gauge_count: usize,
+    regions: usize,
+    batch: usize,
+    strain: Vec<f32>,
+    motor: Vec<f32>,
+}
+
+impl CnnFilmBatch {
+    /// Frames per run.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// Run on `n = motor.len()` frames (at most [`CnnFilmBatch::batch`]): `strain` holds their
+    /// normalised windows one after the other, `out` receives their `n` force distributions
+    /// one after the other. A short batch is padded with zeros (those outputs are dropped).
+    pub fn run_into(
+        &mut self,
+        strain: &[f32],
+        motor: &[f32],
+        out: &mut [f32],
+    ) -> Result<(), RegressorError> {
+        let n = motor.len();
+        if n > self.batch {
+            return Err(RegressorError::InputLength {
+                what: "motor (frames in the batch)",
+                got: n,
+                expected: self.batch,
+            });
+        }
+        for (what, got, expected) in [
+            ("strain", strain.len(), n * self.gauge_count),
+            ("tau output", out.len(), n * self.regions),
+        ] {
+            if got != expected {
+                return Err(RegressorError::InputLength {
+                    what,
+                    got,
+                    expected,
+                });
+            }
+        }
+        let run = |e: TractError| RegressorError::Run(format!("{e:#}"));
+        let (head, tail) = self.strain.split_at_mut(strain.len());
+        head.copy_from_slice(strain);
+        tail.fill(0.0);
+        let (head, tail) = self.motor.split_at_mut(n);
+        head.copy_from_slice(motor);
+        tail.fill(0.0);
+        let s =
+            Tensor::from_shape(&[self.batch, 1, self.gauge_count], &self.strain).map_err(run)?;
+        let m = Tensor::from_shape(&[self.batch, 1], &self.motor).map_err(run)?;
+        let mut inputs: TVec<TValue> = tvec!();
+        if self.strain_pos < self.motor_pos {
+            inputs.push(s.into());
+            inputs.push(m.into());
+        } else {
+            inputs.push(m.into());
+            inputs.push(s.into());
+        }
+        let outputs = self.state.run(inputs).map_err(run)?;
+        let tau = outputs
+            .get(self.output_pos)
+            .ok_or_else(|| RegressorError::Run(format!("no output {}", self.output_pos)))?;
+        let view = tau.to_plain_array_view::<f32>().map_err(run)?;
+        if view.len() < out.len() {
+            return Err(RegressorError::Run(format!(
+                "output has {} values, expected at least {}",
+                view.len(),
+                out.len()
+            )));
+        }
+        for (i, (o, &v)) in out.iter_mut().zip(view.iter()).enumerate() {
+            if !v.is_finite() {
+                return Err(RegressorError::NonFinite {
+                    index: i % self.regions,
+                    value: v,
+                });
+            }
+            *o = v;
+        }
+        Ok(())
     }
 }
 

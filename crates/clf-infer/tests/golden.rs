@@ -235,3 +235,66 @@ fn cascade_can_move_to_another_thread() {
     });
     assert!(h.join().unwrap().is_some());
 }
+
+/// The regressor planned for batches gives each frame the single-frame result (within
+/// 1e-5 N), frames mixed as replay sends them: contact and free, regressed anyway or not,
+/// motor missing, a bad frame, and a last batch shorter than the plan.
+#[test]
+fn batched_estimates_equal_frame_by_frame() {
+    let (mut cascade, golden) = load();
+    cascade.enable_batches(&golden, 4).unwrap();
+    assert_eq!(cascade.batch_size(), Some(4));
+    let first = cascade.manifest().preprocessing.first_gauge;
+    let mut frames: Vec<(Vec<f32>, MotorInput, bool)> = Vec::new();
+    for (i, c) in golden.cases.iter().cycle().take(23).enumerate() {
+        let mut f = vec![0.0f32; first];
+        f.extend(c.frame().iter().map(|v| v + (i % 5) as f32 * 0.3));
+        let motor = if i % 7 == 3 {
+            MotorInput::Missing
+        } else {
+            MotorInput::Measured(c.motor_mm)
+        };
+        frames.push((f, motor, i % 3 == 0));
+    }
+    frames.insert(9, (vec![1.0; 3], MotorInput::Measured(0.0), true));
+    let input: Vec<clf_infer::BatchFrame<'_>> = frames
+        .iter()
+        .map(|(f, m, anyway)| clf_infer::BatchFrame {
+            data: f,
+            motor: *m,
+            regress_anyway: *anyway,
+        })
+        .collect();
+    let mut out = Vec::new();
+    cascade.estimate_batch(&input, &mut out);
+    assert_eq!(out.len(), frames.len());
+    let mut regressed = 0;
+    for ((f, m, anyway), got) in frames.iter().zip(&out) {
+        let want = cascade.estimate_with(f, *m, *anyway);
+        match (got, want) {
+            (Ok(a), Ok(b)) => {
+                assert_eq!(a.contact_probability, b.contact_probability);
+                assert_eq!((a.contact, a.flags), (b.contact, b.flags));
+                assert_eq!(a.tau.is_some(), b.tau.is_some());
+                if let (Some(x), Some(y)) = (&a.tau, &b.tau) {
+                    regressed += 1;
+                    let worst = x
+                        .iter()
+                        .zip(y)
+                        .map(|(p, q)| (p - q).abs())
+                        .fold(0.0, f32::max);
+                    assert!(worst <= 1e-5, "{worst}");
+                    assert_eq!(a.region, b.region);
+                }
+            }
+            (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string()),
+            (a, b) => panic!("batched {a:?} vs single {b:?}"),
+        }
+    }
+    assert!(regressed >= 10, "{regressed}");
+    // Without a batch plan, the same call runs frame by frame.
+    let (mut plain, _) = load();
+    let mut out2 = Vec::new();
+    plain.estimate_batch(&input, &mut out2);
+    assert_eq!(out2.len(), out.len());
+}
