@@ -205,7 +205,7 @@ fn main() {
         ..CascadeConfig::default()
     });
     for batch in [16usize, 64] {
-        cascade.enable_batches(&golden, batch).unwrap();
+        cascade.enable_batches(batch).unwrap();
         let input: Vec<BatchFrame<'_>> = frames
             .iter()
             .map(|(f, m, truth)| BatchFrame {

@@ -120,6 +120,8 @@ pub struct Cascade {
     scratch: Preprocessed,
     /// The regressor planned for batches of frames ([`Cascade::enable_batches`]).
     batched: Option<Batched>,
+    /// The bundle's golden cases (the batch plan is checked on them).
+    golden: crate::Golden,
 }
 
 /// The batch plan and its buffers.
@@ -174,6 +176,7 @@ impl Cascade {
             manifest,
             classifier,
             regressor,
+            golden,
             ..
         } = bundle;
         Self {
@@ -186,6 +189,7 @@ impl Cascade {
             config,
             scratch: Preprocessed::default(),
             batched: None,
+            golden,
         }
     }
 
@@ -255,11 +259,9 @@ impl Cascade {
     /// bundle's golden cases (every case regressed both ways, in one batch; the force
     /// distributions must agree within 1e-5 N). On an error the cascade is unchanged and
     /// `estimate_batch` runs frame by frame.
-    pub fn enable_batches(
-        &mut self,
-        golden: &crate::Golden,
-        batch: usize,
-    ) -> Result<(), BundleError> {
+    pub fn enable_batches(&mut self, batch: usize) -> Result<(), BundleError> {
+        let golden = self.golden.clone();
+        let golden = &golden;
         let plan = self.regressor.batched(batch)?;
         let saved = self.batched.replace(Batched {
             strain: Vec::with_capacity(plan.batch() * self.pre.gauge_count),
@@ -308,7 +310,7 @@ impl Cascade {
                         .zip(b)
                         .map(|(x, y)| (x - y).abs())
                         .fold(0.0f32, f32::max);
-                    if a.len() != b.len() || !(worst <= 1e-5) {
+                    if a.len() != b.len() || worst.is_nan() || worst > 1e-5 {
                         return Err(format!(
                             "{}: batched force distribution differs by {worst:e} N",
                             c.name

@@ -242,7 +242,7 @@ fn cascade_can_move_to_another_thread() {
 #[test]
 fn batched_estimates_equal_frame_by_frame() {
     let (mut cascade, golden) = load();
-    cascade.enable_batches(&golden, 4).unwrap();
+    cascade.enable_batches(4).unwrap();
     assert_eq!(cascade.batch_size(), Some(4));
     let first = cascade.manifest().preprocessing.first_gauge;
     let mut frames: Vec<(Vec<f32>, MotorInput, bool)> = Vec::new();

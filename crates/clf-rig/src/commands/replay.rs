@@ -26,7 +26,10 @@
 //! The regressor runs on every frame the classifier calls contact **and** on every true-contact
 //! frame (`Cascade::estimate_with(.., truth.contact)`), so the force and localisation MAE over
 //! ground-truth contact frames is defined as in the paper; `cascade_*` MAEs are over true
-//! positives only. Latency is the cascade time per frame (`Instant` around the call);
+//! positives only. Without `--live`, frames go through the cascade [`REPLAY_BATCH`] at a
+//! time (the CNN–FiLM regresses a batch's frames together, after its batch plan reproduced
+//! the golden cases; frame by frame if it did not) and latency is the batch's cascade time
+//! over its frames; with `--live`, frame by frame, latency the cascade time per frame;
 //! `frames_per_s` is frames over the time spent in the cascade loop (reading and decoding the
 //! file are timed apart as `read_s`; waiting for the recorded pace is left out).
 //!
@@ -453,6 +456,21 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
         None => None,
     };
 
+    // Without the live view, frames go through the cascade a batch at a time (the CNN–FiLM
+    // runs on the batch's frames to regress together), or one at a time if the batch plan is
+    // refused. The live view paces and publishes frame by frame.
+    let batch = if live.is_some() {
+        1
+    } else {
+        match cascade.enable_batches(REPLAY_BATCH) {
+            Ok(()) => REPLAY_BATCH,
+            Err(e) => {
+                tracing::warn!("replay: frame by frame, the batched regressor is refused: {e}");
+                1
+            }
+        }
+    };
+    let mut pending: Vec<(&StrainFrame, MotorInput, Truth)> = Vec::with_capacity(batch);
     let loop_start = Instant::now();
     for frame in &strain {
         let t = frame.host_time_ns;
@@ -510,6 +528,13 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
                 MotorInput::Missing
             }
         };
+        if batch > 1 {
+            pending.push((frame, motor_in, label));
+            if pending.len() == batch {
+                flush(&mut cascade, &mut pending, &mut acc, &mut refusals_logged);
+            }
+            continue;
+        }
         let t0 = Instant::now();
         let result = cascade.estimate_with(&frame.strain, motor_in, label.contact);
         let dt = t0.elapsed();
@@ -530,6 +555,7 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<ReplayReport> {
             }
         }
     }
+    flush(&mut cascade, &mut pending, &mut acc, &mut refusals_logged);
     let mut shapes = 0;
     let mut cascade_s = loop_start.elapsed().as_secs_f64();
     if let Some(mut l) = live {
@@ -618,6 +644,48 @@ fn publish(
             }
         }
     }
+}
+
+/// Frames per cascade batch in replay.
+pub const REPLAY_BATCH: usize = 32;
+
+/// Runs the cascade on the pending frames (one batch) and scores them; each frame's latency
+/// is the batch's time over its frames.
+fn flush(
+    cascade: &mut clf_infer::Cascade,
+    pending: &mut Vec<(&StrainFrame, MotorInput, Truth)>,
+    acc: &mut ReplayAccumulator,
+    refusals_logged: &mut u32,
+) {
+    if pending.is_empty() {
+        return;
+    }
+    let input: Vec<clf_infer::BatchFrame<'_>> = pending
+        .iter()
+        .map(|(f, motor, label)| clf_infer::BatchFrame {
+            data: &f.strain,
+            motor: *motor,
+            regress_anyway: label.contact,
+        })
+        .collect();
+    let mut out = Vec::with_capacity(input.len());
+    let t0 = Instant::now();
+    cascade.estimate_batch(&input, &mut out);
+    let per_frame = t0.elapsed().as_nanos() / pending.len() as u128;
+    for ((frame, _, label), result) in pending.iter().zip(out) {
+        acc.push_latency_ns(u64::try_from(per_frame).unwrap_or(u64::MAX));
+        match result {
+            Ok(est) => acc.push(label, &est),
+            Err(e) => {
+                if *refusals_logged < 5 {
+                    tracing::warn!("frame {} at {} ns: {e}", frame.sequence, frame.host_time_ns);
+                    *refusals_logged += 1;
+                }
+                acc.push_refused(label);
+            }
+        }
+    }
+    pending.clear();
 }
 
 fn opt(v: Option<f64>, decimals: usize, unit: &str) -> String {
