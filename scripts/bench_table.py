@@ -71,7 +71,8 @@ def fmt(v: float | None, unit: str = "µs") -> str:
 
 
 def rows_for(name: str, text: str) -> list[tuple[str, str, str, str]]:
-    """(figure, measured, goal, Python in the same run) rows of one bench's output."""
+    """(figure, measured, goal, Python or the previous path in the same run) rows of one
+    bench's output."""
     rows = []
     if name == "headline":
         line = next((ln for ln in text.splitlines()[::-1] if ln.startswith("{")), "{}")
@@ -122,14 +123,19 @@ def rows_for(name: str, text: str) -> list[tuple[str, str, str, str]]:
             )
         )
         m = re.search(r"replay \(regress every frame\).*?([\d.]+) frames/s", text)
-        rows.append(
-            (
-                "replay, regress every frame, one core",
-                f"{float(m.group(1)):,.0f} frames/s" if m else "–",
-                "≥ 30,000 frames/s",
-                "–",
+        rate = f"{float(m.group(1)):,.0f} frames/s" if m else "–"
+        for batch in (16, 64):
+            b = re.search(
+                rf"replay \(every frame, batch {batch}\).*?([\d.]+) frames/s", text
             )
-        )
+            rows.append(
+                (
+                    f"replay, regress every frame, one core, batches of {batch}",
+                    f"{float(b.group(1)):,.0f} frames/s" if b else "–",
+                    "≥ 30,000 frames/s",
+                    f"previous (frame by frame) {rate}",
+                )
+            )
     return rows
 
 
@@ -200,7 +206,7 @@ def main() -> int:
             "`make bench`. Load average: 1-minute, before → after each bench."
         ),
         "",
-        "| figure | clf-rig | goal | Python, same run | load | log |",
+        "| figure | clf-rig | goal | Python or previous path, same run | load | log |",
         "|---|---|---|---|---|---|",
     ]
     lines += [f"| {' | '.join(r)} |" for r in table]

@@ -172,11 +172,6 @@ fn bench_decode<M: CriterionMeasurement>(c: &mut Criterion<M>, clock: &str) {
         g.bench_function(format!("json_fast_path_{gauges}_gauges"), |b| {
             b.iter(|| odisi::__fast_measurement_accepts(black_box(json)))
         });
-        // The previous number-array parser (one number after the other), same bytes.
-        assert!(odisi::__fast_measurement_accepts_sequential(json));
-        g.bench_function(format!("json_fast_path_sequential_{gauges}_gauges"), |b| {
-            b.iter(|| odisi::__fast_measurement_accepts_sequential(black_box(json)))
-        });
     }
     g.finish();
 }

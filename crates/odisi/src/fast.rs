@@ -180,10 +180,7 @@ impl<'a> P<'a> {
         Some(if neg { -v } else { v })
     }
 
-    /// The previous array parser, number after number (each one's start known only once the
-    /// previous one is parsed). Kept as the reference the split parser is tested and benched
-    /// against.
-    fn f32_array_sequential(&mut self) -> Option<Vec<f32>> {
+    fn f32_array(&mut self) -> Option<Vec<f32>> {
         self.eat(b'[')?;
         // Reserve from a cheap estimate of what is left.
         let mut out = Vec::with_capacity(self.b.len().saturating_sub(self.i) / 16);
@@ -278,50 +275,6 @@ impl<'a> P<'a> {
         Some(f32::from_bits(v.to_bits() | (u32::from(neg) << 31)))
     }
 
-    #[inline]
-    fn array<const SPLIT: bool>(&mut self) -> Option<Vec<f32>> {
-        if SPLIT {
-            self.f32_array_split()
-        } else {
-            self.f32_array_sequential()
-        }
-    }
-
-    /// An array of numbers or `null`, split at its commas first: the array ends at the first
-    /// `]` (a number array holds no other), the commas are found 64 bytes at a time, and each
-    /// element, whose bounds are then known, is parsed on its own, so that consecutive
-    /// numbers do not wait for each other. An element must be exactly one number or `null`
-    /// (surrounded by whitespace or not); anything else defers to the serde path.
-    fn f32_array_split(&mut self) -> Option<Vec<f32>> {
-        self.eat(b'[')?;
-        let start = self.i;
-        let close = start + memchr::memchr(b']', self.b.get(start..)?)?;
-        let body = self.b.get(start..close)?;
-        self.i = close + 1;
-        if body
-            .iter()
-            .all(|c| matches!(c, b' ' | b'\n' | b'\r' | b'\t'))
-        {
-            return Some(Vec::new());
-        }
-        let mut out = Vec::with_capacity(count_commas(body) + 1);
-        // Element bounds are absolute positions in `self.b`.
-        let mut elem_start = start;
-        let mut base = 0usize;
-        while base < body.len() {
-            let mut mask = comma_mask(body.get(base..)?);
-            while mask != 0 {
-                let end = start + base + mask.trailing_zeros() as usize;
-                out.push(element(self.b, elem_start, end)?);
-                elem_start = end + 1;
-                mask &= mask - 1;
-            }
-            base += 64;
-        }
-        out.push(element(self.b, elem_start, close)?);
-        Some(out)
-    }
-
     /// Skips a value of an unknown key: string, number, literal, or a flat array of those.
     fn skip_value(&mut self) -> Option<()> {
         self.ws();
@@ -358,163 +311,6 @@ impl<'a> P<'a> {
             _ => None,
         }
     }
-}
-
-/// The number of commas in `s` (vectorised by the compiler).
-#[inline]
-fn count_commas(s: &[u8]) -> usize {
-    s.iter().map(|&c| usize::from(c == b',')).sum()
-}
-
-/// Bit `j` set where `s[j]` is a comma, for the first 64 bytes of `s`.
-#[inline]
-fn comma_mask(s: &[u8]) -> u64 {
-    match s.first_chunk::<64>() {
-        Some(chunk) => {
-            // A fixed-size loop the compiler turns into vector compares and movemasks.
-            let mut m = 0u64;
-            for (j, &c) in chunk.iter().enumerate() {
-                m |= u64::from(c == b',') << j;
-            }
-            m
-        }
-        None => {
-            let mut m = 0u64;
-            for (j, &c) in s.iter().enumerate() {
-                m |= u64::from(c == b',') << j;
-            }
-            m
-        }
-    }
-}
-
-/// 16 bytes of `b` from `at` as a little-endian integer (spaces past the end).
-#[inline(always)]
-fn window(b: &[u8], at: usize) -> u128 {
-    match b.get(at..).and_then(|r| r.first_chunk::<16>()) {
-        Some(w) => u128::from_le_bytes(*w),
-        None => {
-            let mut w = [b' '; 16];
-            let rest = b.get(at..).unwrap_or_default();
-            let n = rest.len().min(16);
-            w[..n].copy_from_slice(&rest[..n]);
-            u128::from_le_bytes(w)
-        }
-    }
-}
-
-/// Bit `j` set where byte `j` of `w` is an ASCII digit.
-#[inline(always)]
-fn digit_bits(w: u128) -> u32 {
-    let bytes = w.to_le_bytes();
-    let mut m = 0u32;
-    for (j, &c) in bytes.iter().enumerate() {
-        m |= u32::from(c.wrapping_sub(b'0') < 10) << j;
-    }
-    m
-}
-
-/// Bit `j` set where byte `j` of `w` is `.`.
-#[inline(always)]
-fn dot_bits(w: u128) -> u32 {
-    let bytes = w.to_le_bytes();
-    let mut m = 0u32;
-    for (j, &c) in bytes.iter().enumerate() {
-        m |= u32::from(c == b'.') << j;
-    }
-    m
-}
-
-/// The value of the `n` (1..=8) ASCII digits in the low bytes of `v`, eight at a time
-/// without a branch per digit (SWAR).
-#[inline(always)]
-fn eight_digits(v: u64, n: u32) -> u64 {
-    let d = v.wrapping_sub(0x3030_3030_3030_3030) << (8 * (8 - n));
-    let d = (d & 0x0F0F_0F0F_0F0F_0F0F).wrapping_mul(2561) >> 8;
-    let d = (d & 0x00FF_00FF_00FF_00FF).wrapping_mul(6_553_601) >> 16;
-    (d & 0x0000_FFFF_0000_FFFF).wrapping_mul(42_949_672_960_001) >> 32
-}
-
-/// One array element `b[s..e]`: a number or `null`, with optional whitespace around it.
-/// The common form is read by [`simple_element`] from one 16-byte window without a branch
-/// per digit and converted exactly (one correctly rounded division in f64, then to f32, as
-/// serde_json does); any other form goes through the general number parser, which must
-/// consume the whole element.
-#[inline(always)]
-fn element(b: &[u8], mut s: usize, mut e: usize) -> Option<f32> {
-    let is_ws = |c: u8| matches!(c, b' ' | b'\n' | b'\r' | b'\t');
-    while s < e && is_ws(*b.get(s)?) {
-        s += 1;
-    }
-    while e > s && is_ws(*b.get(e - 1)?) {
-        e -= 1;
-    }
-    if let Some(v) = simple_element(b, s, e) {
-        return Some(v);
-    }
-    let mut p = P {
-        b: b.get(..e)?,
-        i: s,
-    };
-    let v = p.f32_or_null()?;
-    (p.i == e && e > s).then_some(v)
-}
-
-/// The common form `b[s..e]` = `-?d{1,8}(.d{1,8})?` (trimmed; at most 15 digits, no leading
-/// zero) from one 16-byte window; `None` for any other text.
-#[inline(always)]
-fn simple_element(b: &[u8], s: usize, e: usize) -> Option<f32> {
-    let len = e.checked_sub(s)?;
-    if len == 0 {
-        return None;
-    }
-    let w = window(b, s);
-    let neg = u32::from(w as u8 == b'-');
-    let digits = digit_bits(w);
-    let dots = dot_bits(w);
-    let below_len = if len >= 16 {
-        u32::MAX
-    } else {
-        (1u32 << len) - 1
-    };
-    let body = below_len & !((1u32 << neg) - 1);
-    let dot_in = dots & body;
-    let ni = if dot_in == 0 {
-        len as u32 - neg
-    } else {
-        dot_in.trailing_zeros() - neg
-    };
-    let nf = if dot_in == 0 {
-        0
-    } else {
-        len as u32 - neg - ni - 1
-    };
-    let first = (w >> (8 * neg)) as u8;
-    let simple = len < 16
-        && (digits | dot_in) & body == body
-        && dot_in & dot_in.wrapping_sub(1) == 0
-        && (1..=8).contains(&ni)
-        && nf <= 8
-        && (dot_in == 0 || nf >= 1)
-        && ni + nf <= 15
-        && !(ni > 1 && first == b'0');
-    if !simple {
-        return None;
-    }
-    let int = eight_digits((w >> (8 * neg)) as u64, ni);
-    let (mant, scale) = if nf == 0 {
-        (int, 1.0)
-    } else {
-        let frac = eight_digits((w >> (8 * (neg + ni + 1))) as u64, nf);
-        (
-            int * *POW10_U64.get(nf as usize)? + frac,
-            *POW10.get(nf as usize)?,
-        )
-    };
-    // At most 15 digits: below 2^53, and 10^nf exact: one correctly rounded division.
-    #[allow(clippy::cast_precision_loss)]
-    let v = (mant as f64 / scale) as f32;
-    Some(f32::from_bits(v.to_bits() | (neg << 31)))
 }
 
 const POW10_U64: [u64; 9] = [
@@ -582,15 +378,6 @@ fn set<T>(slot: &mut Option<T>, v: T) -> Option<()> {
 
 /// Parses a measurement message, or `None` to defer to the serde path.
 pub(crate) fn measurement(json: &[u8]) -> Option<Parsed> {
-    measurement_with::<true>(json)
-}
-
-/// The same with the previous, sequential number-array parser (benches and tests compare).
-pub(crate) fn measurement_sequential(json: &[u8]) -> Option<Parsed> {
-    measurement_with::<false>(json)
-}
-
-fn measurement_with<const SPLIT: bool>(json: &[u8]) -> Option<Parsed> {
     let mut p = P { b: json, i: 0 };
     p.eat(b'{')?;
     let mut is_measurement = false;
@@ -638,8 +425,8 @@ fn measurement_with<const SPLIT: bool>(json: &[u8]) -> Option<Parsed> {
             "time zone" => set(&mut tz, p.string()?)?,
             "channel" => set(&mut channel, u8::try_from(p.uint()?).ok()?)?,
             "number of gages" | "number of gauges" => set(&mut count, p.uint()?)?,
-            "data" => set(&mut data, p.array::<SPLIT>()?)?,
-            "quality factor" => set(&mut quality, p.array::<SPLIT>()?)?,
+            "data" => set(&mut data, p.f32_array()?)?,
+            "quality factor" => set(&mut quality, p.f32_array()?)?,
             // Keys the serde path reads for other message types: defer, so types are
             // checked in one place.
             "system status" | "test name" | "notes" | "software version" | "hardware version"
@@ -690,16 +477,7 @@ fn measurement_with<const SPLIT: bool>(json: &[u8]) -> Option<Parsed> {
 /// f32, NaN = NaN); returns whether the fast path accepted.
 #[allow(clippy::panic)]
 pub(crate) fn agree(json: &[u8]) -> bool {
-    let split = measurement(json);
-    let sequential = measurement_sequential(json);
-    // The split array parser and the sequential one accept the same texts, bit for bit.
-    assert_eq!(
-        split.as_ref().map(bits),
-        sequential.as_ref().map(bits),
-        "split and sequential array parsers differ: {}",
-        String::from_utf8_lossy(json)
-    );
-    let Some(fast) = split else {
+    let Some(fast) = measurement(json) else {
         return false;
     };
     let slow = crate::message::parse_json_serde(json, 0, false).unwrap_or_else(|e| {
@@ -729,27 +507,6 @@ pub(crate) fn agree(json: &[u8]) -> bool {
     }
     assert_eq!(a2, b2);
     true
-}
-
-/// A parsed measurement's arrays as bits (NaN compares equal to itself) and the rest.
-fn bits(p: &Parsed) -> (Vec<u32>, Vec<u32>, Option<u64>, String) {
-    match &p.message {
-        Message::Measurement(m) => (
-            m.data.iter().map(|v| v.to_bits()).collect(),
-            m.quality.iter().map(|v| v.to_bits()).collect(),
-            p.declared_gauges,
-            format!(
-                "{} {} {:?} {} {} {}",
-                m.channel, m.sequence, m.device_time, m.serial, m.product, m.version
-            ),
-        ),
-        other => (
-            Vec::new(),
-            Vec::new(),
-            p.declared_gauges,
-            format!("{other:?}"),
-        ),
-    }
 }
 
 #[cfg(test)]
@@ -893,98 +650,6 @@ mod tests {
             p.i += usize::from(p.b[p.i] == b',') + usize::from(p.b[p.i + 1] == b' ');
         }
         assert_eq!(inline, 200, "{}", &text[start..start + 200]);
-    }
-
-    /// The split array parser on the edge cases of its element bounds and its window: the
-    /// same verdict and bits as the sequential parser (`agree` checks both).
-    #[test]
-    fn array_edges_agree_with_the_sequential_parser() {
-        let long = (0..70).map(|k| format!("{k}.5")).collect::<Vec<_>>();
-        let cases = [
-            String::new(),
-            " ".into(),
-            "\n\t ".into(),
-            "1".into(),
-            " 1 ".into(),
-            "1,".into(),
-            ",1".into(),
-            "1,,2".into(),
-            "1 2".into(),
-            "1 ,2".into(),
-            "1,\n2".into(),
-            "null, null,null".into(),
-            "nul".into(),
-            "12345678.12345678".into(),
-            "123456789.5".into(),
-            "1.123456789".into(),
-            "1234567.12345678".into(),
-            "12345678.1234567".into(),
-            "00.5".into(),
-            "0.5, -0, -0.0, 0".into(),
-            "-".into(),
-            "-.5".into(),
-            "1.".into(),
-            "1..2".into(),
-            "1.2.3".into(),
-            "--1".into(),
-            "1-".into(),
-            "1e5, 2.5E-3".into(),
-            "1.5, [2]".into(),
-            "\"1\"".into(),
-            "123456789012345678".into(),
-            long.join(","),
-            long.join(", "),
-            long.join(" ,\r\n"),
-        ];
-        for items in &cases {
-            for tail in ["]}", "], \"quality factor\": [0.5]}"] {
-                let j = format!(r#"{HEAD}"number of gages": 1, "data": [{items}{tail}"#);
-                agree(j.as_bytes());
-            }
-        }
-        assert!(agree(with_data(&long.join(", "), 70).as_bytes()));
-        assert!(measurement(with_data("1,,2", 3).as_bytes()).is_none());
-    }
-
-    /// Every value the encoder writes takes the windowed form of the split parser, with the
-    /// bits the encoder started from.
-    #[test]
-    fn encoded_values_take_the_windowed_form() {
-        let data: Vec<f32> = (0..5000u32)
-            .map(|k| 1234.5 * (k as f32 * 0.1).sin() - 17.25)
-            .collect();
-        let quality: Vec<f32> = (0..5000u32)
-            .map(|k| 0.3 + 0.69 * ((k * 7919 % 1000) as f32 / 1000.0))
-            .collect();
-        let m = crate::message::Measurement {
-            channel: 1,
-            sequence: 7,
-            device_time: crate::message::DeviceTime::default(),
-            serial: String::new(),
-            product: String::new(),
-            version: 2,
-            data: data.clone(),
-            quality: quality.clone(),
-        };
-        let mut json = Vec::new();
-        crate::message::measurement_json(&m, &mut json);
-        let text = String::from_utf8_lossy(&json).into_owned();
-        for (key, want) in [("\"data\": [", &data), ("\"quality factor\": [", &quality)] {
-            let start = text.find(key).unwrap() + key.len();
-            let end = start + text[start..].find(']').unwrap();
-            let mut s = start;
-            for (k, x) in want.iter().enumerate() {
-                let e = text[s..end].find(',').map_or(end, |c| s + c);
-                let got = simple_element(&json, s, e);
-                assert_eq!(
-                    got.map(f32::to_bits),
-                    Some(x.to_bits()),
-                    "{k}: {}",
-                    &text[s..e]
-                );
-                s = e + 2;
-            }
-        }
     }
 
     #[test]

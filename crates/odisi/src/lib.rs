@@ -43,13 +43,6 @@ pub fn __fast_measurement_accepts(json: &[u8]) -> bool {
     fast::measurement(json).is_some()
 }
 
-/// The same with the previous, sequential number-array parser (for the decode bench, which
-/// compares the two in one run).
-#[doc(hidden)]
-pub fn __fast_measurement_accepts_sequential(json: &[u8]) -> bool {
-    fast::measurement_sequential(json).is_some()
-}
-
 /// Checks that the measurement fast path and the serde path agree on `json` (for tests and
 /// the fuzz target). Panics on a disagreement; returns whether the fast path accepted.
 #[doc(hidden)]
