@@ -9,9 +9,14 @@
 # its estimator line (estimates, cascade latency, drops per sink), and `clf-rig replay` of the
 # recording against the rig's truth (detection precision/recall, force and location MAE).
 #
+# The recording is also served live (`--live`, Foxglove WebSocket on ws://127.0.0.1:8765 unless
+# DEMO_LIVE names another address, `DEMO_LIVE=off` for none): the script prints the address and
+# the layout to open while the protocol runs, and the shape's tip error in the summary.
+#
 # Ctrl-C reaches this script only (record runs in a session of its own, setsid); the script
 # then stops record with SIGINT, which stops the motor, returns home and finishes the file.
-# Environment: DEMO_TEST (cv3), DEMO_OUT (a temporary folder), CARGO, CARGO_TARGET_DIR, PYTHON.
+# Environment: DEMO_TEST (cv3), DEMO_OUT (a temporary folder), DEMO_LIVE (127.0.0.1:8765 or off),
+# CARGO, CARGO_TARGET_DIR, PYTHON.
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -20,6 +25,8 @@ PYTHON=${PYTHON:-python3}
 TEST_ID=${DEMO_TEST:-cv3}
 MODEL=models/default
 CONFIG=scripts/demo-rig.toml
+LIVE=${DEMO_LIVE:-127.0.0.1:8765}
+LAYOUT=docs/foxglove/clf-rig.json
 TARGET_DIR=${CARGO_TARGET_DIR:-target}
 BIN="$TARGET_DIR/release/clf-rig"
 
@@ -49,10 +56,24 @@ echo "== clf-rig record --test $TEST_ID --infer $MODEL (virtual rig in-process; 
 mkfifo "$OUT/estimates.fifo"
 "$PYTHON" scripts/demo_view.py 1.0 "$OUT/estimates.jsonl" <"$OUT/estimates.fifo" &
 VIEW_PID=$!
+LIVE_ARGS=()
+[ "$LIVE" = off ] || LIVE_ARGS=(--live "$LIVE")
 setsid "$BIN" record --config "$CONFIG" --test "$TEST_ID" --out "$OUT" --quiet --force \
-    --infer "$MODEL" --estimates "$OUT/estimates.fifo" \
+    --infer "$MODEL" --estimates "$OUT/estimates.fifo" "${LIVE_ARGS[@]}" \
     >"$OUT/record.out" 2>"$OUT/record.log" &
 RECORD_PID=$!
+if [ "$LIVE" != off ]; then
+    # The address record actually listens on, from its log (it says so before the first test).
+    for _ in $(seq 100); do
+        URL=$(grep -o 'live view: ws://[^ ]*' "$OUT/record.log" 2>/dev/null | head -n1 | cut -d' ' -f3)
+        [ -n "$URL" ] && break
+        kill -0 "$RECORD_PID" 2>/dev/null || break
+        sleep 0.2
+    done
+    if [ -n "${URL:-}" ]; then
+        echo "== live view: $URL -- open it in Foxglove or Lichtblick (Open connection, Foxglove WebSocket, $URL) with the layout $LAYOUT"
+    fi
+fi
 set +e
 wait "$RECORD_PID"
 RECORD_RC=$?
@@ -65,6 +86,8 @@ echo
 echo "== summary"
 echo "record ($TEST_ID, exit $RECORD_RC): $(cat "$OUT/record.out")"
 grep -o 'estimates: .*' "$OUT/record.log" | tail -n1 || true
+grep -o 'shape from strain: .*' "$OUT/record.log" | tail -n1 || true
+grep -o 'live view ws://.*' "$OUT/record.log" | tail -n1 || true
 if [ -f "$OUT/$TEST_ID.mcap" ]; then
     echo "== clf-rig replay $TEST_ID.mcap --labels truth (the cascade over the recording, scored against the rig's truth)"
     "$BIN" replay "$OUT/$TEST_ID.mcap" --model "$MODEL" --labels truth

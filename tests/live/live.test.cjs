@@ -10,6 +10,8 @@
 //    /proc/net/tcp*).
 // 3. `replay --live --speed X` serves a recording at X times its pace: the recorded messages
 //    and the estimates, shapes and scenes made from it, decoded from the advertised schemas.
+// 4. `record --infer --live` serves every stream it records, with the estimates, shapes and
+//    scenes, while the protocol runs (one repetition of cv3 on the in-process virtual rig).
 //
 // Environment: CLF_RIG (the binary; default target/debug/clf-rig), LIVE_SECONDS (30).
 "use strict";
@@ -250,8 +252,15 @@ test("live topics decode from the advertised schemas alone and match infer's JSO
     const shape = shapeByTime.get(String(stamp));
     if (!shape) continue; // its shape was not among the ones decoded
     matched++;
-    assert.equal(backbone.points.length, shape.x_mm.length);
-    backbone.points.forEach((p, i) => {
+    // Every step-th point of the shape (at most 64), then its tip.
+    const n = shape.x_mm.length;
+    const step = Math.max(1, Math.ceil(n / 64));
+    const idx = [];
+    for (let i = 0; i < n; i += step) idx.push(i);
+    if ((n - 1) % step !== 0) idx.push(n - 1);
+    assert.equal(backbone.points.length, idx.length);
+    backbone.points.forEach((p, k) => {
+      const i = idx[k];
       assert.ok(Math.abs(p.x * 1000 - shape.x_mm[i]) < 1e-3 && Math.abs(p.y * 1000 - shape.y_mm[i]) < 1e-3 && p.z === 0);
     });
     assert.equal(m.some((k) => k.ns === "probe"), !Number.isNaN(shape.contact_s_mm));
@@ -337,6 +346,31 @@ test("replay --live --speed serves a recording at its pace, with its shapes and 
     assert.equal(String(msg.host_time_ns), String(f.host_time_ns));
   }
   assert.match(replay.stderrText, /live view ws:\/\/127\.0\.0\.1:\d+: 1 clients/);
+});
+
+test("record --infer --live serves the recording's streams with the estimates and shapes", async () => {
+  const out = fs.mkdtempSync(path.join(require("node:os").tmpdir(), "clf-live-record-"));
+  const rec = start(["record", "--config", path.join(ROOT, "scripts", "demo-rig.toml"), "--test", "cv3", "--out", out, "--quiet", "--force", "--infer", MODEL, "--live", "127.0.0.1:0"], "record");
+  const url = await waitFor(() => liveUrl(rec), "record's live address", 120000);
+  const topics = ["/odisi/strain", "/actuator/state", "/gauge/force", "/protocol/event", "/sim/truth", "/clf/estimate", "/clf/shape", "/clf/scene"];
+  const client = decodingClient(url, topics);
+  const res = await rec.exited;
+  client.client.close();
+  try {
+    assert.equal(res.code, 0, rec.stderrText);
+    assert.deepEqual(client.errors, []);
+    for (const t of topics) assert.ok(client.decoded.get(t).length > 0, `nothing on ${t}`);
+    // The protocol's own events arrive, and the shapes come from the frames served.
+    const events = client.decoded.get("/protocol/event").map(({ msg }) => msg.event);
+    assert.ok(events.length >= 2, events.join(", "));
+    const seqs = new Set(client.decoded.get("/odisi/strain").map(({ msg }) => msg.sequence));
+    const shapes = client.decoded.get("/clf/shape");
+    assert.ok(shapes.filter(({ msg }) => seqs.has(msg.sequence)).length >= 0.9 * shapes.length);
+    assert.match(rec.stderrText, /shape from strain: \d+ shapes \(0 refused\); tip error against the rig's true tip mm: mean/);
+    assert.match(rec.stderrText, /live view ws:\/\/127\.0\.0\.1:\d+: 1 clients/);
+  } finally {
+    fs.rmSync(out, { recursive: true, force: true });
+  }
 });
 
 function listeners(port) {

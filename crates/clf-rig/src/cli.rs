@@ -111,6 +111,10 @@ pub struct RecordArgs {
     /// With --infer: --ros2 publishes each estimate on the ROS 2 graph (as `infer --ros2`).
     #[command(flatten)]
     pub ros2: Ros2Args,
+    /// Every stream of the recording live (with --infer also the estimates, the shape and its
+    /// 3D scene); see infer's --live.
+    #[command(flatten)]
+    pub live: crate::live_view::LiveArgs,
     /// Present Position (ticks) of the rig's home, 0 mm of tendon travel (as `infer
     /// --home-ticks`; valid while the servo stays powered). The start-up checks then refuse a
     /// servo outside the travel limits or away from the start position. Default: home is where

@@ -50,6 +50,10 @@ pub struct EstimateMsg {
     /// Cascade time for this frame, ns.
     pub latency_ns: u64,
     pub estimate: Estimate,
+    /// The frame it was made from (the shape sink reconstructs from its strain).
+    pub frame: Arc<odisi::Received>,
+    /// The tendon travel the cascade was given, mm.
+    pub motor_mm: Option<f64>,
 }
 
 struct Sink {
@@ -120,6 +124,8 @@ pub struct EstimatorStats {
     pub dropped: Vec<(&'static str, u64)>,
     /// The ROS 2 publisher's summary (`--ros2`).
     pub ros2: Option<String>,
+    /// The shape sink's summary line.
+    pub shapes: Option<String>,
 }
 
 impl EstimatorStats {
@@ -157,6 +163,10 @@ impl EstimatorStats {
             self.refused,
             dropped.join(", ")
         );
+        if let Some(sh) = &self.shapes {
+            s.push('\n');
+            s.push_str(sh.trim_end());
+        }
         if let Some(r) = &self.ros2 {
             s.push('\n');
             s.push_str(r.trim_end());
@@ -254,6 +264,8 @@ pub fn spawn_estimator(
                                 host_time_ns: odisi::system_now_ns(),
                                 latency_ns,
                                 estimate,
+                                motor_mm: crate::live_view::motor_mm(motor_in),
+                                frame,
                             }));
                         }
                         Err(e) => {
@@ -332,6 +344,45 @@ pub fn involuntary_switches() -> Option<i64> {
     }
 }
 
+/// The virtual rig's recent true tips (host time ns, x mm, y mm), which the recorder receives
+/// with the truth and the shape sink scores its shapes against.
+#[derive(Debug, Clone, Default)]
+pub struct TruthTips(Arc<std::sync::Mutex<std::collections::VecDeque<(u64, f64, f64)>>>);
+
+/// True tips kept (a few seconds of the truth stream).
+const TRUTH_TIPS_KEPT: usize = 512;
+/// Oldest truth still paired with a frame, ns.
+const TRUTH_TIP_MAX_AGE_NS: u64 = 50_000_000;
+
+impl TruthTips {
+    pub fn push(&self, host_time_ns: u64, x_mm: f64, y_mm: f64) {
+        if let Ok(mut q) = self.0.lock() {
+            if q.len() >= TRUTH_TIPS_KEPT {
+                q.pop_front();
+            }
+            q.push_back((host_time_ns, x_mm, y_mm));
+        }
+    }
+
+    /// The latest true tip at or before `t_ns`, at most 50 ms older.
+    fn at(&self, t_ns: u64) -> Option<(f64, f64)> {
+        let q = self.0.lock().ok()?;
+        q.iter()
+            .rev()
+            .find(|(t, _, _)| *t <= t_ns)
+            .filter(|(t, _, _)| t_ns - t <= TRUTH_TIP_MAX_AGE_NS)
+            .map(|&(_, x, y)| (x, y))
+    }
+}
+
+/// Where the shape sink of `record --infer` sends the live view's messages and reads the
+/// layout of the gauges.
+pub struct ShapeSinkConfig {
+    pub live: Option<live::LiveSender>,
+    pub metadata: watch::Receiver<Option<Arc<odisi::Metadata>>>,
+    pub channel: u8,
+}
+
 /// Live estimates while recording: the estimator, its MCAP sink (into whichever file is being
 /// written, [`LiveEstimates::attach`]) and an optional JSON-lines sink.
 pub struct LiveEstimates {
@@ -340,6 +391,8 @@ pub struct LiveEstimates {
     written: Arc<AtomicU64>,
     sinks: Vec<std::thread::JoinHandle<()>>,
     ros2: Option<std::thread::JoinHandle<String>>,
+    shapes: std::thread::JoinHandle<String>,
+    tips: TruthTips,
 }
 
 /// Estimates a sink's queue holds (about 10 s at 100 Hz).
@@ -356,6 +409,7 @@ impl LiveEstimates {
         motor_period: Duration,
         jsonl: Option<&Path>,
         ros2: Option<crate::ros2::Ros2Output>,
+        shape: ShapeSinkConfig,
     ) -> anyhow::Result<Self> {
         let mut fanout = Fanout::default();
         let current: Arc<std::sync::Mutex<Option<crate::writer::WriterHandle>>> = Arc::default();
@@ -439,6 +493,14 @@ impl LiveEstimates {
             }
             None => None,
         };
+        let tips = TruthTips::default();
+        let shapes = {
+            let mut rx = fanout.subscribe("shape", SINK_QUEUE);
+            let (cur, tips) = (current.clone(), tips.clone());
+            std::thread::Builder::new()
+                .name("clf-rig-estimate-shape".into())
+                .spawn(move || shape_sink(&mut rx, &cur, &tips, &shape))?
+        };
         let estimator = spawn_estimator(cascade, newest, motor, motor_period, fanout)?;
         Ok(Self {
             estimator,
@@ -446,6 +508,8 @@ impl LiveEstimates {
             written,
             sinks,
             ros2,
+            shapes,
+            tips,
         })
     }
 
@@ -465,6 +529,11 @@ impl LiveEstimates {
         self.written.load(Ordering::Relaxed)
     }
 
+    /// The true tips the shape sink compares with (fed by the recorder from the virtual rig).
+    pub fn truth_tips(&self) -> &TruthTips {
+        &self.tips
+    }
+
     /// Stop the estimator and its sinks.
     pub fn finish(self) -> EstimatorStats {
         let mut stats = self.estimator.finish();
@@ -472,8 +541,74 @@ impl LiveEstimates {
             let _ = s.join();
         }
         stats.ros2 = self.ros2.and_then(|s| s.join().ok());
+        stats.shapes = self.shapes.join().ok();
         stats
     }
+}
+
+/// The shape of every estimate's frame (`/clf/shape`, `/clf/scene`) into the file being
+/// written and to the live view, with the live estimate; returns its summary line.
+fn shape_sink(
+    rx: &mut mpsc::Receiver<Arc<EstimateMsg>>,
+    current: &std::sync::Mutex<Option<crate::writer::WriterHandle>>,
+    tips: &TruthTips,
+    cfg: &ShapeSinkConfig,
+) -> String {
+    let mut stream = crate::live_view::ShapeStream::new();
+    let (mut shapes, mut errors) = (0u64, 0u64);
+    let mut tip_errors = Vec::new();
+    while let Some(m) = rx.blocking_recv() {
+        let now = odisi::system_now_ns();
+        if let Some(l) = &cfg.live {
+            l.offer(recording::AnyMessage::ContactEstimate(
+                crate::messages::estimate(m.frame_host_time_ns, m.host_time_ns, &m.estimate),
+            ));
+        }
+        let md = cfg.metadata.borrow().clone();
+        let (pitch, first) = crate::messages::gauge_layout(md.as_deref(), cfg.channel);
+        let est = &m.estimate;
+        let contact_at = est
+            .contact
+            .then(|| est.refined_location_mm.or(est.location_mm))
+            .flatten();
+        let out = stream.frame(&crate::live_view::ShapeFrame {
+            strain_ue: &m.frame.measurement.data,
+            first_gauge_mm: first,
+            pitch_mm: pitch,
+            motor_mm: m.motor_mm,
+            contact: contact_at.map(|c| (c, est.force_n.unwrap_or(f64::NAN))),
+            truth_contact_mm: None,
+            host_time_ns: now,
+            frame_host_time_ns: m.frame_host_time_ns,
+            sequence: m.sequence,
+        });
+        let out = match out {
+            Ok(o) => o,
+            Err(e) => {
+                errors += 1;
+                if errors <= 3 {
+                    tracing::warn!("frame {}: no shape: {e}", m.sequence);
+                }
+                continue;
+            }
+        };
+        shapes += 1;
+        if let Some((tx, ty)) = tips.at(m.frame_host_time_ns) {
+            let (x, y) = out.shape.tip();
+            tip_errors.push((x - tx).hypot(y - ty));
+        }
+        if let Some(l) = &cfg.live {
+            l.offer(recording::AnyMessage::Shape(out.message.clone()));
+            l.offer(recording::AnyMessage::Scene(out.scene.clone()));
+        }
+        if let Ok(guard) = current.lock()
+            && let Some(w) = guard.as_ref()
+        {
+            w.send(out.message);
+            w.send(out.scene);
+        }
+    }
+    crate::live_view::shape_text(shapes, errors, &tip_errors)
 }
 
 #[cfg(test)]
@@ -500,6 +635,12 @@ mod tests {
                     regressor_skipped: false,
                 },
             },
+            frame: Arc::new(odisi::Received {
+                host_time_ns: u64::from(i),
+                checksum_ok: None,
+                measurement: odisi::Measurement::default(),
+            }),
+            motor_mm: None,
         })
     }
 

@@ -170,6 +170,31 @@ impl ShapeStream {
     }
 }
 
+/// The shape-from-strain line of a summary, with the tip error against the virtual rig's true
+/// tip when there was one.
+pub fn shape_text(shapes: u64, errors: u64, tip_errors_mm: &[f64]) -> String {
+    let mut e = tip_errors_mm.to_vec();
+    e.sort_unstable_by(f64::total_cmp);
+    let q = |p: f64| clf_infer::metrics::percentile_sorted(&e, p);
+    #[allow(clippy::cast_precision_loss)]
+    let mean = (!e.is_empty()).then(|| e.iter().sum::<f64>() / e.len() as f64);
+    let opt = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |x| format!("{x:.3}"));
+    let mut s = format!("  shape from strain: {shapes} shapes ({errors} refused)");
+    if e.is_empty() {
+        s.push_str("; tip error: no true tip to compare with\n");
+    } else {
+        s.push_str(&format!(
+            "; tip error against the rig's true tip mm: mean {}, p50 {}, p95 {}, max {} ({} frames)\n",
+            opt(mean),
+            opt(q(50.0)),
+            opt(q(95.0)),
+            opt(q(100.0)),
+            e.len()
+        ));
+    }
+    s
+}
+
 /// The tendon travel of a motor input, when there is one.
 pub fn motor_mm(m: clf_infer::MotorInput) -> Option<f64> {
     match m {

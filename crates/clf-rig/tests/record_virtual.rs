@@ -99,6 +99,7 @@ async fn run_with(
         virtual_rig: Some(virtual_rig),
         override_startup_checks: false,
         home_ticks: None,
+        live: None,
     };
     let mut reports = record(opts).await.unwrap();
     assert_eq!(reports.len(), 1);

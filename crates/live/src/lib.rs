@@ -368,9 +368,15 @@ impl LiveServer {
     /// Hand a message to the server. Never blocks: when the server's input queue is full the
     /// message is dropped and counted.
     pub fn offer(&self, msg: AnyMessage) {
-        self.shared.offered.fetch_add(1, Ordering::Relaxed);
-        if self.tx.try_send((msg, Instant::now())).is_err() {
-            self.shared.ingress_dropped.fetch_add(1, Ordering::Relaxed);
+        offer(&self.tx, &self.shared, msg);
+    }
+
+    /// A handle that offers messages from another task or thread (cheap to clone); the
+    /// server's owner keeps [`LiveServer::shutdown`].
+    pub fn sender(&self) -> LiveSender {
+        LiveSender {
+            tx: self.tx.clone(),
+            shared: self.shared.clone(),
         }
     }
 
@@ -390,6 +396,34 @@ impl LiveServer {
             let _ = s.send(());
         }
         self.thread.take().and_then(|t| t.join().ok().flatten())
+    }
+}
+
+fn offer(tx: &mpsc::Sender<(AnyMessage, Instant)>, shared: &Shared, msg: AnyMessage) {
+    shared.offered.fetch_add(1, Ordering::Relaxed);
+    if tx.try_send((msg, Instant::now())).is_err() {
+        shared.ingress_dropped.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// Offers messages to a [`LiveServer`] from anywhere ([`LiveServer::sender`]); like
+/// [`LiveServer::offer`] it never blocks. Messages offered after the server shut down are
+/// counted as dropped at its input.
+#[derive(Clone)]
+pub struct LiveSender {
+    tx: mpsc::Sender<(AnyMessage, Instant)>,
+    shared: Arc<Shared>,
+}
+
+impl std::fmt::Debug for LiveSender {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LiveSender").finish_non_exhaustive()
+    }
+}
+
+impl LiveSender {
+    pub fn offer(&self, msg: AnyMessage) {
+        offer(&self.tx, &self.shared, msg);
     }
 }
 

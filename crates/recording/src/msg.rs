@@ -802,6 +802,7 @@ any_message_from!(
     ProtocolEvent(ProtocolEvent),
     ContactEstimate(ContactEstimate),
     ContactTruth(ContactTruth),
+    Shape(Shape),
 );
 
 impl AnyMessage {

@@ -11,6 +11,9 @@ use crate::cdr::{CdrReader, CdrWriter};
 use crate::error::CdrError;
 use crate::msg::{RosMessage, Shape, Topic};
 
+/// Points of the shape's line strips in a scene (at most one more: the tip).
+pub const SCENE_POINTS: usize = 64;
+
 /// The frame of every marker: the robot's base.
 pub const SCENE_FRAME: &str = "clf_base";
 
@@ -369,12 +372,18 @@ impl Scene {
             stamp_ns: t,
             ..VizMarker::default()
         };
-        let points: Vec<[f64; 3]> = shape
-            .x_mm
-            .iter()
-            .zip(&shape.y_mm)
-            .map(|(&x, &y)| [f64::from(x) * MM, f64::from(y) * MM, 0.0])
-            .collect();
+        // At most SCENE_POINTS + 1 points along the line (every `step`-th, and the tip): a
+        // 3D view needs no more, and the file carries a scene per estimate.
+        let n = shape.x_mm.len().min(shape.y_mm.len());
+        let step = n.div_ceil(SCENE_POINTS).max(1);
+        let point = |i: usize| {
+            let (x, y) = (shape.x_mm[i], shape.y_mm[i]);
+            [f64::from(x) * MM, f64::from(y) * MM, 0.0]
+        };
+        let mut points: Vec<[f64; 3]> = (0..n).step_by(step).map(point).collect();
+        if n > 0 && !(n - 1).is_multiple_of(step) {
+            points.push(point(n - 1));
+        }
         let mut markers = vec![
             VizMarker {
                 action: action::DELETE_ALL,
@@ -562,7 +571,7 @@ mod tests {
         let scene = Scene::from_shape(&shape, Some(60.0), g);
         let by = |ns: &str| scene.markers.iter().find(|m| m.ns == ns).unwrap();
         assert_eq!(scene.markers[0].action, action::DELETE_ALL);
-        assert_eq!(by("backbone").points.len(), 51);
+        assert_eq!(by("backbone").points.len(), 51); // 51 points: all of them
         // The probe's centre is r + r_p from the backbone toward the centre of curvature.
         let p = by("probe").position;
         let d = ((p[0] - 0.0).hypot(p[1] - 0.1)) / MM;

@@ -162,7 +162,7 @@ impl Summary {
             s.push_str(&t.text());
         }
         if self.shapes > 0 || self.shape_errors > 0 {
-            s.push_str(&shape_text(
+            s.push_str(&crate::live_view::shape_text(
                 self.shapes,
                 self.shape_errors,
                 &self.tip_errors_mm,
@@ -205,27 +205,4 @@ pub(super) fn empty_summary(end: End, started: Instant, client: &Client, channel
         tip_errors_mm: Vec::new(),
         live: None,
     }
-}
-
-/// The shape-from-strain line of the summary.
-pub(super) fn shape_text(shapes: u64, errors: u64, tip_errors_mm: &[f64]) -> String {
-    let mut e = tip_errors_mm.to_vec();
-    e.sort_unstable_by(f64::total_cmp);
-    let q = |p: f64| clf_infer::metrics::percentile_sorted(&e, p);
-    #[allow(clippy::cast_precision_loss)]
-    let mean = (!e.is_empty()).then(|| e.iter().sum::<f64>() / e.len() as f64);
-    let mut s = format!("  shape from strain: {shapes} shapes ({errors} refused)");
-    if e.is_empty() {
-        s.push_str("; tip error: no true tip to compare with\n");
-    } else {
-        s.push_str(&format!(
-            "; tip error against the rig's true tip mm: mean {}, p50 {}, p95 {}, max {} ({} frames)\n",
-            opt(mean, ""),
-            opt(q(50.0), ""),
-            opt(q(95.0), ""),
-            opt(q(100.0), ""),
-            e.len()
-        ));
-    }
-    s
 }

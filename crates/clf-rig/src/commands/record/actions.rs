@@ -38,6 +38,10 @@ pub(super) struct Run<'a> {
     pub(super) truth_samples: u64,
     pub(super) strain_times: VecDeque<u64>,
     pub(super) stale_goal_writes: usize,
+    /// `--live`: every message of the file goes there too.
+    pub(super) view: Option<live::LiveSender>,
+    /// `--infer` on the virtual rig: the true tips the shapes are scored against.
+    pub(super) truth_tips: Option<crate::estimate::TruthTips>,
 }
 
 impl Run<'_> {
@@ -50,6 +54,10 @@ impl Run<'_> {
 
     /// Queue a message for the file; a full queue drops it and counts it in `dropped`.
     pub(super) fn send(&mut self, m: impl Into<recording::AnyMessage>) {
+        let m = m.into();
+        if let Some(v) = &self.view {
+            v.offer(m.clone());
+        }
         if !self.out.send(m) {
             self.dropped += 1;
         }

@@ -226,6 +226,7 @@ pub(super) fn start_live(
     cascade: clf_infer::Cascade,
     opts: &RecordOptions,
     dev: &Devices,
+    view: Option<live::LiveSender>,
 ) -> anyhow::Result<estimate::LiveEstimates> {
     let channel = opts.config.odisi.channel;
     let md = dev.odisi.metadata().borrow().clone();
@@ -252,6 +253,11 @@ pub(super) fn start_live(
         crate::config::motor_poll_period(opts.config.motor.baud),
         opts.estimates.as_deref(),
         ros2,
+        estimate::ShapeSinkConfig {
+            live: view,
+            metadata: dev.odisi.metadata(),
+            channel,
+        },
     )
 }
 

@@ -68,6 +68,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::Context;
+use recording::Topic;
 use rig_sim::TestId;
 
 use crate::cli::RecordArgs;
@@ -109,6 +110,8 @@ pub struct RecordOptions {
     pub override_startup_checks: bool,
     /// Present Position of the rig's home, ticks (`None`: home is where the servo stands).
     pub home_ticks: Option<i64>,
+    /// Serve the recording live on this address (`--live`).
+    pub live: Option<std::net::SocketAddr>,
 }
 
 /// See [`RecordOptions::on_event`].
@@ -208,6 +211,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
         virtual_rig: None,
         override_startup_checks: args.override_startup_checks,
         home_ticks: args.home_ticks,
+        live: args.live.live,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -248,8 +252,28 @@ pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> 
         .transpose()?;
     let mut signals = OperatorSignals::listen().context("installing the Ctrl-C handler")?;
     let mut dev = bringup::connect(&opts).await?;
+    let view = match opts.live {
+        Some(addr) => {
+            let mut topics = vec![
+                Topic::Strain,
+                Topic::ActuatorState,
+                Topic::ActuatorCommand,
+                Topic::Force,
+                Topic::ProtocolEvent,
+            ];
+            if dev.sim.is_virtual() {
+                topics.extend([Topic::ContactTruth, Topic::Markers]);
+            }
+            if cascade.is_some() {
+                topics.extend([Topic::ContactEstimate, Topic::Shape, Topic::Scene]);
+            }
+            crate::live_view::start(Some(addr), "clf-rig record", &topics)?
+        }
+        None => None,
+    };
+    let sender = view.as_ref().map(live::LiveServer::sender);
     let live = match cascade {
-        Some(c) => Some(bringup::start_live(c, &opts, &dev)?),
+        Some(c) => Some(bringup::start_live(c, &opts, &dev, sender.clone())?),
         None => None,
     };
     let mut reports = Vec::new();
@@ -258,8 +282,14 @@ pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> 
         if !dev.sim.is_virtual() {
             prompt_operator(*test, i, tests.len()).await?;
         }
-        let report =
-            test_loop::run_test(&mut opts, &mut dev, *test, &mut signals, live.as_ref()).await?;
+        let report = test_loop::run_test(
+            &mut opts,
+            &mut dev,
+            *test,
+            &mut signals,
+            (live.as_ref(), sender.as_ref()),
+        )
+        .await?;
         let stop = !report.completed;
         output::print_summary(&report, opts.quiet)?;
         reports.push(report);
@@ -275,6 +305,9 @@ pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> 
     drop(signals);
     if let Some(l) = live {
         tracing::info!("{}", l.finish().text());
+    }
+    if let Some(v) = view {
+        tracing::info!("{}", crate::live_view::summary(v).0.trim_end());
     }
     dev.motor_task.abort();
     let _ = dev.gauge.stop().await;

@@ -181,6 +181,9 @@ pub(super) fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u6
     }
     for t in truth {
         run.truth_samples += 1;
+        if let (Some(tips), Some(x), Some(y)) = (&run.truth_tips, t.tip_x_mm, t.tip_y_mm) {
+            tips.push(t.host_time_ns, x, y);
+        }
         run.send(recording::ContactTruth {
             host_time_ns: t.host_time_ns,
             contact: t.in_contact,

@@ -23,7 +23,7 @@ pub(super) async fn run_test(
     dev: &mut Devices,
     test: TestId,
     signals: &mut OperatorSignals,
-    live: Option<&estimate::LiveEstimates>,
+    (live, view): (Option<&estimate::LiveEstimates>, Option<&live::LiveSender>),
 ) -> anyhow::Result<TestReport> {
     let path = opts.out_dir.join(format!("{test}.mcap"));
     let info = recording_info(opts, test, dev);
@@ -78,6 +78,8 @@ pub(super) async fn run_test(
         truth_samples: 0,
         strain_times: VecDeque::new(),
         stale_goal_writes: 0,
+        view: view.cloned(),
+        truth_tips: live.map(|l| l.truth_tips().clone()),
     };
     // The interrogator's metadata (sensor layout, status) heads every file; changes follow.
     if let Some(md) = metadata_rx.borrow_and_update().clone() {
