@@ -88,6 +88,18 @@ pub fn dtype_error(arg: &str, expected: &str, got: &str) -> PyErr {
 
 // --- clf-infer ------------------------------------------------------------------------------
 
+/// `clf_infer::ShapeError` (shape from strain), variant by variant: bad parameters and frames
+/// without a finite gauge cannot be processed; a frame with no gauge on the robot has the
+/// wrong layout.
+pub fn shape_from_strain(e: clf_infer::ShapeError) -> PyErr {
+    use clf_infer::ShapeError as E;
+    let msg = e.to_string();
+    match e {
+        E::Parameter { .. } | E::AllNan => PreprocessError::new_err(msg),
+        E::NoGauge { .. } => ShapeError::new_err(msg),
+    }
+}
+
 /// `clf_infer::PreprocessError`, variant by variant.
 pub fn preprocess(e: clf_infer::PreprocessError) -> PyErr {
     use clf_infer::PreprocessError as E;

@@ -156,6 +156,110 @@ fn cnn_input_batch<'py>(
     Ok((xs.into_pyarray(py), xm.into_pyarray(py)))
 }
 
+/// Shapes of the backbone from strain frames `(n, G)` float32 (gauge 0 at the parameters'
+/// `first_gauge_mm`), in order, by `clf_infer::ShapeTracker`: with `motor_mm` `(n,)` float64
+/// (tendon travel, NaN = unknown) and `track_scale`, the strain scale is measured against the
+/// tendon's travel; `contact_mm` `(n,)` float64 (NaN = no contact) bridges the contact's
+/// imprint. `params_json` overrides fields of `ShapeParams` (JSON object). Returns a dict:
+/// `s_mm` `(P,)`, `x_mm`, `y_mm`, `curvature_per_m` `(n, P)`, `tip_x_mm`, `tip_y_mm`,
+/// `tip_angle_deg`, `axial_ue`, `scale` `(n,)`, all float64.
+#[pyfunction]
+#[pyo3(signature = (strain, motor_mm = None, contact_mm = None, params_json = None, track_scale = true))]
+fn shape_batch<'py>(
+    py: Python<'py>,
+    strain: &Bound<'py, PyAny>,
+    motor_mm: Option<&Bound<'py, PyAny>>,
+    contact_mm: Option<&Bound<'py, PyAny>>,
+    params_json: Option<&str>,
+    track_scale: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let strain = f32_2d(strain, "strain")?;
+    let x = strain.as_array().to_owned();
+    let n = x.nrows();
+    let column = |a: Option<&Bound<'py, PyAny>>, name: &str| -> PyResult<Vec<f64>> {
+        match a {
+            None => Ok(vec![f64::NAN; n]),
+            Some(a) => {
+                let v = f64_1d(a, name)?.as_array().to_vec();
+                if v.len() == n {
+                    Ok(v)
+                } else {
+                    Err(error::shape_error(name, &format!("({n},)"), &[v.len()]))
+                }
+            }
+        }
+    };
+    let motor = column(motor_mm, "motor_mm")?;
+    let contact = column(contact_mm, "contact_mm")?;
+    let params: clf_infer::ShapeParams = match params_json {
+        Some(j) => serde_json::from_str(j)
+            .map_err(|e| error::PreprocessError::new_err(format!("shape parameters: {e}")))?,
+        None => clf_infer::ShapeParams::default(),
+    };
+    let kinematics = track_scale.then(clf_infer::TendonKinematics::default);
+    let shapes = py
+        .detach(|| {
+            let mut tracker = clf_infer::ShapeTracker::new(params, kinematics)?;
+            let mut row = vec![0.0f32; x.ncols()];
+            let mut out = Vec::with_capacity(n);
+            for (i, src) in x.axis_iter(Axis(0)).enumerate() {
+                row.iter_mut().zip(src.iter()).for_each(|(r, s)| *r = *s);
+                let m = motor.get(i).copied().filter(|v| v.is_finite());
+                let c = contact.get(i).copied().filter(|v| v.is_finite());
+                let shape = tracker.update(&row, m, c)?;
+                out.push((shape, tracker.scale()));
+            }
+            Ok(out)
+        })
+        .map_err(error::shape_from_strain)?;
+    let p = shapes.first().map_or(0, |(s, _)| s.s_mm.len());
+    let mut xs = Array2::<f64>::from_elem((n, p), f64::NAN);
+    let mut ys = xs.clone();
+    let mut ks = xs.clone();
+    for (i, (s, _)) in shapes.iter().enumerate() {
+        if s.s_mm.len() != p {
+            return Err(error::shape_error(
+                "shape points",
+                &format!("({p},)"),
+                &[s.s_mm.len()],
+            ));
+        }
+        for (dst, src) in [
+            (&mut xs, &s.x_mm),
+            (&mut ys, &s.y_mm),
+            (&mut ks, &s.curvature_per_m),
+        ] {
+            dst.index_axis_mut(Axis(0), i)
+                .iter_mut()
+                .zip(src)
+                .for_each(|(d, v)| *d = *v);
+        }
+    }
+    let col = |f: fn(&(clf_infer::Shape, f64)) -> f64| {
+        PyArray1::from_vec(py, shapes.iter().map(f).collect())
+    };
+    let d = PyDict::new(py);
+    d.set_item(
+        "s_mm",
+        PyArray1::from_vec(
+            py,
+            shapes
+                .first()
+                .map(|(s, _)| s.s_mm.clone())
+                .unwrap_or_default(),
+        ),
+    )?;
+    d.set_item("x_mm", xs.into_pyarray(py))?;
+    d.set_item("y_mm", ys.into_pyarray(py))?;
+    d.set_item("curvature_per_m", ks.into_pyarray(py))?;
+    d.set_item("tip_x_mm", col(|(s, _)| s.tip().0))?;
+    d.set_item("tip_y_mm", col(|(s, _)| s.tip().1))?;
+    d.set_item("tip_angle_deg", col(|(s, _)| s.tip_angle_deg()))?;
+    d.set_item("axial_ue", col(|(s, _)| s.axial_ue))?;
+    d.set_item("scale", col(|(_, k)| *k))?;
+    Ok(d)
+}
+
 /// A model bundle loaded and validated by `clf-infer`, run by the Rust cascade.
 #[pyclass(module = "clf_rig._native", name = "Cascade", unsendable)]
 struct PyCascade {
@@ -287,6 +391,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gb_features, m)?)?;
     m.add_function(wrap_pyfunction!(gb_features_batch, m)?)?;
     m.add_function(wrap_pyfunction!(cnn_input_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(shape_batch, m)?)?;
     m.add_class::<PyCascade>()?;
     Ok(())
 }

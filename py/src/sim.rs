@@ -99,6 +99,8 @@ fn simulate_protocol<'py>(
     d.set_item("truth_s_c_mm", col(|f| f.truth.s_c_mm))?;
     d.set_item("design_s_mm", col(|f| f.truth.design_s_mm))?;
     d.set_item("truth_axial_force_n", col(|f| f.truth.axial_force_n))?;
+    d.set_item("truth_tip_x_mm", col(|f| f.truth.tip_x_mm))?;
+    d.set_item("truth_tip_y_mm", col(|f| f.truth.tip_y_mm))?;
     d.set_item(
         "test_id",
         frames

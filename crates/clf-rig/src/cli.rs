@@ -143,6 +143,9 @@ pub struct SimArgs {
     /// Strain frame rate, Hz (overrides the configuration).
     #[arg(long)]
     pub strain_rate_hz: Option<f64>,
+    /// Serve the virtual rig's truth and markers live (Foxglove WebSocket); see infer's --live.
+    #[command(flatten)]
+    pub live: crate::live_view::LiveArgs,
 }
 
 #[derive(Debug, Args)]

@@ -387,7 +387,7 @@ pub struct ShapeSinkConfig {
 /// written, [`LiveEstimates::attach`]) and an optional JSON-lines sink.
 pub struct LiveEstimates {
     estimator: Estimator,
-    current: Arc<std::sync::Mutex<Option<crate::writer::WriterHandle>>>,
+    current: Arc<std::sync::Mutex<Option<(crate::writer::WriterHandle, u64)>>>,
     written: Arc<AtomicU64>,
     sinks: Vec<std::thread::JoinHandle<()>>,
     ros2: Option<std::thread::JoinHandle<String>>,
@@ -412,7 +412,8 @@ impl LiveEstimates {
         shape: ShapeSinkConfig,
     ) -> anyhow::Result<Self> {
         let mut fanout = Fanout::default();
-        let current: Arc<std::sync::Mutex<Option<crate::writer::WriterHandle>>> = Arc::default();
+        let current: Arc<std::sync::Mutex<Option<(crate::writer::WriterHandle, u64)>>> =
+            Arc::default();
         let written = Arc::new(AtomicU64::new(0));
         let mut sinks = Vec::new();
 
@@ -424,7 +425,9 @@ impl LiveEstimates {
                 .spawn(move || {
                     while let Some(m) = rx.blocking_recv() {
                         let Ok(guard) = cur.lock() else { return };
-                        if let Some(w) = guard.as_ref()
+                        // Only estimates of frames that arrived since the file began.
+                        if let Some((w, from)) = guard.as_ref()
+                            && m.frame_host_time_ns >= *from
                             && w.send(crate::messages::estimate(
                                 m.frame_host_time_ns,
                                 m.host_time_ns,
@@ -513,10 +516,11 @@ impl LiveEstimates {
         })
     }
 
-    /// Log estimates into `w` from now on.
+    /// Log estimates into `w` from now on: those of frames that arrive from now on (an
+    /// estimate of an earlier frame still in a sink's queue is not of this file).
     pub fn attach(&self, w: crate::writer::WriterHandle) {
         if let Ok(mut c) = self.current.lock() {
-            *c = Some(w);
+            *c = Some((w, odisi::system_now_ns()));
         }
         self.written.store(0, Ordering::Relaxed);
     }
@@ -550,7 +554,7 @@ impl LiveEstimates {
 /// written and to the live view, with the live estimate; returns its summary line.
 fn shape_sink(
     rx: &mut mpsc::Receiver<Arc<EstimateMsg>>,
-    current: &std::sync::Mutex<Option<crate::writer::WriterHandle>>,
+    current: &std::sync::Mutex<Option<(crate::writer::WriterHandle, u64)>>,
     tips: &TruthTips,
     cfg: &ShapeSinkConfig,
 ) -> String {
@@ -602,7 +606,8 @@ fn shape_sink(
             l.offer(recording::AnyMessage::Scene(out.scene.clone()));
         }
         if let Ok(guard) = current.lock()
-            && let Some(w) = guard.as_ref()
+            && let Some((w, from)) = guard.as_ref()
+            && m.frame_host_time_ns >= *from
         {
             w.send(out.message);
             w.send(out.scene);

@@ -111,6 +111,33 @@ pub fn estimate(
     }
 }
 
+/// `/sim/truth` for one truth line of the virtual rig.
+pub fn contact_truth(t: &crate::sim_control::TruthLine) -> recording::ContactTruth {
+    recording::ContactTruth {
+        host_time_ns: t.host_time_ns,
+        contact: t.in_contact,
+        location_mm: t.s_c_mm.unwrap_or(f64::NAN),
+        force_n: t.axial_force_n.unwrap_or(f64::NAN),
+    }
+}
+
+/// `/mocap/markers` for one marker frame of the virtual rig.
+pub fn markers(m: crate::sim_control::MarkerLine) -> recording::Markers {
+    recording::Markers {
+        host_time_ns: m.host_time_ns,
+        frame: m.frame,
+        markers: m
+            .markers
+            .into_iter()
+            .map(|k| recording::Marker {
+                position_mm: k.position_or_nan(),
+                name: k.name,
+                occluded: k.occluded,
+            })
+            .collect(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

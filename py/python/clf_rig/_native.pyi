@@ -44,6 +44,14 @@ class Cascade:
     ) -> dict[str, NDArray]: ...
     def verify_golden(self) -> dict[str, object]: ...
 
+def shape_batch(
+    strain: NDArray[np.float32],
+    motor_mm: NDArray[np.float64] | None = None,
+    contact_mm: NDArray[np.float64] | None = None,
+    params_json: str | None = None,
+    track_scale: bool = True,
+) -> dict[str, NDArray[np.float64]]: ...
+
 # --- rig-sim: batch mode of the virtual rig ----------------------------------------------------
 
 def rig_params_default_json() -> str: ...

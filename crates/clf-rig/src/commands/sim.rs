@@ -81,10 +81,24 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         }
         tracing::info!("virtual rig running (obstacle at {test}, seed {seed}); Ctrl-C to stop");
         let server = tokio::spawn(sim_control::serve(listener, vr.rig().clone(), token));
+        let view = crate::live_view::start(
+            args.live.live,
+            "clf-rig sim",
+            &[recording::Topic::ContactTruth, recording::Topic::Markers],
+        )?;
+        let view_task = view
+            .as_ref()
+            .map(|v| tokio::spawn(serve_live(vr.rig().clone(), v.sender())));
         let console = tokio::spawn(operator_console(vr.rig().clone()));
         signals.next().await;
         server.abort();
         console.abort();
+        if let Some(t) = view_task {
+            t.abort();
+        }
+        if let Some(v) = view {
+            tracing::info!("{}", crate::live_view::summary(v).0.trim_end());
+        }
         let stats = vr.stats();
         tracing::info!(
             "virtual rig stopped: {} solves, {} reused, {} failed",
@@ -104,6 +118,27 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
 
 /// Operator commands typed on stdin (rig-sim's text commands), until stdin closes. A line
 /// that is not UTF-8 or too long is refused and the console goes on.
+/// `--live`: the newest truth and a marker frame every 20 ms (50 Hz, the rig's own truth rate at
+/// most), read without taking anything from the control channel's stream.
+async fn serve_live(rig: rig_sim::virtual_rig::SharedRig, view: live::LiveSender) {
+    let mut iv = tokio::time::interval(std::time::Duration::from_millis(20));
+    let (mut last, mut frame) = (0u64, 0u64);
+    loop {
+        iv.tick().await;
+        if let Some(t) = rig.latest_truth()
+            && t.host_time_ns != last
+        {
+            last = t.host_time_ns;
+            let line = sim_control::TruthLine::from(&t);
+            view.offer(crate::messages::contact_truth(&line).into());
+        }
+        let now = odisi::system_now_ns();
+        frame += 1;
+        let m = sim_control::MarkerLine::new(now, frame, rig.markers(now));
+        view.offer(crate::messages::markers(m).into());
+    }
+}
+
 async fn operator_console(rig: rig_sim::virtual_rig::SharedRig) {
     use rig_sim::devices::OperatorCommand;
     use sim_control::{LineRead, MAX_LINE, read_line_bounded};

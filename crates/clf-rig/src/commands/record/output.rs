@@ -184,27 +184,10 @@ pub(super) fn log_sim_streams(run: &mut Run<'_>, now: u64, marker_frame: &mut u6
         if let (Some(tips), Some(x), Some(y)) = (&run.truth_tips, t.tip_x_mm, t.tip_y_mm) {
             tips.push(t.host_time_ns, x, y);
         }
-        run.send(recording::ContactTruth {
-            host_time_ns: t.host_time_ns,
-            contact: t.in_contact,
-            location_mm: t.s_c_mm.unwrap_or(f64::NAN),
-            force_n: t.axial_force_n.unwrap_or(f64::NAN),
-        });
+        run.send(crate::messages::contact_truth(&t));
     }
     for m in markers {
-        run.send(recording::Markers {
-            host_time_ns: m.host_time_ns,
-            frame: m.frame,
-            markers: m
-                .markers
-                .into_iter()
-                .map(|k| recording::Marker {
-                    position_mm: k.position_or_nan(),
-                    name: k.name,
-                    occluded: k.occluded,
-                })
-                .collect(),
-        });
+        run.send(crate::messages::markers(m));
     }
 }
 
