@@ -18,10 +18,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mcap.reader import make_reader  # noqa: E402
-from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 
 TOPICS = (
     "/odisi/strain",
@@ -37,7 +37,9 @@ def read(path: Path) -> dict[str, list[tuple[int, object]]]:
     out: dict[str, list[tuple[int, object]]] = {t: [] for t in TOPICS}
     with path.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _, channel, message, msg in reader.iter_decoded_messages(topics=list(TOPICS)):
+        for _, channel, message, msg in reader.iter_decoded_messages(
+            topics=list(TOPICS)
+        ):
             out[channel.topic].append((message.log_time, msg))
     for v in out.values():
         v.sort(key=lambda x: x[0])
@@ -63,10 +65,16 @@ def main() -> None:
         if not d[t]:
             raise SystemExit(f"{args.recording}: no {t} messages (record with --infer)")
     # The frame of the largest estimated force, else the last one.
-    forces = [(m.force_n if math.isfinite(m.force_n) else -1.0, t) for t, m in d["/clf/estimate"]]
+    forces = [
+        (m.force_n if math.isfinite(m.force_n) else -1.0, t)
+        for t, m in d["/clf/estimate"]
+    ]
     _, t_est = max(forces)
     est = latest(d["/clf/estimate"], t_est)
-    shape = min(d["/clf/shape"], key=lambda x: abs(x[1].frame_host_time_ns - est.frame_host_time_ns))[1]
+    shape = min(
+        d["/clf/shape"],
+        key=lambda x: abs(x[1].frame_host_time_ns - est.frame_host_time_ns),
+    )[1]
     scene = latest(d["/clf/scene"], shape.host_time_ns) or d["/clf/scene"][0][1]
     strain = latest(d["/odisi/strain"], est.frame_host_time_ns)
     t0 = d["/clf/estimate"][0][0]
@@ -101,25 +109,53 @@ def main() -> None:
             xs = [p.x * 1e3 for p in m.points]
             ys = [p.y * 1e3 for p in m.points]
             if m.ns == "body":
-                ax_scene.plot(xs, ys, color=color, alpha=m.color.a, lw=14, solid_capstyle="round")
+                ax_scene.plot(
+                    xs, ys, color=color, alpha=m.color.a, lw=14, solid_capstyle="round"
+                )
             else:
-                ax_scene.plot(xs, ys, color=color, lw=1.5, label="backbone (shape from strain)")
+                ax_scene.plot(
+                    xs, ys, color=color, lw=1.5, label="backbone (shape from strain)"
+                )
         elif m.type == 2:  # SPHERE
-            label = {"tip": "tip", "contact": "estimated contact", "truth": "true contact"}.get(m.ns)
-            ax_scene.plot(m.pose.position.x * 1e3, m.pose.position.y * 1e3, "o", color=color, ms=7, label=label)
+            label = {
+                "tip": "tip",
+                "contact": "estimated contact",
+                "truth": "true contact",
+            }.get(m.ns)
+            ax_scene.plot(
+                m.pose.position.x * 1e3,
+                m.pose.position.y * 1e3,
+                "o",
+                color=color,
+                ms=7,
+                label=label,
+            )
         elif m.type == 3:  # CYLINDER: the probe, seen end on
             ax_scene.add_patch(
-                plt.Circle((m.pose.position.x * 1e3, m.pose.position.y * 1e3), m.scale.x * 500, color=color, label="probe")
+                plt.Circle(
+                    (m.pose.position.x * 1e3, m.pose.position.y * 1e3),
+                    m.scale.x * 500,
+                    color=color,
+                    label="probe",
+                )
             )
         elif m.type == 0 and len(m.points) == 2:  # ARROW
             a, b = m.points
-            ax_scene.annotate("", xy=(b.x * 1e3, b.y * 1e3), xytext=(a.x * 1e3, a.y * 1e3),
-                              arrowprops={"arrowstyle": "->", "color": color, "lw": 2})
+            ax_scene.annotate(
+                "",
+                xy=(b.x * 1e3, b.y * 1e3),
+                xytext=(a.x * 1e3, a.y * 1e3),
+                arrowprops={"arrowstyle": "->", "color": color, "lw": 2},
+            )
         elif m.type == 9:  # TEXT_VIEW_FACING
-            ax_scene.text(m.pose.position.x * 1e3, m.pose.position.y * 1e3, m.text, fontsize=9)
+            ax_scene.text(
+                m.pose.position.x * 1e3, m.pose.position.y * 1e3, m.text, fontsize=9
+            )
     ax_scene.set_aspect("equal")
     ax_scene.grid(True, alpha=0.3)
-    ax_scene.set_title("3D panel: /clf/scene, seen from above (mm, base frame clf_base)")
+    ax_scene.set_title(
+        "3D panel: /clf/scene, seen from above (mm, base frame clf_base)"
+    )
     ax_scene.legend(loc="lower right", fontsize=8)
 
     ax_shape.plot(shape.x_mm, shape.y_mm)
@@ -130,7 +166,11 @@ def main() -> None:
     prob = [m.contact_probability for lt, m in d["/clf/estimate"] if lt <= t_est]
     ax_prob.plot(t, prob, label="probability")
     tt = [(lt - t0) / 1e9 for lt, _ in d["/sim/truth"] if lt <= t_est]
-    ax_prob.plot(tt, [float(m.contact) for lt, m in d["/sim/truth"] if lt <= t_est], label="contact (virtual rig)")
+    ax_prob.plot(
+        tt,
+        [float(m.contact) for lt, m in d["/sim/truth"] if lt <= t_est],
+        label="contact (virtual rig)",
+    )
     ax_prob.set_ylim(-0.05, 1.05)
     ax_prob.set_title("Contact probability and contact")
     ax_prob.legend(fontsize=8)
@@ -138,8 +178,12 @@ def main() -> None:
     fe = [m.force_n for lt, m in d["/clf/estimate"] if lt <= t_est]
     ax_force.plot(t, fe, label="estimate")
     tg = [(lt - t0) / 1e9 for lt, _ in d["/gauge/force"] if lt <= t_est]
-    ax_force.plot(tg, [m.force_n for lt, m in d["/gauge/force"] if lt <= t_est], label="gauge")
-    ax_force.plot(tt, [m.force_n for lt, m in d["/sim/truth"] if lt <= t_est], label="virtual rig")
+    ax_force.plot(
+        tg, [m.force_n for lt, m in d["/gauge/force"] if lt <= t_est], label="gauge"
+    )
+    ax_force.plot(
+        tt, [m.force_n for lt, m in d["/sim/truth"] if lt <= t_est], label="virtual rig"
+    )
     ax_force.set_title("Force (N): estimate, gauge, virtual rig")
     ax_force.set_xlabel("s since the first estimate")
     ax_force.legend(fontsize=8)

@@ -28,8 +28,10 @@ def test_the_tip_follows_the_rig_and_the_tendon_scale_helps(run: dict[str, objec
     nominal = _native.shape_batch(strain, motor, _contact(run), track_scale=False)
     n = strain.shape[0]
     p = tracked["s_mm"].shape[0]
-    assert tracked["x_mm"].shape == (n, p) and tracked["y_mm"].shape == (n, p)
-    assert tracked["s_mm"][0] == 0.0 and tracked["s_mm"][-1] == pytest.approx(170.0)
+    assert tracked["x_mm"].shape == (n, p)
+    assert tracked["y_mm"].shape == (n, p)
+    assert tracked["s_mm"][0] == 0.0
+    assert tracked["s_mm"][-1] == pytest.approx(170.0)
     np.testing.assert_allclose(tracked["x_mm"][:, -1], tracked["tip_x_mm"])
     true_tip = np.stack([run["truth_tip_x_mm"], run["truth_tip_y_mm"]], axis=1)
 
@@ -40,7 +42,8 @@ def test_the_tip_follows_the_rig_and_the_tendon_scale_helps(run: dict[str, objec
     err, err_nominal = tip_error(tracked), tip_error(nominal)
     # The bend reaches tens of mm at the tip; the shape stays within a few mm of it.
     assert np.abs(true_tip[:, 1]).max() > 50.0
-    assert err.mean() < 2.0 and err.max() < 5.0, (err.mean(), err.max())
+    assert err.mean() < 2.0, err.mean()
+    assert err.max() < 5.0, err.max()
     assert err.mean() < err_nominal.mean(), (err.mean(), err_nominal.mean())
     assert (nominal["scale"] == 1.0).all()
     assert abs(tracked["scale"][-1] - 1.0) > 0.01  # this run's δ is not the nominal one

@@ -238,7 +238,10 @@ def test_schema_texts_are_the_msg_files_and_parse(fixture) -> None:
     assert names == ["clf_msgs/msg/Markers", "clf_msgs/msg/Marker"]
     scene = next(s for s in summary.schemas.values() if s.name.endswith("MarkerArray"))
     names = [n for n, _ in _split_ros2msg(scene.name, scene.data.decode())]
-    assert names[:2] == ["visualization_msgs/msg/MarkerArray", "visualization_msgs/Marker"]
+    assert names[:2] == [
+        "visualization_msgs/msg/MarkerArray",
+        "visualization_msgs/Marker",
+    ]
 
 
 def test_dataset_tables_read_with_pyarrow_and_csv(fixture) -> None:
