@@ -199,7 +199,8 @@ pub fn sim(e: rig_sim::SimError) -> PyErr {
         | E::UnknownTestId(_)
         | E::NoConvergence { .. }
         | E::ContactOffRod { .. }
-        | E::StopForceNotReached { .. } => SimulationError::new_err(msg),
+        | E::StopForceNotReached { .. }
+        | E::ProtocolAborted { .. } => SimulationError::new_err(msg),
     }
 }
 

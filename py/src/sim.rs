@@ -9,20 +9,9 @@ use numpy::PyArray1;
 use numpy::ndarray::Array2;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use rig_sim::{BatchOptions, Frame, Phase, Rig, RigParams, TestId};
+use rig_sim::{BatchOptions, Frame, Rig, RigParams, TestId};
 
 use crate::error;
-
-fn phase_name(p: Phase) -> &'static str {
-    match p {
-        Phase::LeadIn => "lead_in",
-        Phase::Approach => "approach",
-        Phase::Stopping => "stopping",
-        Phase::Dwell => "dwell",
-        Phase::Return => "return",
-        Phase::Settle => "settle",
-    }
-}
 
 /// Run the protocol (`repetitions` runs per test id) on the virtual rig, seeded.
 ///
@@ -49,8 +38,8 @@ fn simulate_protocol<'py>(
             error::SimulationError::new_err(format!("rig parameters are not valid JSON: {e}"))
         })?,
     };
-    params.protocol.rate_hz = rate_hz;
-    params.protocol.repetitions = repetitions;
+    params.batch.rate_hz = rate_hz;
+    params.protocol.procedure.repetitions = repetitions;
     let tests = test_ids
         .iter()
         .map(|t| t.parse::<TestId>().map_err(error::sim))
@@ -121,7 +110,7 @@ fn simulate_protocol<'py>(
         "phase",
         frames
             .iter()
-            .map(|f| phase_name(f.phase))
+            .map(|f| f.phase.to_string())
             .collect::<Vec<_>>(),
     )?;
     d.set_item(

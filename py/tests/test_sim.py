@@ -25,8 +25,9 @@ def test_columns_and_protocol(run) -> None:
     assert run["contact"].dtype == np.bool_
     assert set(run["test_id"]) == {"cc2"}
     assert run["gauge_pitch_mm"] == pytest.approx(0.65)
-    assert run["phase"][0] == "lead_in"
-    assert run["phase"][-1] == "settle"
+    # the protocol runner's phases (experiment::Phase)
+    assert run["phase"][0] == "settling"
+    assert run["phase"][-1] == "returning"
     # the paper's labels: contact = gauge reading >= 0.01 N; the approach stops near 0.10 N
     np.testing.assert_array_equal(run["contact"], run["gauge_force_n"] >= 0.01)
     assert 0.09 <= run["gauge_force_n"].max() <= 0.13

@@ -120,17 +120,19 @@ pub const RECORDING_QUEUE: usize = 65_536;
 /// through the XM430-W350's torque constant (about 1.3 N·m/A at 12 V: 4.1 N·m stall at 2.3 A,
 /// read off the e-manual's performance graph, an estimate) with no no-load part.
 pub fn virtual_rig_config(config: &Config) -> anyhow::Result<VirtualRigConfig> {
-    let mut params = RigParams::default();
-    params.tendon.screw_lead_mm_per_rev = config.motor.lead_mm_per_rev;
+    let params = rig_params(config);
     let compliance = params.probe.compliance_mm_per_n;
     let seed = config.virtual_rig.seed;
+    let gauge_model = params.gauge.clone();
     let mut vr = VirtualRigConfig {
         params,
         seed,
         odisi_bind: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
         strain_rate_hz: config.virtual_rig.strain_rate_hz,
         test: None,
-        gauge: gauge::sim::SimConfig {
+        // The rig model's gauge reading model (noise, filter, resolution), as the batch mode
+        // uses it; the link and its timing from the configuration.
+        gauge: gauge_model.sim_config(gauge::sim::SimConfig {
             wire: Some(gauge::sim::WireModel {
                 baud: config.gauge.baud,
             }),
@@ -144,7 +146,7 @@ pub fn virtual_rig_config(config: &Config) -> anyhow::Result<VirtualRigConfig> {
                 0.0
             },
             ..gauge::sim::SimConfig::default()
-        },
+        }),
         current: CurrentModel {
             no_load_ma: 0.0,
             torque_constant_nm_per_a: 1.3,
@@ -157,6 +159,20 @@ pub fn virtual_rig_config(config: &Config) -> anyhow::Result<VirtualRigConfig> {
     };
     vr.set_motor_baud(config.motor.baud)?;
     Ok(vr)
+}
+
+/// The virtual rig's model for this configuration: the default rig with the configuration's
+/// ball-screw lead, its protocol ([`Config::protocol_params`]) and, for the batch mode, the
+/// recorder's servo poll rate and Profile Acceleration. The in-process virtual rig runs it in
+/// real time; `rig_sim::run_test` on it runs the same protocol in simulated time.
+pub fn rig_params(config: &Config) -> RigParams {
+    let mut params = RigParams::default();
+    params.tendon.screw_lead_mm_per_rev = config.motor.lead_mm_per_rev;
+    params.protocol = config.protocol_params();
+    params.batch.servo_poll_hz =
+        1.0 / crate::config::motor_poll_period(config.motor.baud).as_secs_f64();
+    params.batch.profile_acceleration = config.motor.profile_acceleration;
+    params
 }
 
 /// A connected interrogator.

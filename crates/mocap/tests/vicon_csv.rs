@@ -28,7 +28,7 @@ fn fixture_frames() -> (Vec<MarkerFrame>, f64, Vec<f64>) {
     p.markers.noise_mm = 0.1;
     p.markers.occlusion_prob = 0.0;
     let mut rig = Rig::new(p, 2026).unwrap();
-    let rate_hz = rig.params().protocol.rate_hz;
+    let rate_hz = rig.params().batch.rate_hz;
     let test: TestId = "cv5".parse().unwrap();
     let opts = BatchOptions {
         markers: true,

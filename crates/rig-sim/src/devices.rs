@@ -122,13 +122,14 @@ impl VirtualRigConfig {
 
 impl Default for VirtualRigConfig {
     fn default() -> Self {
-        let gauge = gauge::sim::SimConfig {
-            // 115 200 baud like the rig's gauge link.
+        let params = RigParams::default();
+        // The rig's reading model (the batch mode's too), on a 115 200 baud link like the rig's.
+        let gauge = params.gauge.sim_config(gauge::sim::SimConfig {
             wire: Some(gauge::sim::WireModel { baud: 115_200 }),
             ..gauge::sim::SimConfig::default()
-        };
+        });
         Self {
-            params: RigParams::default(),
+            params,
             seed: 1,
             odisi_bind: SocketAddr::from(([127, 0, 0, 1], odisi::DEFAULT_PORT)),
             strain_rate_hz: 100.0,

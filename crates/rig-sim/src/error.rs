@@ -54,4 +54,14 @@ pub enum SimError {
         /// Largest gauge reading seen, N.
         peak_force_n: f64,
     },
+    /// The protocol runner ended a batch run with an interlock (other than a missing contact).
+    #[error("test {test_id} repetition {repetition}: the protocol stopped: {reason}")]
+    ProtocolAborted {
+        /// Test id.
+        test_id: String,
+        /// Repetition.
+        repetition: u32,
+        /// The interlock, as the runner states it.
+        reason: String,
+    },
 }

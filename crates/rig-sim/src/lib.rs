@@ -15,5 +15,5 @@ pub mod wire_tap;
 pub use batch::{BatchOptions, Frame, Phase, run_repetition, run_test};
 pub use error::SimError;
 pub use geometry::{Placement, Side, TestId};
-pub use params::RigParams;
-pub use rig::{GaugeModel, MarkerSample, Rig, Truth};
+pub use params::{BatchParams, GaugeParams, RigParams};
+pub use rig::{MarkerSample, Rig, Truth};

@@ -356,19 +356,20 @@ impl Default for SpreadParams {
     }
 }
 
-/// Force-gauge reading model (physics.md 2.10), used by the batch mode. The virtual rig hands
-/// the true axial force to the `gauge` crate's simulator, which applies its own reading model.
+/// Force-gauge reading model (physics.md 2.10): the values of the `gauge` crate's simulated
+/// DFG55 ([`gauge::sim::SimGauge`]) that the virtual rig sets, in real time and in batch mode
+/// alike. The model itself (internal samples with noise, the `FLTP` moving average, tare,
+/// quantisation) is the gauge crate's; the defaults are its power-on defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct GaugeParams {
     /// Resolution (quantisation step), N. Default 0.001 (10 N model, assumed).
     pub resolution_n: f64,
-    /// White noise (1σ), N. Default 0.003 (assumed, 0.002..0.005; the `gauge` simulator's
-    /// default, so batch and real-time labels agree; calibrated, see the crate docs).
+    /// White noise per internal sample (1σ), N. Default 0.003 (assumed, 0.002..0.005;
+    /// calibrated, see the crate docs).
     pub noise_n: f64,
-    /// Zero offset per run after taring (1σ), N. Default 0.002 (assumed).
-    pub bias_sigma_n: f64,
-    /// Moving-average filter exponent n (2ⁿ internal samples). Default 8 (assumed).
+    /// Moving-average filter exponent of the current reading, `FLTPn` (2ⁿ internal samples).
+    /// Default 0 (the simulated gauge's power-on value; the recorder leaves it).
     pub filter_exponent: u32,
     /// Internal sampling rate, Hz. Default 7000 (Series 5, from memory).
     pub internal_rate_hz: f64,
@@ -376,12 +377,29 @@ pub struct GaugeParams {
 
 impl Default for GaugeParams {
     fn default() -> Self {
+        let g = gauge::sim::SimConfig::default();
         Self {
-            resolution_n: 0.001,
-            noise_n: 0.003,
-            bias_sigma_n: 0.002,
-            filter_exponent: 8,
-            internal_rate_hz: 7000.0,
+            resolution_n: g.capacity.resolution_n,
+            noise_n: g.noise_sigma_n,
+            filter_exponent: u32::from(g.filter_current),
+            internal_rate_hz: g.sample_rate_hz,
+        }
+    }
+}
+
+impl GaugeParams {
+    /// `base` with this reading model: noise, filter, sampling rate, resolution (the other
+    /// settings, e.g. the serial-line timing, stay as given).
+    pub fn sim_config(&self, base: gauge::sim::SimConfig) -> gauge::sim::SimConfig {
+        gauge::sim::SimConfig {
+            capacity: gauge::sim::Capacity {
+                resolution_n: self.resolution_n,
+                ..base.capacity
+            },
+            noise_sigma_n: self.noise_n,
+            filter_current: u8::try_from(self.filter_exponent).unwrap_or(u8::MAX),
+            sample_rate_hz: self.internal_rate_hz,
+            ..base
         }
     }
 }
@@ -407,7 +425,7 @@ pub struct MarkerParams {
 impl Default for MarkerParams {
     fn default() -> Self {
         Self {
-            height_mm: 12.2,
+            height_mm: mocap::RigGeometry::default().marker_height_mm,
             noise_mm: 0.15,
             occlusion_prob: 0.01,
             occlusion_persist: 0.7,
@@ -417,49 +435,37 @@ impl Default for MarkerParams {
     }
 }
 
-/// The experiment protocol of the batch mode (paper section III-A).
+/// How the batch mode runs the protocol in simulated time: the rates at which `clf-rig record`
+/// sees its devices and the servo's motion profile. The protocol itself is
+/// [`experiment::ProtocolParams`] ([`RigParams::protocol`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
-pub struct ProtocolParams {
+pub struct BatchParams {
     /// Output frame rate, Hz. Default 20 (paper).
     pub rate_hz: f64,
-    /// Tendon speed while approaching and returning, mm/s. Default 0.8 (assumed, physics.md 2.7).
-    pub speed_mm_s: f64,
-    /// Acceleration of the motion profile, mm/s². Default 8 (assumed).
-    pub accel_mm_s2: f64,
-    /// Gauge reading that stops the approach, N. Default 0.10 (paper).
-    pub stop_force_n: f64,
-    /// Contact label threshold, N. Default 0.01 (paper).
-    pub contact_force_n: f64,
-    /// Frames the motor keeps moving after the stop reading (drawn uniformly from this
-    /// inclusive range). Default 1..2.
-    pub overshoot_frames: [u32; 2],
-    /// Dwell at the turning point before returning, s. Default 0.5 (assumed).
-    pub dwell_s: f64,
-    /// Settle time at home after returning, s. Default 1.5 (assumed).
-    pub settle_s: f64,
-    /// Idle frames recorded at home before the approach starts, s. Default 0.5.
-    pub lead_in_s: f64,
-    /// Travel limit: abort the approach past this, mm. Default 30.
-    pub max_travel_mm: f64,
-    /// Repetitions per test id. Default 3 (paper).
-    pub repetitions: u32,
+    /// Mechanics step, s. Default 0.01 (the real-time rig's longest step).
+    pub mechanics_step_s: f64,
+    /// Servo state reads, Hz. Default 50 (`clf-rig record` at 57 600 baud).
+    pub servo_poll_hz: f64,
+    /// Gauge readings, Hz. Default 1000 (`clf-rig record` polls as fast as a 115 200 baud
+    /// gauge answers).
+    pub gauge_poll_hz: f64,
+    /// Profile Acceleration(108) of the servo, raw units (214.577 rev/min²). Default 100
+    /// (`motor.profile_acceleration`).
+    pub profile_acceleration: u32,
+    /// Time the gauge samples at rest before it is tared, s. Default 0.1.
+    pub tare_after_s: f64,
 }
 
-impl Default for ProtocolParams {
+impl Default for BatchParams {
     fn default() -> Self {
         Self {
             rate_hz: 20.0,
-            speed_mm_s: 0.8,
-            accel_mm_s2: 8.0,
-            stop_force_n: 0.10,
-            contact_force_n: 0.01,
-            overshoot_frames: [1, 2],
-            dwell_s: 0.5,
-            settle_s: 1.5,
-            lead_in_s: 0.5,
-            max_travel_mm: 30.0,
-            repetitions: 3,
+            mechanics_step_s: 0.01,
+            servo_poll_hz: 50.0,
+            gauge_poll_hz: 1000.0,
+            profile_acceleration: 100,
+            tare_after_s: 0.1,
         }
     }
 }
@@ -488,8 +494,10 @@ pub struct RigParams {
     pub gauge: GaugeParams,
     /// Markers.
     pub markers: MarkerParams,
-    /// Batch protocol.
-    pub protocol: ProtocolParams,
+    /// The experiment protocol (the `experiment` crate's, the values `clf-rig record` runs).
+    pub protocol: experiment::ProtocolParams,
+    /// How the batch mode runs it in simulated time.
+    pub batch: BatchParams,
 }
 
 fn positive(name: &'static str, value: f64) -> Result<(), SimError> {
@@ -553,7 +561,6 @@ impl RigParams {
         p.drift.stick_slip_enabled = false;
         p.spread.enabled = false;
         p.gauge.noise_n = 0.0;
-        p.gauge.bias_sigma_n = 0.0;
         p.gauge.resolution_n = 0.0;
         p.gauge.filter_exponent = 0;
         p.markers.noise_mm = 0.0;
@@ -732,7 +739,6 @@ impl RigParams {
         let g = &self.gauge;
         non_negative("gauge.resolution_n", g.resolution_n)?;
         non_negative("gauge.noise_n", g.noise_n)?;
-        non_negative("gauge.bias_sigma_n", g.bias_sigma_n)?;
         if g.filter_exponent > 10 {
             return Err(SimError::InvalidParameter {
                 name: "gauge.filter_exponent",
@@ -746,30 +752,45 @@ impl RigParams {
         non_negative("markers.noise_mm", m.noise_mm)?;
         probability("markers.occlusion_prob", m.occlusion_prob)?;
         probability("markers.occlusion_persist", m.occlusion_persist)?;
-        let pr = &self.protocol;
-        positive("protocol.rate_hz", pr.rate_hz)?;
-        positive("protocol.speed_mm_s", pr.speed_mm_s)?;
-        positive("protocol.accel_mm_s2", pr.accel_mm_s2)?;
-        positive("protocol.stop_force_n", pr.stop_force_n)?;
-        positive("protocol.contact_force_n", pr.contact_force_n)?;
-        if pr.overshoot_frames[0] > pr.overshoot_frames[1] {
-            return Err(SimError::InvalidParameter {
-                name: "protocol.overshoot_frames",
-                value: f64::from(pr.overshoot_frames[0]),
-                reason: "lower bound above upper bound",
-            });
-        }
-        non_negative("protocol.dwell_s", pr.dwell_s)?;
-        non_negative("protocol.settle_s", pr.settle_s)?;
-        non_negative("protocol.lead_in_s", pr.lead_in_s)?;
-        positive("protocol.max_travel_mm", pr.max_travel_mm)?;
+        let pr = &self.protocol.procedure;
+        positive(
+            "protocol.procedure.approach_speed_mm_s",
+            pr.approach_speed_mm_s,
+        )?;
+        positive("protocol.procedure.return_speed_mm_s", pr.return_speed_mm_s)?;
+        positive("protocol.procedure.stop_force_n", pr.stop_force_n)?;
+        positive(
+            "protocol.procedure.contact_threshold_n",
+            pr.contact_threshold_n,
+        )?;
+        non_negative("protocol.procedure.settle_s", pr.settle_s)?;
+        positive("protocol.procedure.max_approach_mm", pr.max_approach_mm)?;
+        positive(
+            "protocol.procedure.return_tolerance_mm",
+            pr.return_tolerance_mm,
+        )?;
         if pr.repetitions == 0 {
             return Err(SimError::InvalidParameter {
-                name: "protocol.repetitions",
+                name: "protocol.procedure.repetitions",
                 value: 0.0,
                 reason: "must be >= 1",
             });
         }
+        positive(
+            "protocol.hard_force_limit_n",
+            self.protocol.hard_force_limit_n,
+        )?;
+        positive("protocol.approach_lead_s", self.protocol.approach_lead_s)?;
+        let b = &self.batch;
+        positive("batch.rate_hz", b.rate_hz)?;
+        positive("batch.mechanics_step_s", b.mechanics_step_s)?;
+        positive("batch.servo_poll_hz", b.servo_poll_hz)?;
+        positive("batch.gauge_poll_hz", b.gauge_poll_hz)?;
+        positive(
+            "batch.profile_acceleration",
+            f64::from(b.profile_acceleration),
+        )?;
+        non_negative("batch.tare_after_s", b.tare_after_s)?;
         Ok(())
     }
 }

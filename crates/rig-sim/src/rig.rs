@@ -31,7 +31,6 @@ enum Stream {
     Strain = 4,
     Markers = 5,
     Gauge = 6,
-    Protocol = 7,
 }
 
 /// A deterministic generator for one purpose: SplitMix64 of the seed and the context.
@@ -99,20 +98,6 @@ pub struct MarkerSample {
     /// Occluded in this frame.
     pub occluded: bool,
 }
-
-/// Marker layout in the base frame (mm): rigid triangle on the base mount.
-pub const BASE_MARKERS_MM: [[f64; 3]; 3] = [
-    [-20.0, -25.0, 10.0],
-    [-20.0, 25.0, 10.0],
-    [-50.0, 0.0, 10.0],
-];
-/// Mount markers in the mount frame (mm). The mount frame has its x axis along the gauge axis
-/// (compression direction), z up, and its origin [`MOUNT_ORIGIN_BEHIND_PROBE_MM`] behind the
-/// probe centre along the axis; so the probe centre sits at `(−40, 0, 0)` in the mount frame.
-pub const MOUNT_MARKERS_MM: [[f64; 3]; 3] =
-    [[0.0, -20.0, 15.0], [0.0, 20.0, 15.0], [30.0, 0.0, 15.0]];
-/// Distance from the probe centre to the mount-frame origin along the gauge axis, mm.
-pub const MOUNT_ORIGIN_BEHIND_PROBE_MM: f64 = 40.0;
 
 #[derive(Debug, Clone)]
 struct Setup {
@@ -377,19 +362,16 @@ impl Rig {
         Ok(())
     }
 
-    /// A random generator for protocol decisions (overshoot frames, gauge noise) of this run.
-    pub(crate) fn protocol_rng(&self, purpose: u64) -> ChaCha8Rng {
-        let stream = if purpose == 0 {
-            Stream::Protocol
-        } else {
-            Stream::Gauge
-        } as u64;
+    /// The seed of the simulated gauge's noise for the current test id (and `run`, when a
+    /// batch run starts at a later repetition), from the rig seed.
+    pub(crate) fn gauge_seed(&self, run: u32) -> u64 {
         stream_rng(
             self.seed,
-            stream,
+            Stream::Gauge as u64,
             test_code(self.test()),
-            u64::from(self.run.repetition),
+            u64::from(run),
         )
+        .random()
     }
 
     /// +1 when the tendon bends the rod toward +y (the probe's side): cv tests, and no test.
@@ -608,35 +590,41 @@ impl Rig {
                 o[2] + p[2],
             ]
         };
+        // The layout and names are the motion-capture crate's (what its labeller assumes):
+        // the base triangle, `cm_1..cm_n` at the geometry's arc lengths (scaled to this rod's
+        // length), and the mount triangle around the probe of the default calibration.
+        let geometry = mocap::RigGeometry::default();
+        let calibration = mocap::ProbeCalibration::default();
         let mut out = Vec::with_capacity(15);
-        for (i, p) in BASE_MARKERS_MM.iter().enumerate() {
-            out.push((format!("base_{}", i + 1), to_world(*p)));
+        for (name, p) in mocap::BASE_MARKERS.iter().zip(&geometry.base_layout_mm) {
+            out.push(((*name).to_string(), to_world(*p)));
         }
         let h = self.run.rod.cell_length();
         let length = self.run.rod.length();
-        for i in 1..=9u32 {
-            let s = f64::from(i) * length / 9.0;
-            let p = self.eq.shape.point_at(s, h);
+        let scale = length * 1e3 / geometry.length_mm;
+        for (i, arc_mm) in geometry.backbone_arc_mm.iter().enumerate() {
+            let p = self.eq.shape.point_at(arc_mm * scale * 1e-3, h);
             out.push((
-                format!("cm_{i}"),
+                mocap::backbone_marker_name(i + 1),
                 to_world([p[0] * 1e3, p[1] * 1e3, mp.height_mm]),
             ));
         }
         if let Some(setup) = &self.setup {
             let a = setup.placement.axis;
             let c = setup.placement.centre_mm;
-            let origin = [
-                c[0] + a[0] * MOUNT_ORIGIN_BEHIND_PROBE_MM,
-                c[1] + a[1] * MOUNT_ORIGIN_BEHIND_PROBE_MM,
-            ];
-            for (i, m) in MOUNT_MARKERS_MM.iter().enumerate() {
-                // Mount frame: x along the axis, y = z × x, z up.
-                let p = [
-                    origin[0] + a[0] * m[0] - a[1] * m[1],
-                    origin[1] + a[1] * m[0] + a[0] * m[1],
-                    m[2],
-                ];
-                out.push((format!("mount_{}", i + 1), to_world(p)));
+            // Mount frame: x along the gauge axis, y = z × x, z up; the probe centre sits at
+            // `probe_centre_mm` in it.
+            let in_plane = |m: &[f64; 3]| [a[0] * m[0] - a[1] * m[1], a[1] * m[0] + a[0] * m[1]];
+            let pc = calibration.probe_centre_mm;
+            let off = in_plane(&pc);
+            let origin = [c[0] - off[0], c[1] - off[1], -pc[2]];
+            for (name, m) in mocap::MOUNT_MARKERS
+                .iter()
+                .zip(&calibration.mount_layout_mm)
+            {
+                let d = in_plane(m);
+                let p = [origin[0] + d[0], origin[1] + d[1], origin[2] + m[2]];
+                out.push(((*name).to_string(), to_world(p)));
             }
         }
         let rng = &mut self.marker_rng;
@@ -665,42 +653,6 @@ impl Rig {
                 }
             })
             .collect()
-    }
-}
-
-/// The force gauge's reading model for the batch mode: moving-average lag, zero offset,
-/// noise and quantisation (physics.md 2.10).
-#[derive(Debug, Clone)]
-pub struct GaugeModel {
-    params: crate::params::GaugeParams,
-    filtered: f64,
-    bias: f64,
-    rng: ChaCha8Rng,
-}
-
-impl GaugeModel {
-    /// A freshly tared gauge for one run.
-    pub fn new(params: &crate::params::GaugeParams, mut rng: ChaCha8Rng) -> Self {
-        let bias = params.bias_sigma_n * normal(&mut rng);
-        Self {
-            params: params.clone(),
-            filtered: 0.0,
-            bias,
-            rng,
-        }
-    }
-    /// Feed the true axial force over `dt_s` and poll the reading, N.
-    pub fn read(&mut self, true_force_n: f64, dt_s: f64) -> f64 {
-        let window = f64::from(1u32 << self.params.filter_exponent) / self.params.internal_rate_hz;
-        let tau = 0.5 * window;
-        if tau > 0.0 && dt_s > 0.0 {
-            self.filtered += (true_force_n - self.filtered) * (1.0 - (-dt_s / tau).exp());
-        } else {
-            self.filtered = true_force_n;
-        }
-        let raw = self.filtered + self.bias + self.params.noise_n * normal(&mut self.rng);
-        let q = self.params.resolution_n;
-        if q > 0.0 { (raw / q).round() * q } else { raw }
     }
 }
 
