@@ -6,8 +6,10 @@
 //!   (the virtual rig streaming strain at 1 kHz). Target: median <= 100 µs.
 //! - `contact_warm/20hz`: the same at the batch frame rate (0.04 mm per solve).
 //! - `free_warm/20hz`: free bending, the baseline cost of one solve without contact.
-//! - `batch/repetition`: one full protocol repetition (approach to 0.10 N, return, settle) at
-//!   20 Hz with every nuisance on. Target: <= 0.5 s.
+//! - `batch/repetition`: one full protocol repetition as `clf-rig record` runs it (the
+//!   `experiment::Runner` in simulated time: 2 s settle, approach at 0.5 mm/s to 0.10 N, stop,
+//!   return; mechanics every 10 ms, gauge at 1 kHz, servo at 50 Hz, frames at 20 Hz) with every
+//!   nuisance on. Target: <= 0.5 s.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
