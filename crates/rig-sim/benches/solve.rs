@@ -8,7 +8,7 @@
 //! - `free_warm/20hz`: free bending, the baseline cost of one solve without contact.
 //! - `batch/repetition`: one full protocol repetition as `clf-rig record` runs it (the
 //!   `experiment::Runner` in simulated time: 2 s settle, approach at 0.5 mm/s to 0.10 N, stop,
-//!   return; mechanics every 10 ms, gauge at 1 kHz, servo at 50 Hz, frames at 20 Hz) with every
+//!   return; mechanics every 20 ms, gauge at 400 Hz, servo at 50 Hz, frames at 20 Hz) with every
 //!   nuisance on. Target: <= 0.5 s.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 

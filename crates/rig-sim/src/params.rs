@@ -443,12 +443,14 @@ impl Default for MarkerParams {
 pub struct BatchParams {
     /// Output frame rate, Hz. Default 20 (paper).
     pub rate_hz: f64,
-    /// Mechanics step, s. Default 0.01 (the real-time rig's longest step).
+    /// Mechanics step, s. Default 0.02 (one servo read period; 10 µm of travel at the
+    /// 0.5 mm/s approach).
     pub mechanics_step_s: f64,
     /// Servo state reads, Hz. Default 50 (`clf-rig record` at 57 600 baud).
     pub servo_poll_hz: f64,
-    /// Gauge readings, Hz. Default 1000 (`clf-rig record` polls as fast as a 115 200 baud
-    /// gauge answers).
+    /// Gauge readings, Hz. Default 400 (`clf-rig record` polls as fast as the gauge answers:
+    /// about 350 readings/s from the virtual rig's gauge at 115 200 baud with its 1 ms reply
+    /// latency).
     pub gauge_poll_hz: f64,
     /// Profile Acceleration(108) of the servo, raw units (214.577 rev/min²). Default 100
     /// (`motor.profile_acceleration`).
@@ -461,9 +463,9 @@ impl Default for BatchParams {
     fn default() -> Self {
         Self {
             rate_hz: 20.0,
-            mechanics_step_s: 0.01,
+            mechanics_step_s: 0.02,
             servo_poll_hz: 50.0,
-            gauge_poll_hz: 1000.0,
+            gauge_poll_hz: 400.0,
             profile_acceleration: 100,
             tare_after_s: 0.1,
         }
