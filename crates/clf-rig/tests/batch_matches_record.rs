@@ -19,13 +19,19 @@ use rig_sim::{BatchOptions, Rig, TestId, run_test};
 
 const TESTS: [&str; 2] = ["cv5", "cc3"];
 
-/// The default protocol and safety limits with one repetition and a faster approach (1 mm/s,
-/// to keep the real-time run short); the paper's stop force and contact threshold.
+/// The default protocol and safety limits with one repetition, a shorter settle and a faster
+/// approach (1 mm/s, to keep the real-time run short); the paper's stop force and contact
+/// threshold. Both paths take every value from it (`clf_rig::rig::rig_params`).
 fn config() -> Config {
     Config::parse(
         r#"
 [rig]
 kind = "virtual"
+[motor]
+# A 1 Mbaud servo link (polled at 100 Hz) and a longer Bus Watchdog: a loaded test machine
+# must not starve the real-time servo's replies or its watchdog.
+baud = 1000000
+bus_watchdog_ms = 1000
 [protocol]
 approach_speed_mm_s = 1.0
 repetitions = 1
