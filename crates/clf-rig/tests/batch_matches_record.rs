@@ -94,6 +94,7 @@ fn recorded(dir: &Path) -> Data {
         virtual_rig: Some(virtual_rig),
         override_startup_checks: false,
         home_ticks: None,
+        live: None,
     };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
