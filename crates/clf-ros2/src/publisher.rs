@@ -83,6 +83,10 @@ pub struct TopicReport {
     /// For each published sample: the time `write` returned minus the message's host time
     /// (for an estimate, the time it was made), ns.
     pub latency_ns: Vec<u64>,
+    /// For each published sample: the time spent in the DDS write itself (serialising the
+    /// payload and handing it to RustDDS's send buffer), ns. `latency_ns` minus this is the
+    /// time the sample waited for the publisher thread.
+    pub write_ns: Vec<u64>,
     /// Most subscriptions matched at once (as seen by this node's discovery).
     pub max_subscribers: usize,
 }
@@ -196,6 +200,7 @@ struct Writer {
     write_failed: u64,
     first_error: Option<String>,
     latency_ns: Vec<u64>,
+    write_ns: Vec<u64>,
     max_subscribers: usize,
 }
 
@@ -263,6 +268,7 @@ fn make_writer(node: &mut Node, topic: Topic) -> Result<Writer, Ros2Error> {
         write_failed: 0,
         first_error: None,
         latency_ns: Vec::new(),
+        write_ns: Vec::new(),
         max_subscribers: 0,
     })
 }
@@ -292,10 +298,13 @@ fn run(
                 continue;
             };
             let made_ns = log_time_ns(&msg);
+            let t0 = Instant::now();
             match w.publisher.publish(Payload(payload(&msg))) {
                 Ok(()) => {
                     w.published += 1;
                     w.latency_ns.push(now_ns().saturating_sub(made_ns));
+                    w.write_ns
+                        .push(u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX));
                 }
                 Err(e) => {
                     w.write_failed += 1;
@@ -380,6 +389,7 @@ impl Ros2Publisher {
                         write_failed: w.write_failed,
                         first_error: w.first_error,
                         latency_ns: w.latency_ns,
+                        write_ns: w.write_ns,
                         max_subscribers: w.max_subscribers,
                     })
                     .collect();
