@@ -364,15 +364,14 @@ def summary_numbers(stderr: str) -> dict[str, float]:
 def ros2_topic_line(stderr: str, topic: str) -> dict[str, int]:
     m = re.search(
         re.escape(topic)
-        + r" \([^)]*\): published (\d+), dropped from the queue (\d+), refused by DDS (\d+), subscribers up to (\d+)",
+        + r" \([^)]*\): published (\d+), refused by DDS (\d+), subscribers up to (\d+)",
         stderr,
     )
     assert m, stderr[-3000:]
     return {
         "published": int(m[1]),
-        "queue_dropped": int(m[2]),
-        "refused": int(m[3]),
-        "subscribers": int(m[4]),
+        "refused": int(m[2]),
+        "subscribers": int(m[3]),
     }
 
 
@@ -570,7 +569,7 @@ def test_estimates_over_dds_equal_the_json_lines(live: LiveRun) -> None:
     # were published before discovery completed, as DDS volatile durability allows).
     missing = (matched[-1] - matched[0] + 1) - len(matched)
     ros = ros2_topic_line(live.stderr, "/clf/estimate")
-    assert missing <= ros["queue_dropped"] + ros["refused"], (
+    assert missing <= ros["refused"], (
         missing,
         len(matched),
         ros,

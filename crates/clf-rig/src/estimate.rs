@@ -11,8 +11,12 @@
 //!   own bounded queue with `try_send`: a slow or stalled sink loses its own messages (counted
 //!   per sink, [`Fanout::dropped`]) and never delays the estimator or another sink. The MCAP
 //!   sink (`/clf/estimate` in the file being recorded) and the JSON-lines sink
-//!   (`--estimates FILE`) are the first two; a WebSocket or ROS 2 publisher subscribes the same
-//!   way ([`Fanout::subscribe`]).
+//!   (`--estimates FILE`) are the first two; a WebSocket publisher subscribes the same way
+//!   ([`Fanout::subscribe`]).
+//! * **ROS 2** (`--ros2`): each estimate is written to its DDS writer on the estimator's thread,
+//!   before the fan-out, as the time it was made is stamped: the write never waits (see
+//!   [`crate::ros2`]) and costs microseconds, where a hand-over to another thread would cost a
+//!   wake-up.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -192,13 +196,14 @@ impl Estimator {
 }
 
 /// Start the estimator: `cascade` on each newest frame of `newest`, with the newest reading of
-/// `motor` (polled every `motor_period`), published to `fanout`.
+/// `motor` (polled every `motor_period`), published to `ros2` (on this thread) and to `fanout`.
 pub fn spawn_estimator(
     mut cascade: Cascade,
     mut newest: watch::Receiver<Option<Arc<odisi::Received>>>,
     motor: watch::Receiver<MotorReading>,
     motor_period: Duration,
     fanout: Fanout,
+    ros2: Option<crate::ros2::Ros2Handle>,
 ) -> anyhow::Result<Estimator> {
     let stop = Arc::new(AtomicBool::new(false));
     let (wake, mut woken) = watch::channel(false);
@@ -258,10 +263,18 @@ pub fn spawn_estimator(
                             if !preempted {
                                 stats.undisturbed_ns.push(latency_ns);
                             }
+                            let made_ns = odisi::system_now_ns().max(frame.host_time_ns);
+                            if let Some(r) = &ros2 {
+                                r.offer(crate::messages::estimate(
+                                    frame.host_time_ns,
+                                    made_ns,
+                                    &estimate,
+                                ));
+                            }
                             fanout.publish(&Arc::new(EstimateMsg {
                                 frame_host_time_ns: frame.host_time_ns,
                                 sequence: frame.measurement.sequence,
-                                host_time_ns: odisi::system_now_ns(),
+                                host_time_ns: made_ns,
                                 latency_ns,
                                 estimate,
                                 motor_mm: crate::live_view::motor_mm(motor_in),
@@ -390,7 +403,7 @@ pub struct LiveEstimates {
     current: Arc<std::sync::Mutex<Option<(crate::writer::WriterHandle, u64)>>>,
     written: Arc<AtomicU64>,
     sinks: Vec<std::thread::JoinHandle<()>>,
-    ros2: Option<std::thread::JoinHandle<String>>,
+    ros2: Option<crate::ros2::Ros2Output>,
     shapes: std::thread::JoinHandle<String>,
     tips: TruthTips,
 }
@@ -401,7 +414,7 @@ pub const SINK_QUEUE: usize = 1024;
 impl LiveEstimates {
     /// Start the estimator with an MCAP sink and, with `jsonl`, a sink writing one
     /// [`clf_infer::EstimateLine`] per estimate to that file (flushed per line; a FIFO works);
-    /// with `ros2`, a sink handing each estimate to the ROS 2 publisher.
+    /// with `ros2`, each estimate published on the ROS 2 graph from the estimator's thread.
     pub fn start(
         cascade: Cascade,
         newest: watch::Receiver<Option<Arc<odisi::Received>>>,
@@ -475,27 +488,6 @@ impl LiveEstimates {
                     })?,
             );
         }
-        let ros2 = match ros2 {
-            Some(out) => {
-                let mut rx = fanout.subscribe("ros2", SINK_QUEUE);
-                Some(
-                    std::thread::Builder::new()
-                        .name("clf-rig-estimate-ros2".into())
-                        .spawn(move || {
-                            // `offer` only queues (the publisher has its own thread).
-                            while let Some(m) = rx.blocking_recv() {
-                                out.offer(crate::messages::estimate(
-                                    m.frame_host_time_ns,
-                                    m.host_time_ns,
-                                    &m.estimate,
-                                ));
-                            }
-                            out.finish()
-                        })?,
-                )
-            }
-            None => None,
-        };
         let tips = TruthTips::default();
         let shapes = {
             let mut rx = fanout.subscribe("shape", SINK_QUEUE);
@@ -504,7 +496,14 @@ impl LiveEstimates {
                 .name("clf-rig-estimate-shape".into())
                 .spawn(move || shape_sink(&mut rx, &cur, &tips, &shape))?
         };
-        let estimator = spawn_estimator(cascade, newest, motor, motor_period, fanout)?;
+        let estimator = spawn_estimator(
+            cascade,
+            newest,
+            motor,
+            motor_period,
+            fanout,
+            ros2.as_ref().map(crate::ros2::Ros2Output::handle),
+        )?;
         Ok(Self {
             estimator,
             current,
@@ -544,7 +543,7 @@ impl LiveEstimates {
         for s in self.sinks {
             let _ = s.join();
         }
-        stats.ros2 = self.ros2.and_then(|s| s.join().ok());
+        stats.ros2 = self.ros2.map(crate::ros2::Ros2Output::finish);
         stats.shapes = self.shapes.join().ok();
         stats
     }

@@ -1,8 +1,9 @@
 //! `--ros2` and `--ros2-streams`: the estimates (and the device streams) on the ROS 2 graph.
 //!
-//! The publisher is a sink beside stdout and the MCAP file: the command offers each message to a
-//! bounded queue (never waiting; a full queue drops its oldest message and counts it) and a
-//! thread of its own publishes over DDS/RTPS through [`clf_ros2`]. The DDS domain and the
+//! The publisher is a sink beside stdout and the MCAP file: the command offers each message and
+//! it is written to its DDS writer on the offering thread, without waiting (a reliable writer
+//! whose subscriber stopped acknowledging refuses the sample and counts it), through
+//! [`clf_ros2`]; the node itself (discovery) runs on threads of its own. The DDS domain and the
 //! interfaces come from the ROS 2 environment (`ROS_DOMAIN_ID`, `ROS_AUTOMATIC_DISCOVERY_RANGE`,
 //! `ROS_LOCALHOST_ONLY`). Built only with the cargo feature `ros2` (which `make test` and
 //! `make demo` enable); without it `--ros2` is refused with a message that says so.
@@ -22,7 +23,23 @@ mod imp {
     /// The running publisher.
     pub struct Ros2Output {
         publisher: Ros2Publisher,
-        sink: Ros2Sink,
+        sink: Ros2Handle,
+    }
+
+    /// A handle that publishes from any thread (cheap to clone).
+    #[derive(Clone)]
+    pub struct Ros2Handle(Ros2Sink);
+
+    impl Ros2Handle {
+        /// Whether messages of `topic` are published.
+        pub fn publishes(&self, topic: Topic) -> bool {
+            self.0.publishes(topic)
+        }
+
+        /// Publish a message; never waits (refusals are counted).
+        pub fn offer(&self, msg: impl Into<AnyMessage>) {
+            let _: Offer = self.0.offer(msg.into());
+        }
     }
 
     /// Start the publisher when `--ros2` was given.
@@ -51,7 +68,7 @@ mod imp {
                 clf_ros2::DiscoveryRange::Localhost => "loopback only",
             }
         );
-        let sink = publisher.sink();
+        let sink = Ros2Handle(publisher.sink());
         Ok(Some(Ros2Output { publisher, sink }))
     }
 
@@ -61,12 +78,17 @@ mod imp {
             self.sink.publishes(topic)
         }
 
-        /// Queue a message; never waits (the queue counts what it drops).
+        /// Publish a message; never waits (refusals are counted).
         pub fn offer(&self, msg: impl Into<AnyMessage>) {
-            let _: Offer = self.sink.offer(msg.into());
+            self.sink.offer(msg);
         }
 
-        /// Publish what is queued, leave the graph; the summary lines.
+        /// A handle for another thread.
+        pub fn handle(&self) -> Ros2Handle {
+            self.sink.clone()
+        }
+
+        /// Leave the graph; the summary lines.
         pub fn finish(self) -> String {
             let r = self.publisher.finish();
             let mut s = format!(
@@ -93,11 +115,10 @@ mod imp {
                     |l| format!("p50 {:.1}, p99 {:.1}, max {:.1}", l.p50_us, l.p99_us, l.max_us),
                 );
                 s.push_str(&format!(
-                    "    {} ({}): published {}, dropped from the queue {}, refused by DDS {}, subscribers up to {}; message to publish µs: {lat}; in the DDS write µs: {write}\n",
+                    "    {} ({}): published {}, refused by DDS {}, subscribers up to {}; message to publish µs: {lat}; in the DDS write µs: {write}\n",
                     t.info.topic.name(),
                     t.info.dds_type,
                     t.published,
-                    t.queue.dropped,
                     t.write_failed,
                     t.max_subscribers,
                 ));
@@ -121,6 +142,20 @@ mod imp {
     /// Never constructed in a build without ROS 2.
     pub enum Ros2Output {}
 
+    /// Never constructed in a build without ROS 2.
+    #[derive(Clone)]
+    pub enum Ros2Handle {}
+
+    impl Ros2Handle {
+        pub fn publishes(&self, _topic: Topic) -> bool {
+            match *self {}
+        }
+
+        pub fn offer(&self, _msg: impl Into<AnyMessage>) {
+            match *self {}
+        }
+    }
+
     pub fn start(args: &Ros2Args) -> anyhow::Result<Option<Ros2Output>> {
         if args.ros2 {
             return Err(exit::usage(anyhow!(
@@ -139,10 +174,14 @@ mod imp {
             match *self {}
         }
 
+        pub fn handle(&self) -> Ros2Handle {
+            match *self {}
+        }
+
         pub fn finish(self) -> String {
             match self {}
         }
     }
 }
 
-pub use imp::{Ros2Output, start};
+pub use imp::{Ros2Handle, Ros2Output, start};

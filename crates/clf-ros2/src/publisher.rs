@@ -1,5 +1,15 @@
-//! The publisher: one ROS 2 node (`/clf_rig` by default) on its own thread, one DDS writer per
-//! published topic, fed through a [`SinkQueue`].
+//! The publisher: one ROS 2 node (`/clf_rig` by default) and one DDS writer per published
+//! topic. The node lives on a thread of its own (discovery, subscriber counts); a sample is
+//! written on the thread that offers it.
+//!
+//! Writing on the producer's thread is what keeps the estimate-to-wire time at the cost of the
+//! write itself (serialising a few hundred bytes and handing them to RustDDS's send buffer,
+//! microseconds): a hand-over to another thread costs a wake-up, which on a loaded machine is
+//! where the milliseconds went. The write never waits: a best-effort writer always takes a
+//! sample, and a reliable writer whose send window is full (a subscriber that stopped
+//! acknowledging) refuses it at once (`WhenFull::Fail`, see [`crate::qos`]); the refusal is
+//! counted and the producer goes on. RustDDS's own event-loop thread puts the sample on the
+//! wire.
 //!
 //! Messages arrive as [`recording::AnyMessage`] (the recording's own types) and go on the wire
 //! as the recording crate encodes them for MCAP: [`RosMessage::to_cdr`] gives the
@@ -7,7 +17,8 @@
 //! writes the same `CDR_LE` encapsulation in front of it. No second encoder exists.
 
 use std::net::{IpAddr, Ipv4Addr};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -21,10 +32,6 @@ use crate::env::{DiscoveryRange, RosEnv};
 use crate::error::Ros2Error;
 use crate::names::{dds_topic_name, dds_type_name, ros_type};
 use crate::qos::{TopicQos, topic_qos};
-use crate::queue::{Offer, QueueCounts, SinkQueue};
-
-/// Messages queued per topic before the oldest is dropped.
-pub const DEFAULT_QUEUE_DEPTH: usize = 32;
 
 /// What to publish, and where.
 #[derive(Debug, Clone)]
@@ -36,8 +43,6 @@ pub struct Ros2Options {
     pub namespace: String,
     /// The topics to publish.
     pub topics: Vec<Topic>,
-    /// Queue depth per topic.
-    pub queue_depth: usize,
 }
 
 impl Ros2Options {
@@ -52,13 +57,30 @@ impl Ros2Options {
             node_name: "clf_rig".to_string(),
             namespace: "/".to_string(),
             topics,
-            queue_depth: DEFAULT_QUEUE_DEPTH,
         }
     }
 }
 
-/// The device streams `--ros2-streams` adds.
-pub const STREAM_TOPICS: [Topic; 3] = [Topic::Strain, Topic::ActuatorState, Topic::Force];
+/// The device streams `--ros2-streams` adds (each published when the command has it).
+pub const STREAM_TOPICS: [Topic; 4] = [
+    Topic::Strain,
+    Topic::ActuatorState,
+    Topic::Force,
+    Topic::Shape,
+];
+
+/// What [`Ros2Sink::offer`] did with a message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Offer {
+    /// Handed to DDS.
+    Written,
+    /// DDS refused it (a reliable subscriber's send window full, or an error); counted.
+    Refused,
+    /// The topic is not published: ignored.
+    NotPublished,
+    /// The publisher has finished: ignored.
+    Closed,
+}
 
 /// One published topic as the graph sees it.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -73,7 +95,8 @@ pub struct TopicInfo {
 #[derive(Debug, Clone)]
 pub struct TopicReport {
     pub info: TopicInfo,
-    pub queue: QueueCounts,
+    /// Messages offered for this topic.
+    pub offered: u64,
     /// Samples handed to DDS.
     pub published: u64,
     /// Writes DDS refused (a reliable subscriber's window full, or an error); the first error
@@ -84,8 +107,7 @@ pub struct TopicReport {
     /// (for an estimate, the time it was made), ns.
     pub latency_ns: Vec<u64>,
     /// For each published sample: the time spent in the DDS write itself (serialising the
-    /// payload and handing it to RustDDS's send buffer), ns. `latency_ns` minus this is the
-    /// time the sample waited for the publisher thread.
+    /// payload and handing it to RustDDS's send buffer), ns.
     pub write_ns: Vec<u64>,
     /// Most subscriptions matched at once (as seen by this node's discovery).
     pub max_subscribers: usize,
@@ -100,30 +122,112 @@ pub struct Ros2Report {
     pub topics: Vec<TopicReport>,
 }
 
-/// A handle that queues messages for publishing; cheap to clone, never blocks.
+/// Position of a topic in [`Topic::ALL`].
+fn topic_index(topic: Topic) -> usize {
+    Topic::ALL.iter().position(|&t| t == topic).unwrap_or(0)
+}
+
+const TOPICS: usize = Topic::ALL.len();
+
+/// A topic's writer and its running counts. The writer is taken out (and dropped on the node's
+/// thread) when the publisher finishes.
+struct Writer {
+    info: TopicInfo,
+    publisher: Option<Publisher<Payload>>,
+    offered: u64,
+    published: u64,
+    write_failed: u64,
+    first_error: Option<String>,
+    latency_ns: Vec<u64>,
+    write_ns: Vec<u64>,
+    max_subscribers: usize,
+}
+
+impl Writer {
+    fn report(&mut self) -> TopicReport {
+        TopicReport {
+            info: self.info.clone(),
+            offered: self.offered,
+            published: self.published,
+            write_failed: self.write_failed,
+            first_error: self.first_error.take(),
+            latency_ns: std::mem::take(&mut self.latency_ns),
+            write_ns: std::mem::take(&mut self.write_ns),
+            max_subscribers: self.max_subscribers,
+        }
+    }
+}
+
+/// The writers, one slot per topic of [`Topic::ALL`] (`None`: not published).
+struct Writers {
+    slots: [Option<Mutex<Writer>>; TOPICS],
+    closed: AtomicBool,
+}
+
+fn lock(m: &Mutex<Writer>) -> MutexGuard<'_, Writer> {
+    // A panic on another producer's thread must not take this one with it: the slot holds
+    // counts and a writer, consistent after any single write.
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// A handle that publishes messages; cheap to clone, never waits on the network or on a
+/// subscriber.
 #[derive(Clone)]
 pub struct Ros2Sink {
-    queue: Arc<SinkQueue>,
+    writers: Arc<Writers>,
 }
 
 impl Ros2Sink {
-    /// Queue a message (ignored when its topic is not published).
+    /// Write a message to its topic's DDS writer on this thread (ignored when its topic is not
+    /// published).
     pub fn offer(&self, msg: AnyMessage) -> Offer {
-        self.queue.offer(msg)
+        let Some(slot) = &self.writers.slots[topic_index(msg.topic())] else {
+            return Offer::NotPublished;
+        };
+        if self.writers.closed.load(Ordering::Acquire) {
+            return Offer::Closed;
+        }
+        let made_ns = log_time_ns(&msg);
+        let bytes = payload(&msg);
+        let mut w = lock(slot);
+        let Some(publisher) = &w.publisher else {
+            return Offer::Closed;
+        };
+        let t0 = Instant::now();
+        let result = publisher.publish(Payload(bytes));
+        let write_ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        let done_ns = now_ns();
+        w.offered += 1;
+        match result {
+            Ok(()) => {
+                w.published += 1;
+                w.latency_ns.push(done_ns.saturating_sub(made_ns));
+                w.write_ns.push(write_ns);
+                Offer::Written
+            }
+            Err(e) => {
+                w.write_failed += 1;
+                if w.first_error.is_none() {
+                    w.first_error = Some(format!("{e:?}"));
+                }
+                Offer::Refused
+            }
+        }
     }
 
     /// Whether messages of `topic` are published (to skip building messages no one takes).
     pub fn publishes(&self, topic: Topic) -> bool {
-        self.queue.publishes(topic)
+        self.writers.slots[topic_index(topic)].is_some()
     }
 }
 
-/// The running publisher. [`Ros2Publisher::finish`] publishes what is queued and reports.
+/// The running publisher. [`Ros2Publisher::finish`] leaves the graph and reports.
 pub struct Ros2Publisher {
-    queue: Arc<SinkQueue>,
+    writers: Arc<Writers>,
     topics: Vec<TopicInfo>,
     node: String,
     env: RosEnv,
+    stop: std::sync::mpsc::Sender<()>,
     thread: Option<JoinHandle<Vec<TopicReport>>>,
 }
 
@@ -192,18 +296,6 @@ fn log_time_ns(msg: &AnyMessage) -> u64 {
     }
 }
 
-/// A topic's writer and its running counts.
-struct Writer {
-    info: TopicInfo,
-    publisher: Publisher<Payload>,
-    published: u64,
-    write_failed: u64,
-    first_error: Option<String>,
-    latency_ns: Vec<u64>,
-    write_ns: Vec<u64>,
-    max_subscribers: usize,
-}
-
 fn participant(env: RosEnv) -> Result<Context, Ros2Error> {
     let builder = DomainParticipantBuilder::new(env.domain_id);
     let builder = match env.range {
@@ -263,7 +355,8 @@ fn make_writer(node: &mut Node, topic: Topic) -> Result<Writer, Ros2Error> {
         .map_err(|e| err(e.to_string()))?;
     Ok(Writer {
         info,
-        publisher,
+        publisher: Some(publisher),
+        offered: 0,
         published: 0,
         write_failed: 0,
         first_error: None,
@@ -273,65 +366,22 @@ fn make_writer(node: &mut Node, topic: Topic) -> Result<Writer, Ros2Error> {
     })
 }
 
-/// How long the publisher thread waits for a message before it looks at the subscriber counts.
-const IDLE_WAIT: Duration = Duration::from_millis(200);
-/// How often the subscriber counts are read.
+/// How often the node's thread reads the subscriber counts.
 const COUNT_PERIOD: Duration = Duration::from_secs(1);
 
-fn run(
-    queue: &SinkQueue,
-    node: &Node,
-    writers: &mut [Writer],
-    index: &[Option<usize>; Topic::ALL.len()],
-) {
-    let mut batch: Vec<AnyMessage> = Vec::new();
-    let mut counted = Instant::now();
-    loop {
-        batch.clear();
-        if !queue.take(&mut batch, IDLE_WAIT) {
-            break;
-        }
-        for msg in batch.drain(..) {
-            let Some(w) =
-                index[crate::queue::topic_index(msg.topic())].and_then(|i| writers.get_mut(i))
-            else {
-                continue;
-            };
-            let made_ns = log_time_ns(&msg);
-            let t0 = Instant::now();
-            match w.publisher.publish(Payload(payload(&msg))) {
-                Ok(()) => {
-                    w.published += 1;
-                    w.latency_ns.push(now_ns().saturating_sub(made_ns));
-                    w.write_ns
-                        .push(u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX));
-                }
-                Err(e) => {
-                    w.write_failed += 1;
-                    if w.first_error.is_none() {
-                        w.first_error = Some(format!("{e:?}"));
-                    }
-                }
-            }
-        }
-        if counted.elapsed() >= COUNT_PERIOD {
-            counted = Instant::now();
-            count_subscribers(node, writers);
-        }
-    }
-    count_subscribers(node, writers);
-}
-
-fn count_subscribers(node: &Node, writers: &mut [Writer]) {
-    for w in writers.iter_mut() {
-        w.max_subscribers = w
-            .max_subscribers
-            .max(w.publisher.get_subscription_count(node));
+fn count_subscribers(node: &Node, writers: &Writers) {
+    for slot in writers.slots.iter().flatten() {
+        let mut w = lock(slot);
+        let n = w
+            .publisher
+            .as_ref()
+            .map_or(0, |p| p.get_subscription_count(node));
+        w.max_subscribers = w.max_subscribers.max(n);
     }
 }
 
 impl Ros2Publisher {
-    /// Join the ROS 2 graph and create the writers (on the publisher's own thread; errors are
+    /// Join the ROS 2 graph and create the writers (on the node's own thread; errors are
     /// returned here, before any message is offered).
     pub fn start(options: Ros2Options) -> Result<Self, Ros2Error> {
         let mut topics: Vec<Topic> = Vec::new();
@@ -340,27 +390,31 @@ impl Ros2Publisher {
                 topics.push(t);
             }
         }
-        let queue = Arc::new(SinkQueue::new(&topics, options.queue_depth));
-        let (ready_tx, ready_rx) =
-            std::sync::mpsc::sync_channel::<Result<Vec<TopicInfo>, Ros2Error>>(1);
-        let q = queue.clone();
+        type Ready = Result<Arc<Writers>, Ros2Error>;
+        let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Ready>(1);
+        let (stop_tx, stop_rx) = std::sync::mpsc::channel::<()>();
         let opts = options.clone();
         let thread = std::thread::Builder::new()
-            .name("ros2-publisher".into())
+            .name("ros2-node".into())
             .spawn(move || {
                 let setup = (|| {
                     let ctx = participant(opts.env)?;
                     let mut node = make_node(&ctx, &opts)?;
-                    let mut writers = Vec::new();
+                    let mut slots: [Option<Mutex<Writer>>; TOPICS] =
+                        std::array::from_fn(|_| None);
                     for &t in &topics {
-                        writers.push(make_writer(&mut node, t)?);
+                        slots[topic_index(t)] = Some(Mutex::new(make_writer(&mut node, t)?));
                     }
                     let spinner = node.spinner().map_err(|e| Ros2Error::Node {
                         reason: e.to_string(),
                     })?;
+                    let writers = Arc::new(Writers {
+                        slots,
+                        closed: AtomicBool::new(false),
+                    });
                     Ok((ctx, node, writers, spinner))
                 })();
-                let (ctx, node, mut writers, spinner) = match setup {
+                let (ctx, node, writers, spinner) = match setup {
                     Ok(s) => s,
                     Err(e) => {
                         let _ = ready_tx.send(Err(e));
@@ -374,25 +428,24 @@ impl Ros2Publisher {
                     .spawn(move || {
                         let _ = futures::executor::block_on(spinner.spin());
                     });
-                let _ = ready_tx.send(Ok(writers.iter().map(|w| w.info.clone()).collect()));
-                let mut index = [None; Topic::ALL.len()];
-                for (i, w) in writers.iter().enumerate() {
-                    index[crate::queue::topic_index(w.info.topic)] = Some(i);
+                let _ = ready_tx.send(Ok(writers.clone()));
+                // Until finish (or the publisher is dropped): the subscriber counts.
+                while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) =
+                    stop_rx.recv_timeout(COUNT_PERIOD)
+                {
+                    count_subscribers(&node, &writers);
                 }
-                run(&q, &node, &mut writers, &index);
-                let reports = writers
-                    .into_iter()
-                    .map(|w| TopicReport {
-                        queue: q.counts(w.info.topic),
-                        info: w.info,
-                        published: w.published,
-                        write_failed: w.write_failed,
-                        first_error: w.first_error,
-                        latency_ns: w.latency_ns,
-                        write_ns: w.write_ns,
-                        max_subscribers: w.max_subscribers,
-                    })
-                    .collect();
+                count_subscribers(&node, &writers);
+                writers.closed.store(true, Ordering::Release);
+                // The writers leave the graph before the node and the participant.
+                let mut reports = Vec::new();
+                for &t in &topics {
+                    if let Some(slot) = &writers.slots[topic_index(t)] {
+                        let mut w = lock(slot);
+                        drop(w.publisher.take());
+                        reports.push(w.report());
+                    }
+                }
                 drop(node);
                 drop(ctx);
                 if let Ok(h) = spin {
@@ -401,8 +454,8 @@ impl Ros2Publisher {
                 reports
             })
             .map_err(Ros2Error::Thread)?;
-        let infos = match ready_rx.recv() {
-            Ok(Ok(infos)) => infos,
+        let writers = match ready_rx.recv() {
+            Ok(Ok(w)) => w,
             Ok(Err(e)) => {
                 let _ = thread.join();
                 return Err(e);
@@ -412,9 +465,15 @@ impl Ros2Publisher {
                 return Err(Ros2Error::ThreadEnded);
             }
         };
+        let topics = writers
+            .slots
+            .iter()
+            .flatten()
+            .map(|slot| lock(slot).info.clone())
+            .collect();
         Ok(Self {
-            queue,
-            topics: infos,
+            writers,
+            topics,
             node: format!(
                 "{}{}{}",
                 options.namespace,
@@ -426,14 +485,15 @@ impl Ros2Publisher {
                 options.node_name
             ),
             env: options.env,
+            stop: stop_tx,
             thread: Some(thread),
         })
     }
 
-    /// A handle for the estimator (or any producer) to queue messages with.
+    /// A handle for the estimator (or any producer) to publish with.
     pub fn sink(&self) -> Ros2Sink {
         Ros2Sink {
-            queue: self.queue.clone(),
+            writers: self.writers.clone(),
         }
     }
 
@@ -447,9 +507,10 @@ impl Ros2Publisher {
         &self.node
     }
 
-    /// Stop taking messages, publish what is queued, leave the graph and report.
+    /// Stop publishing, leave the graph and report.
     pub fn finish(mut self) -> Ros2Report {
-        self.queue.close();
+        self.writers.closed.store(true, Ordering::Release);
+        let _ = self.stop.send(());
         let topics = self
             .thread
             .take()
@@ -466,9 +527,63 @@ impl Ros2Publisher {
 
 impl Drop for Ros2Publisher {
     fn drop(&mut self) {
-        self.queue.close();
+        self.writers.closed.store(true, Ordering::Release);
+        let _ = self.stop.send(());
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use recording::{ContactEstimate, Markers};
+
+    fn estimate(t: u64) -> AnyMessage {
+        AnyMessage::ContactEstimate(ContactEstimate {
+            host_time_ns: t,
+            frame_host_time_ns: t,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn samples_are_written_on_the_offering_thread_and_counted() {
+        // Loopback only, on a domain of its own (no subscriber anywhere).
+        let env = RosEnv {
+            domain_id: 200 + u16::try_from(std::process::id() % 30).unwrap_or(0),
+            range: DiscoveryRange::Localhost,
+        };
+        let publisher = Ros2Publisher::start(Ros2Options::new(env, false)).unwrap();
+        let sink = publisher.sink();
+        assert!(sink.publishes(Topic::ContactEstimate));
+        assert!(!sink.publishes(Topic::Strain));
+        let t0 = now_ns();
+        // From another thread, as the estimator does.
+        let s2 = sink.clone();
+        let offers = std::thread::spawn(move || {
+            (0..20)
+                .map(|i| s2.offer(estimate(t0 + i)))
+                .collect::<Vec<_>>()
+        })
+        .join()
+        .unwrap();
+        assert!(offers.iter().all(|&o| o == Offer::Written), "{offers:?}");
+        assert_eq!(
+            sink.offer(AnyMessage::Markers(Markers::default())),
+            Offer::NotPublished
+        );
+        let report = publisher.finish();
+        assert_eq!(report.topics.len(), 1);
+        let t = &report.topics[0];
+        assert_eq!(t.info.dds_topic, "rt/clf/estimate");
+        assert_eq!((t.offered, t.published, t.write_failed), (20, 20, 0));
+        assert_eq!((t.latency_ns.len(), t.write_ns.len()), (20, 20));
+        // The latency counts from the message's own time, so it covers the write.
+        assert!(t.latency_ns.iter().zip(&t.write_ns).all(|(l, w)| l >= w));
+        assert_eq!(t.max_subscribers, 0);
+        // A handle kept past the end publishes nothing.
+        assert_eq!(sink.offer(estimate(t0)), Offer::Closed);
     }
 }
