@@ -113,6 +113,32 @@ pub fn preprocess(e: clf_infer::PreprocessError) -> PyErr {
     }
 }
 
+/// `clf_infer::TargetsError`, variant by variant (a bad value is Python's `ValueError`).
+pub fn targets(e: clf_infer::TargetsError) -> PyErr {
+    use clf_infer::TargetsError as E;
+    let msg = e.to_string();
+    match e {
+        E::Length { .. } => ShapeError::new_err(msg),
+        E::RegionCount(_)
+        | E::RegionLength(_)
+        | E::Sigma(_)
+        | E::NonFiniteSample { .. }
+        | E::NonFiniteTau { .. } => pyo3::exceptions::PyValueError::new_err(msg),
+    }
+}
+
+/// `clf_infer::metrics::MetricsError`, variant by variant.
+pub fn metrics(e: clf_infer::metrics::MetricsError) -> PyErr {
+    use clf_infer::metrics::MetricsError as E;
+    let msg = e.to_string();
+    match e {
+        E::Length { .. } => ShapeError::new_err(msg),
+        E::NonFiniteScore { .. } | E::NonFiniteError { .. } => {
+            pyo3::exceptions::PyValueError::new_err(msg)
+        }
+    }
+}
+
 /// `clf_infer::TreeError`, variant by variant.
 pub fn trees(e: clf_infer::TreeError) -> PyErr {
     use clf_infer::TreeError as E;

@@ -1,17 +1,18 @@
-//! Bindings of `clf-infer`: the bundle preprocessing on numpy arrays and the Rust cascade.
+//! Bindings of `clf-infer`: the bundle preprocessing on numpy arrays, the force-distribution
+//! contract (region grid, Gaussian targets, readout), the paper's metrics and the Rust cascade.
 //!
 //! Type conversion only: every value is computed by `clf_infer`; the batch forms loop over rows
 //! and call the per-frame function, releasing the GIL while they do.
 
 use clf_infer::cascade::{CascadeConfig, MotorInput, RegressorPolicy};
 use clf_infer::golden::Golden;
-use clf_infer::preprocess;
+use clf_infer::{Regions, metrics, preprocess};
 use numpy::ndarray::{Array2, Array3, Axis};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::arrays::{f32_1d, f32_2d, f64_1d};
+use crate::arrays::{f32_1d, f32_2d, f64_1d, f64_2d};
 use crate::error::{self, ShapeError};
 
 /// Filled rows and the mask of rows that could be filled.
@@ -384,6 +385,159 @@ impl PyCascade {
     }
 }
 
+/// The region grid of `count` regions over `length_mm`, checked.
+fn regions(count: i64, length_mm: f64) -> PyResult<Regions> {
+    let count = usize::try_from(count).map_err(|_| {
+        pyo3::exceptions::PyValueError::new_err(format!("region count must be >= 1, got {count}"))
+    })?;
+    Regions::new(count, length_mm).map_err(error::targets)
+}
+
+/// Centres `(count,)` float64 of the region grid, mm from the base (`clf_infer::targets`).
+#[pyfunction]
+#[pyo3(signature = (count, length_mm))]
+fn region_centres<'py>(
+    py: Python<'py>,
+    count: i64,
+    length_mm: f64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    Ok(PyArray1::from_vec(
+        py,
+        regions(count, length_mm)?.centres_mm(),
+    ))
+}
+
+/// Gaussian force targets `(n, count)` float64 of forces and locations `(n,)` float64.
+#[pyfunction]
+#[pyo3(signature = (force_n, location_mm, count, length_mm, sigma_mm))]
+fn gaussian_targets<'py>(
+    py: Python<'py>,
+    force_n: &Bound<'py, PyAny>,
+    location_mm: &Bound<'py, PyAny>,
+    count: i64,
+    length_mm: f64,
+    sigma_mm: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let grid = regions(count, length_mm)?;
+    let force = f64_1d(force_n, "force_n")?.as_array().to_vec();
+    let loc = f64_1d(location_mm, "location_mm")?.as_array().to_vec();
+    let n = force.len();
+    let tau = py
+        .detach(|| grid.encode(&force, &loc, sigma_mm))
+        .map_err(error::targets)?;
+    let tau = Array2::from_shape_vec((n, grid.count), tau)
+        .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
+    Ok(tau.into_pyarray(py))
+}
+
+/// Force, location, refined location `(n,)` float64 and region `(n,)` int64 of each row of
+/// `tau` `(n, count)` float64.
+type Decoded<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<i64>>,
+);
+
+/// The readout of each row of `tau` (`clf_infer::targets::Regions::readout`).
+#[pyfunction]
+#[pyo3(signature = (tau, count, length_mm))]
+fn readout_batch<'py>(
+    py: Python<'py>,
+    tau: &Bound<'py, PyAny>,
+    count: i64,
+    length_mm: f64,
+) -> PyResult<Decoded<'py>> {
+    let grid = regions(count, length_mm)?;
+    let tau = f64_2d(tau, "tau")?;
+    let t = tau.as_array();
+    if t.ncols() != grid.count {
+        return Err(error::shape_error(
+            "tau",
+            &format!("(n, {})", grid.count),
+            t.shape(),
+        ));
+    }
+    let flat: Vec<f64> = t.iter().copied().collect();
+    let rows = py.detach(|| grid.decode(&flat)).map_err(error::targets)?;
+    let force: Vec<f64> = rows.iter().map(|r| r.force_n).collect();
+    let loc: Vec<f64> = rows.iter().map(|r| r.location_mm).collect();
+    let refined: Vec<f64> = rows.iter().map(|r| r.refined_location_mm).collect();
+    let region: Vec<i64> = rows
+        .iter()
+        .map(|r| i64::try_from(r.region).unwrap_or(i64::MAX))
+        .collect();
+    Ok((
+        PyArray1::from_vec(py, force),
+        PyArray1::from_vec(py, loc),
+        PyArray1::from_vec(py, refined),
+        PyArray1::from_vec(py, region),
+    ))
+}
+
+fn bools<'py>(obj: &Bound<'py, PyAny>, arg: &str) -> PyResult<Vec<bool>> {
+    let a: numpy::PyReadonlyArray1<'py, bool> = obj.extract().map_err(|_| {
+        pyo3::exceptions::PyTypeError::new_err(format!(
+            "argument '{arg}': expected a 1-D numpy array of dtype bool"
+        ))
+    })?;
+    Ok(a.as_array().to_vec())
+}
+
+/// The ROC curve `(fpr, tpr)` of bool labels and float64 scores, or `None` with one class.
+#[pyfunction]
+#[pyo3(signature = (labels, scores))]
+#[allow(clippy::type_complexity)]
+fn roc_curve<'py>(
+    py: Python<'py>,
+    labels: &Bound<'py, PyAny>,
+    scores: &Bound<'py, PyAny>,
+) -> PyResult<Option<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)>> {
+    let y = bools(labels, "labels")?;
+    let s = f64_1d(scores, "scores")?.as_array().to_vec();
+    let curve = metrics::roc_curve(&y, &s).map_err(error::metrics)?;
+    Ok(curve.map(|(f, t)| (PyArray1::from_vec(py, f), PyArray1::from_vec(py, t))))
+}
+
+/// ROC-AUC of bool labels and float64 scores; `None` with one class.
+#[pyfunction]
+#[pyo3(signature = (labels, scores))]
+fn roc_auc(labels: &Bound<'_, PyAny>, scores: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
+    let y = bools(labels, "labels")?;
+    let s = f64_1d(scores, "scores")?.as_array().to_vec();
+    metrics::roc_auc(&y, &s).map_err(error::metrics)
+}
+
+/// `(precision, recall)` of paired bool decisions; each `None` when undefined.
+#[pyfunction]
+#[pyo3(signature = (truth, predicted))]
+fn precision_recall(
+    truth: &Bound<'_, PyAny>,
+    predicted: &Bound<'_, PyAny>,
+) -> PyResult<(Option<f64>, Option<f64>)> {
+    let t = bools(truth, "truth")?;
+    let p = bools(predicted, "predicted")?;
+    let c = metrics::Confusion::from_pairs(&t, &p).map_err(error::metrics)?;
+    Ok((c.precision(), c.recall()))
+}
+
+/// Mean absolute error of float64 arrays; `None` when empty.
+#[pyfunction]
+#[pyo3(signature = (truth, predicted))]
+fn mae(truth: &Bound<'_, PyAny>, predicted: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
+    let t = f64_1d(truth, "truth")?.as_array().to_vec();
+    let p = f64_1d(predicted, "predicted")?.as_array().to_vec();
+    metrics::mae(&t, &p).map_err(error::metrics)
+}
+
+/// Mean of the finite values of a float64 array; `None` when there is none.
+#[pyfunction]
+#[pyo3(signature = (values))]
+fn mean_of_finite(values: &Bound<'_, PyAny>) -> PyResult<Option<f64>> {
+    let v = f64_1d(values, "values")?.as_array().to_vec();
+    Ok(metrics::mean_of_finite(&v))
+}
+
 /// Register the clf-infer bindings.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fill_nan, m)?)?;
@@ -392,6 +546,14 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gb_features_batch, m)?)?;
     m.add_function(wrap_pyfunction!(cnn_input_batch, m)?)?;
     m.add_function(wrap_pyfunction!(shape_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(region_centres, m)?)?;
+    m.add_function(wrap_pyfunction!(gaussian_targets, m)?)?;
+    m.add_function(wrap_pyfunction!(readout_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(roc_curve, m)?)?;
+    m.add_function(wrap_pyfunction!(roc_auc, m)?)?;
+    m.add_function(wrap_pyfunction!(precision_recall, m)?)?;
+    m.add_function(wrap_pyfunction!(mae, m)?)?;
+    m.add_function(wrap_pyfunction!(mean_of_finite, m)?)?;
     m.add_class::<PyCascade>()?;
     Ok(())
 }

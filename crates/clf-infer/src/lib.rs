@@ -10,13 +10,16 @@
 //! 2. [`trees`] — the `gb.json` ensemble (scikit-learn `GradientBoostingClassifier` or
 //!    `HistGradientBoostingClassifier`), equal to `predict_proba` (0 difference on the fixtures).
 //! 3. [`regressor`] — the CNN–FiLM through tract-onnx, loaded, checked, optimised and planned
-//!    once; `tau[64]`, force = max, location = centre of the argmax region, refined location =
-//!    vertex of the parabola through the argmax and its neighbours.
+//!    once; `tau[64]`, read out by [`targets`]: force = max, location = centre of the argmax
+//!    region, refined location = vertex of the parabola through the argmax and its neighbours.
+//!    [`targets`] also holds the region grid and the Gaussian targets training encodes (the
+//!    Python package calls it through the bindings).
 //! 4. [`bundle`] — loading and validation with typed errors; [`Manifest::check_stream`] refuses
 //!    a stream of another gauge count or pitch.
 //! 5. [`cascade`] — preprocess → probability → threshold → regressor only on contact.
 //! 6. [`metrics`] — the paper's ROC-AUC, precision, recall, force and localisation MAE, and
-//!    latency percentiles, for `clf-rig replay` and summaries.
+//!    latency percentiles, for `clf-rig replay`, summaries and the Python cross-validation
+//!    (through the bindings).
 //! 7. [`golden`] — checks a bundle against its `golden.json`.
 //!
 //! # Using it (what `clf-rig infer` / `replay` need)
@@ -64,6 +67,7 @@ pub mod metrics;
 pub mod preprocess;
 pub mod regressor;
 pub mod shape;
+pub mod targets;
 pub mod trees;
 
 pub use bundle::{Bundle, BundleError, Manifest, StreamMismatch};
@@ -74,6 +78,7 @@ pub use cascade::{
 pub use golden::{Golden, GoldenError, GoldenReport};
 pub use metrics::{ReplayAccumulator, ReplayMetrics, Truth};
 pub use preprocess::{PreprocessError, Preprocessed, Preprocessing};
-pub use regressor::{CnnFilm, CnnFilmBatch, Readout, Regions, RegressorError};
+pub use regressor::{CnnFilm, CnnFilmBatch, RegressorError};
 pub use shape::{Shape, ShapeError, ShapeParams, ShapeTracker, TendonKinematics};
+pub use targets::{Readout, Regions, TargetsError};
 pub use trees::{TreeEnsemble, TreeError};

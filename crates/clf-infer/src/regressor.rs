@@ -8,6 +8,9 @@ use thiserror::Error;
 use tract_onnx::pb;
 use tract_onnx::prelude::*;
 
+/// The region grid and the readout live with the rest of the force-distribution contract.
+pub use crate::targets::{Readout, Regions};
+
 /// Why the ONNX model was refused or a run failed.
 #[derive(Debug, Error)]
 pub enum RegressorError {
@@ -503,114 +506,9 @@ impl CnnFilmBatch {
     }
 }
 
-/// The region grid of a bundle: `count` regions over `length_mm`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Regions {
-    pub count: usize,
-    pub length_mm: f64,
-}
-
-/// Force and location read from a force distribution.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Readout {
-    /// `max_j tau_j`, N.
-    pub force_n: f64,
-    /// Index of the maximum (first on ties).
-    pub region: usize,
-    /// Centre of the argmax region, mm from the base.
-    pub location_mm: f64,
-    /// Parabola-vertex refinement of the location, mm from the base.
-    pub refined_location_mm: f64,
-}
-
-impl Regions {
-    /// Region width, mm.
-    pub fn width_mm(&self) -> f64 {
-        #[allow(clippy::cast_precision_loss)]
-        let n = self.count as f64;
-        self.length_mm / n
-    }
-
-    /// Centre of region `j`, mm.
-    pub fn centre_mm(&self, j: usize) -> f64 {
-        #[allow(clippy::cast_precision_loss)]
-        let j = j as f64;
-        (j + 0.5) * self.width_mm()
-    }
-
-    /// Force = max, location = centre of the argmax (first on ties), refined location = vertex of
-    /// the parabola through the argmax and its neighbours, offset clamped to half a region; at the
-    /// ends or with a non-negative curvature denominator the refined location is the centre.
-    /// `None` for an empty distribution.
-    pub fn readout(&self, tau: &[f32]) -> Option<Readout> {
-        let (mut j, mut best) = (0usize, *tau.first()?);
-        for (i, &v) in tau.iter().enumerate().skip(1) {
-            if v > best {
-                best = v;
-                j = i;
-            }
-        }
-        let w = self.width_mm();
-        let location = self.centre_mm(j);
-        let mut refined = location;
-        if j > 0 && j + 1 < tau.len() {
-            let a = f64::from(tau[j - 1]);
-            let b = f64::from(best);
-            let c = f64::from(tau[j + 1]);
-            let den = a - 2.0 * b + c;
-            if den < 0.0 {
-                let off = w * 0.5 * (a - c) / den;
-                refined = location + off.clamp(-w / 2.0, w / 2.0);
-            }
-        }
-        Some(Readout {
-            force_n: f64::from(best),
-            region: j,
-            location_mm: location,
-            refined_location_mm: refined,
-        })
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    const R: Regions = Regions {
-        count: 64,
-        length_mm: 170.0,
-    };
-
-    #[test]
-    fn readout_of_a_sampled_parabola_finds_its_vertex() {
-        // tau_j = 1 - (j - 10.3)^2 / 100 has its vertex at region 10.3.
-        let tau: Vec<f32> = (0..64)
-            .map(|j| (1.0 - (f64::from(j) - 10.3).powi(2) / 100.0) as f32)
-            .collect();
-        let r = R.readout(&tau).unwrap();
-        assert_eq!(r.region, 10);
-        assert!((r.location_mm - 10.5 * 170.0 / 64.0).abs() < 1e-12);
-        let want = 10.8 * 170.0 / 64.0;
-        assert!((r.refined_location_mm - want).abs() < 1e-5, "{r:?}");
-    }
-
-    #[test]
-    fn readout_edges_ties_and_flat() {
-        let mut tau = vec![0.0f32; 64];
-        tau[0] = 2.0;
-        tau[1] = 1.0;
-        let r = R.readout(&tau).unwrap();
-        assert_eq!((r.region, r.refined_location_mm), (0, r.location_mm));
-        let mut tau = vec![0.5f32; 64];
-        tau[20] = 1.0;
-        tau[40] = 1.0;
-        assert_eq!(R.readout(&tau).unwrap().region, 20);
-        // flat neighbourhood: denominator zero, no refinement
-        let tau = vec![1.0f32; 64];
-        let r = R.readout(&tau).unwrap();
-        assert_eq!(r.refined_location_mm, r.location_mm);
-        assert!(R.readout(&[]).is_none());
-    }
 
     #[test]
     fn garbage_is_a_decode_error() {

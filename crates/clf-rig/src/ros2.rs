@@ -112,7 +112,12 @@ mod imp {
                 );
                 let write = LatencySummary::from_ns(&t.write_ns).map_or_else(
                     || "-".to_string(),
-                    |l| format!("p50 {:.1}, p99 {:.1}, max {:.1}", l.p50_us, l.p99_us, l.max_us),
+                    |l| {
+                        format!(
+                            "p50 {:.1}, p99 {:.1}, max {:.1}",
+                            l.p50_us, l.p99_us, l.max_us
+                        )
+                    },
                 );
                 s.push_str(&format!(
                     "    {} ({}): published {}, refused by DDS {}, subscribers up to {}; message to publish µs: {lat}; in the DDS write µs: {write}\n",

@@ -20,6 +20,5 @@ pub mod qos;
 pub use env::{DiscoveryRange, RosEnv};
 pub use error::Ros2Error;
 pub use publisher::{
-    Offer, Ros2Options, Ros2Publisher, Ros2Report, Ros2Sink, STREAM_TOPICS, TopicInfo,
-    TopicReport,
+    Offer, Ros2Options, Ros2Publisher, Ros2Report, Ros2Sink, STREAM_TOPICS, TopicInfo, TopicReport,
 };

@@ -400,8 +400,7 @@ impl Ros2Publisher {
                 let setup = (|| {
                     let ctx = participant(opts.env)?;
                     let mut node = make_node(&ctx, &opts)?;
-                    let mut slots: [Option<Mutex<Writer>>; TOPICS] =
-                        std::array::from_fn(|_| None);
+                    let mut slots: [Option<Mutex<Writer>>; TOPICS] = std::array::from_fn(|_| None);
                     for &t in &topics {
                         slots[topic_index(t)] = Some(Mutex::new(make_writer(&mut node, t)?));
                     }

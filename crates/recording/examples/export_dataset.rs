@@ -18,9 +18,18 @@ fn main() {
         .unwrap()
         .into_result()
         .unwrap();
+    let regions = clf_infer::Regions::default();
+    let tau = clf_infer::targets::dataset_targets(
+        &regions,
+        2.65,
+        &ds.contact,
+        &ds.force_n,
+        &ds.location_mm,
+    )
+    .unwrap();
     let targets = Some(TargetColumns {
-        regions: Regions::default(),
-        sigma_mm: 2.65,
+        regions: regions.count,
+        values: &tau,
     });
     write_csv(&ds, format!("{prefix}.csv"), targets).unwrap();
     write_parquet(&ds, format!("{prefix}.parquet"), targets).unwrap();

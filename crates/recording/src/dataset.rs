@@ -35,10 +35,9 @@
 //! [`RecordingError::GaugePitchMismatch`].
 //!
 //! # Force targets
-//! [`gaussian_targets`] gives the CNN–FiLM regression target of `docs/bundle-format.md`:
-//! `tau_j = F exp(-(s_j - s_c)^2 / (2 sigma^2))` over `R` regions of width `w = L / R`, centres
-//! `s_j = (j + 0.5) w`; all zeros without contact; all NaN for a contact sample whose location is
-//! unknown (filter those out before training).
+//! The CNN–FiLM regression targets (`docs/bundle-format.md`) are part of the bundle's contract
+//! and live with it in `clf-infer` (`clf_infer::targets::dataset_targets` gives the table's
+//! target columns from [`Dataset::contact`], [`Dataset::force_n`] and [`Dataset::location_mm`]).
 
 use std::path::{Path, PathBuf};
 
@@ -48,59 +47,6 @@ use crate::msg::{
     ActuatorState, ContactTruth, EventKind, Force, ProtocolEvent, RosMessage, StrainFrame, Topic,
 };
 use crate::reader::{Partial, RecordingReader};
-
-/// Region layout of the force distribution (`regions` in `bundle.json`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Regions {
-    pub count: usize,
-    pub length_mm: f64,
-}
-
-impl Default for Regions {
-    fn default() -> Self {
-        Self {
-            count: 64,
-            length_mm: 170.0,
-        }
-    }
-}
-
-impl Regions {
-    /// Region width `w = L / R`, mm.
-    pub fn width_mm(&self) -> f64 {
-        self.length_mm / self.count as f64
-    }
-
-    /// Centre of region `j`, `s_j = (j + 0.5) w`, mm from the base.
-    pub fn centre_mm(&self, j: usize) -> f64 {
-        (j as f64 + 0.5) * self.width_mm()
-    }
-}
-
-/// Fill `out` (one value per region) with the Gaussian-encoded force target.
-/// `location_mm` NaN with `force_n > 0` gives NaN everywhere; `contact == false` gives zeros.
-pub fn gaussian_targets(
-    contact: bool,
-    force_n: f64,
-    location_mm: f64,
-    regions: &Regions,
-    sigma_mm: f64,
-    out: &mut [f32],
-) {
-    if !contact {
-        out.fill(0.0);
-        return;
-    }
-    if !location_mm.is_finite() {
-        out.fill(f32::NAN);
-        return;
-    }
-    let two_s2 = 2.0 * sigma_mm * sigma_mm;
-    for (j, v) in out.iter_mut().enumerate() {
-        let d = regions.centre_mm(j) - location_mm;
-        *v = (force_n * (-(d * d) / two_s2).exp()) as f32;
-    }
-}
 
 /// Where contact locations come from.
 ///
@@ -311,22 +257,6 @@ impl Dataset {
     pub fn strain_row(&self, i: usize) -> Option<&[f32]> {
         self.strain
             .get(i * self.gauge_count..(i + 1) * self.gauge_count)
-    }
-
-    /// `[len, regions.count]` row-major Gaussian force targets (see [`gaussian_targets`]).
-    pub fn force_targets(&self, regions: &Regions, sigma_mm: f64) -> Vec<f32> {
-        let mut out = vec![0.0f32; self.len() * regions.count];
-        for (i, row) in out.chunks_exact_mut(regions.count.max(1)).enumerate() {
-            let (Some(c), Some(f), Some(l)) = (
-                self.contact.get(i),
-                self.force_n.get(i),
-                self.location_mm.get(i),
-            ) else {
-                break;
-            };
-            gaussian_targets(*c, *f, *l, regions, sigma_mm, row);
-        }
-        out
     }
 
     /// Check that every column has `len` entries.

@@ -2,8 +2,9 @@
 //!
 //! One row per sample. Columns, in order: `recording` (index into the source list), `source`
 //! (file name), `time_ns`, `time_s`, `test_id`, `repetition`, `motor_mm`, `force_n`, `contact`,
-//! `location_mm`, `strain_0` .. `strain_{N-1}` (µε), and, when targets are asked for,
-//! `target_0` .. `target_{R-1}` (the Gaussian force targets, N). NaN is written as `NaN` in CSV
+//! `location_mm`, `strain_0` .. `strain_{N-1}` (µε), and, when targets are given,
+//! `target_0` .. `target_{R-1}` (the Gaussian force targets, N, as
+//! `clf_infer::targets::dataset_targets` computes them). NaN is written as `NaN` in CSV
 //! and as a floating-point NaN in Parquet (every column is required, none is null).
 
 use std::fs::File;
@@ -19,14 +20,32 @@ use parquet::file::properties::WriterProperties;
 use parquet::file::writer::SerializedFileWriter;
 use parquet::schema::types::Type;
 
-use crate::dataset::{Dataset, Regions};
+use crate::dataset::Dataset;
 use crate::error::{RecordingError, Result};
 
-/// Force targets to add as columns.
+/// Force targets to add as columns: `regions` values per sample, row-major (`[len, regions]`).
 #[derive(Debug, Clone, Copy)]
-pub struct TargetColumns {
-    pub regions: Regions,
-    pub sigma_mm: f64,
+pub struct TargetColumns<'a> {
+    pub regions: usize,
+    pub values: &'a [f32],
+}
+
+/// The targets as `(regions, values)`, refused unless there is one row per sample.
+fn target_rows<'a>(
+    ds: &Dataset,
+    targets: Option<TargetColumns<'a>>,
+) -> Result<Option<(usize, &'a [f32])>> {
+    let Some(t) = targets else {
+        return Ok(None);
+    };
+    if t.regions == 0 || t.values.len() != ds.len() * t.regions {
+        return Err(RecordingError::RaggedDataset {
+            column: "target",
+            rows: ds.len() * t.regions,
+            len: t.values.len(),
+        });
+    }
+    Ok(Some((t.regions, t.values)))
 }
 
 fn source_names(ds: &Dataset) -> Vec<String> {
@@ -52,7 +71,7 @@ fn csv_field(s: &str) -> String {
 pub fn write_csv(
     ds: &Dataset,
     path: impl AsRef<Path>,
-    targets: Option<TargetColumns>,
+    targets: Option<TargetColumns<'_>>,
 ) -> Result<()> {
     let path = path.as_ref();
     ds.check()?;
@@ -65,7 +84,7 @@ pub fn write_csv(
     for k in 0..ds.gauge_count {
         header.push_str(&format!(",strain_{k}"));
     }
-    let tau = targets.map(|t| (t.regions.count, ds.force_targets(&t.regions, t.sigma_mm)));
+    let tau = target_rows(ds, targets)?;
     if let Some((r, _)) = &tau {
         for j in 0..*r {
             header.push_str(&format!(",target_{j}"));
@@ -116,7 +135,7 @@ const ROW_GROUP: usize = 65_536;
 pub fn write_parquet(
     ds: &Dataset,
     path: impl AsRef<Path>,
-    targets: Option<TargetColumns>,
+    targets: Option<TargetColumns<'_>>,
 ) -> Result<()> {
     let path = path.as_ref();
     ds.check()?;
@@ -141,7 +160,7 @@ pub fn write_parquet(
     for k in 0..ds.gauge_count {
         schema.push_str(&format!("  required float strain_{k};\n"));
     }
-    let tau = targets.map(|t| (t.regions.count, ds.force_targets(&t.regions, t.sigma_mm)));
+    let tau = target_rows(ds, targets)?;
     if let Some((r, _)) = &tau {
         for j in 0..*r {
             schema.push_str(&format!("  required float target_{j};\n"));

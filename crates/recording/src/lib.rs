@@ -31,8 +31,8 @@ pub use writer::{RecordingInfo, RecordingWriter, WriteSummary, WriterOptions};
 pub mod dataset;
 pub mod synth;
 pub use dataset::{
-    Dataset, DatasetBuilder, DatasetOptions, LocationSource, RecordingReport, Regions,
-    TruthLocation, build_dataset, gaussian_targets,
+    Dataset, DatasetBuilder, DatasetOptions, LocationSource, RecordingReport, TruthLocation,
+    build_dataset,
 };
 pub mod export;
 pub use export::{TargetColumns, write_csv, write_parquet};

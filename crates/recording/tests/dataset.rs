@@ -111,8 +111,15 @@ fn samples_follow_the_latest_at_or_before_rule() {
         assert_eq!(ds.recording[i], 0);
     }
     // Targets: zero rows without contact, a Gaussian peaking near the location with contact.
-    let regions = Regions::default();
-    let targets = ds.force_targets(&regions, 2.65);
+    let regions = clf_infer::Regions::default();
+    let targets = clf_infer::targets::dataset_targets(
+        &regions,
+        2.65,
+        &ds.contact,
+        &ds.force_n,
+        &ds.location_mm,
+    )
+    .unwrap();
     for i in 0..ds.len() {
         let row = &targets[i * 64..(i + 1) * 64];
         if ds.contact[i] {
@@ -129,24 +136,6 @@ fn samples_follow_the_latest_at_or_before_rule() {
             assert!(row.iter().all(|v| *v == 0.0));
         }
     }
-}
-
-#[test]
-fn gaussian_targets_match_the_bundle_formula() {
-    let regions = Regions::default();
-    assert!((regions.width_mm() - 2.65625).abs() < 1e-12);
-    assert!((regions.centre_mm(0) - 1.328125).abs() < 1e-12);
-    let mut out = vec![0.0f32; 64];
-    let s_c = regions.centre_mm(40);
-    gaussian_targets(true, 0.05, s_c, &regions, 2.65, &mut out);
-    assert_eq!(out[40], 0.05);
-    let d = regions.centre_mm(42) - s_c;
-    let expected = 0.05 * (-(d * d) / (2.0 * 2.65 * 2.65)).exp();
-    assert!((f64::from(out[42]) - expected).abs() < 1e-9);
-    gaussian_targets(false, 0.05, s_c, &regions, 2.65, &mut out);
-    assert!(out.iter().all(|v| *v == 0.0));
-    gaussian_targets(true, 0.05, f64::NAN, &regions, 2.65, &mut out);
-    assert!(out.iter().all(|v| v.is_nan()));
 }
 
 #[test]

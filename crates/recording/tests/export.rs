@@ -33,9 +33,17 @@ fn same_f64(a: f64, b: f64) -> bool {
 fn csv_roundtrips() {
     let dir = tempfile::tempdir().unwrap();
     let ds = dataset(dir.path());
+    let tau = clf_infer::targets::dataset_targets(
+        &clf_infer::Regions::default(),
+        2.65,
+        &ds.contact,
+        &ds.force_n,
+        &ds.location_mm,
+    )
+    .unwrap();
     let targets = TargetColumns {
-        regions: Regions::default(),
-        sigma_mm: 2.65,
+        regions: 64,
+        values: &tau,
     };
     let csv = dir.path().join("d.csv");
     write_csv(&ds, &csv, Some(targets)).unwrap();
@@ -46,7 +54,6 @@ fn csv_roundtrips() {
     assert_eq!(&header[..3], &["recording", "source", "time_ns"]);
     assert_eq!(header[10], "strain_0");
     assert_eq!(header[10 + 263], "target_0");
-    let tau = ds.force_targets(&targets.regions, targets.sigma_mm);
     let mut n = 0;
     for (i, line) in lines.enumerate() {
         // The file name has a comma, so it is quoted.

@@ -1,4 +1,7 @@
-"""Evaluation metrics of the paper (section III-C), in plain numpy.
+"""Evaluation metrics of the paper (section III-C).
+
+Computed by ``clf_infer::metrics`` through the bindings, the code ``clf-rig replay`` scores with
+(sums as numpy's, so the numbers are those numpy gave); this module checks and converts arrays.
 
 Contact classification: ROC-AUC (threshold-free), recall ``TP / (TP + FN)`` and precision
 ``TP / (TP + FP)`` at the bundle's threshold. Force and localisation: mean absolute error.
@@ -14,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from clf_rig import _native
 from clf_rig.errors import ShapeError
 
 
@@ -33,67 +37,58 @@ def _pair(a: NDArray, b: NDArray, na: str, nb: str) -> None:
         raise ShapeError(f"{na} and {nb} differ in shape: {np.shape(a)} vs {np.shape(b)}")
 
 
+def _nan(v: float | None) -> float:
+    return float("nan") if v is None else float(v)
+
+
 def roc_curve(y_true: NDArray, score: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """False- and true-positive rates as the threshold sweeps down through the scores.
 
     Points are at each distinct score (ties form one step), starting at (0, 0) and ending at (1, 1).
+    A single-class ``y_true`` gives ``([nan], [nan])``.
     """
     y = _labels(y_true, "y_true")
-    s = np.asarray(score, dtype=np.float64)
+    s = np.ascontiguousarray(score, dtype=np.float64)
     _pair(y, s, "y_true", "score")
-    if np.any(~np.isfinite(s)):
-        raise ValueError("score must be finite")
-    pos = int(y.sum())
-    neg = y.size - pos
-    if pos == 0 or neg == 0:
+    curve = _native.roc_curve(np.ascontiguousarray(y), s)
+    if curve is None:
         nan = np.array([np.nan])
         return nan, nan
-    order = np.argsort(-s, kind="mergesort")
-    s_sorted = s[order]
-    y_sorted = y[order]
-    tp = np.cumsum(y_sorted)
-    fp = np.cumsum(~y_sorted)
-    last_of_tie = np.r_[np.diff(s_sorted) != 0, True]
-    tpr = np.r_[0.0, tp[last_of_tie] / pos]
-    fpr = np.r_[0.0, fp[last_of_tie] / neg]
-    return fpr, tpr
+    return curve
 
 
 def roc_auc(y_true: NDArray, score: NDArray) -> float:
     """Area under the ROC curve (trapezoidal over tie steps: ties count one half)."""
-    fpr, tpr = roc_curve(y_true, score)
-    if np.isnan(fpr[0]):
-        return float("nan")
-    return float(np.sum(np.diff(fpr) * (tpr[1:] + tpr[:-1]) / 2.0))
+    y = _labels(y_true, "y_true")
+    s = np.ascontiguousarray(score, dtype=np.float64)
+    _pair(y, s, "y_true", "score")
+    return _nan(_native.roc_auc(np.ascontiguousarray(y), s))
+
+
+def _precision_recall(y_true: NDArray, y_pred: NDArray) -> tuple[float, float]:
+    y = _labels(y_true, "y_true")
+    p = _labels(y_pred, "y_pred")
+    _pair(y, p, "y_true", "y_pred")
+    prec, rec = _native.precision_recall(np.ascontiguousarray(y), np.ascontiguousarray(p))
+    return _nan(prec), _nan(rec)
 
 
 def recall(y_true: NDArray, y_pred: NDArray) -> float:
-    y = _labels(y_true, "y_true")
-    p = _labels(y_pred, "y_pred")
-    _pair(y, p, "y_true", "y_pred")
-    tp = int(np.sum(y & p))
-    fn = int(np.sum(y & ~p))
-    return float("nan") if tp + fn == 0 else tp / (tp + fn)
+    """``TP / (TP + FN)``; NaN with no true contact."""
+    return _precision_recall(y_true, y_pred)[1]
 
 
 def precision(y_true: NDArray, y_pred: NDArray) -> float:
-    y = _labels(y_true, "y_true")
-    p = _labels(y_pred, "y_pred")
-    _pair(y, p, "y_true", "y_pred")
-    tp = int(np.sum(y & p))
-    fp = int(np.sum(~y & p))
-    return float("nan") if tp + fp == 0 else tp / (tp + fp)
+    """``TP / (TP + FP)``; NaN with no predicted contact."""
+    return _precision_recall(y_true, y_pred)[0]
 
 
 def mae(y_true: NDArray, y_pred: NDArray) -> float:
-    t = np.asarray(y_true, dtype=np.float64)
-    p = np.asarray(y_pred, dtype=np.float64)
+    """Mean absolute error; NaN of no samples; every value must be finite."""
+    t = np.ascontiguousarray(y_true, dtype=np.float64)
+    p = np.ascontiguousarray(y_pred, dtype=np.float64)
     _pair(t, p, "y_true", "y_pred")
-    if t.size == 0:
-        return float("nan")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(p))):
-        raise ValueError("mae needs finite values")
-    return float(np.mean(np.abs(t - p)))
+    return _nan(_native.mae(t.reshape(-1), p.reshape(-1)))
 
 
 METRIC_KEYS = ("roc_auc", "recall", "precision", "force_mae_n", "loc_mae_mm")
@@ -154,6 +149,5 @@ def mean_metrics(folds: list[FoldMetrics]) -> dict[str, float]:
     out: dict[str, float] = {}
     for k in METRIC_KEYS:
         vals = np.array([getattr(f, k) for f in folds], dtype=np.float64)
-        good = vals[np.isfinite(vals)]
-        out[k] = float(np.mean(good)) if good.size else float("nan")
+        out[k] = _nan(_native.mean_of_finite(vals))
     return out

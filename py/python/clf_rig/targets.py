@@ -5,6 +5,9 @@ target of a frame with force ``F`` at arc length ``s_c`` is
 ``tau_j = F exp(-(s_j - s_c)^2 / (2 sigma^2))``.
 From a predicted ``tau``: force ``max_j tau_j``, location ``s_{argmax}`` (first index on ties) and a
 parabola-refined location.
+
+Computed by ``clf_infer::targets`` through the bindings, the code the cascade reads its
+estimates out with: this module checks and converts arrays and computes nothing itself.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from clf_rig import _native
 from clf_rig.errors import ShapeError
 
 PAPER_REGIONS = 64
@@ -28,10 +32,8 @@ class RegionGrid:
     length_mm: float = PAPER_LENGTH_MM
 
     def __post_init__(self) -> None:
-        if self.count < 1:
-            raise ValueError(f"region count must be >= 1, got {self.count}")
-        if not (np.isfinite(self.length_mm) and self.length_mm > 0):
-            raise ValueError(f"region length must be finite and > 0 mm, got {self.length_mm}")
+        # The grid's own check (ValueError naming the bad value).
+        _native.region_centres(int(self.count), float(self.length_mm))
 
     @property
     def width_mm(self) -> float:
@@ -39,7 +41,7 @@ class RegionGrid:
 
     @property
     def centres_mm(self) -> NDArray[np.float64]:
-        return (np.arange(self.count, dtype=np.float64) + 0.5) * self.width_mm
+        return _native.region_centres(int(self.count), float(self.length_mm))
 
 
 def encode(
@@ -49,19 +51,16 @@ def encode(
     sigma_mm: float,
 ) -> NDArray[np.float64]:
     """Gaussian-encoded force distributions ``[n, R]`` for forces and contact locations ``[n]``."""
-    force = np.asarray(force_n, dtype=np.float64)
-    loc = np.asarray(location_mm, dtype=np.float64)
+    force = np.ascontiguousarray(force_n, dtype=np.float64)
+    loc = np.ascontiguousarray(location_mm, dtype=np.float64)
     if force.ndim != 1 or loc.shape != force.shape:
         raise ShapeError(
             f"force_n and location_mm must be 1-D of equal length, got {force.shape} and "
             f"{loc.shape}"
         )
-    if not (np.isfinite(sigma_mm) and sigma_mm > 0):
-        raise ValueError(f"sigma_mm must be finite and > 0, got {sigma_mm}")
-    if not (np.all(np.isfinite(force)) and np.all(np.isfinite(loc))):
-        raise ValueError("force_n and location_mm must be finite (select contact frames first)")
-    d = grid.centres_mm[None, :] - loc[:, None]
-    return force[:, None] * np.exp(-(d * d) / (2.0 * sigma_mm * sigma_mm))
+    return _native.gaussian_targets(
+        force, loc, int(grid.count), float(grid.length_mm), float(sigma_mm)
+    )
 
 
 @dataclass(frozen=True)
@@ -74,28 +73,10 @@ class Decoded:
 
 def decode(tau: NDArray[np.floating], grid: RegionGrid) -> Decoded:
     """Force, location and refined location of each row of ``tau`` ``[n, R]``."""
-    t = np.asarray(tau, dtype=np.float64)
+    t = np.ascontiguousarray(tau, dtype=np.float64)
     if t.ndim != 2 or t.shape[1] != grid.count:
         raise ShapeError(f"tau must have shape (n, {grid.count}), got {t.shape}")
-    n = t.shape[0]
-    j = np.argmax(t, axis=1)  # first index on ties
-    rows = np.arange(n)
-    force = t[rows, j]
-    centres = grid.centres_mm
-    loc = centres[j]
-    w = grid.width_mm
-    refined = loc.copy()
-    inner = (j > 0) & (j < grid.count - 1)
-    if np.any(inner):
-        ji = j[inner]
-        ri = rows[inner]
-        a = t[ri, ji - 1]
-        b = t[ri, ji]
-        c = t[ri, ji + 1]
-        den = a - 2.0 * b + c
-        ok = den < 0.0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            off = np.where(ok, w * 0.5 * (a - c) / np.where(ok, den, -1.0), 0.0)
-        off = np.clip(off, -w / 2.0, w / 2.0)
-        refined[inner] = loc[inner] + off
-    return Decoded(force_n=force, location_mm=loc, refined_location_mm=refined, region=j)
+    force, loc, refined, region = _native.readout_batch(
+        t, int(grid.count), float(grid.length_mm)
+    )
+    return Decoded(force_n=force, location_mm=loc, refined_location_mm=refined, region=region)
