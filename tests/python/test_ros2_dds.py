@@ -15,6 +15,9 @@ apart:
   what ROS 2 expects (checked on the discovery data, and by the fact that a ROS-default reader
   matches: Cyclone does not match a wrong type name or an incompatible QoS, as the controls
   in the same run show);
+- `clf-rig record --ros2 --ros2-streams` publishes the device streams it logs: the force and
+  actuator samples received over DDS (sensor-data QoS, rosidl type names) equal the messages of
+  the recording made at the same time;
 - with no subscriber, and with a reliable subscriber that never reads, the estimator's frame
   count and latency percentiles stay those of `infer` without `--ros2`, run at the same time on
   the same stream.
@@ -75,8 +78,8 @@ from mcap_ros2.decoder import DecoderFactory
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_recording_mcap import _cargo_target_dir, _same
 
-# Three domains per test session, from 150..224 (ports 7400 + 250 * domain stay below 65 536).
-DOMAIN_BASE = 150 + os.getpid() % 25 * 3
+# Four domains per test session, from 130..229 (ports 7400 + 250 * domain stay below 65 536).
+DOMAIN_BASE = 130 + os.getpid() % 25 * 4
 
 
 # --- DDS types from the .msg files ------------------------------------------------------------
@@ -639,6 +642,106 @@ def test_type_names_and_qos_are_what_ros2_expects(live: LiveRun) -> None:
     assert live.wrong_type_matches == 0
     assert live.reliable_strain_matches == 0
     assert live.reliable_strain_incompatible >= 1
+
+
+# --- record --ros2-streams: the device streams -------------------------------------------------
+
+
+def same_value(a: Any, b: Any) -> bool:
+    if isinstance(a, float):
+        return same_float(a, float(b))
+    if isinstance(a, list):
+        return a == list(b)
+    return a == b
+
+
+def test_record_publishes_the_device_streams_it_logs(tmp_path: Path) -> None:
+    exe = build_clf_rig()
+    domain = DOMAIN_BASE + 3
+    force_type = REGISTRY.get("clf_msgs/msg/Force")
+    actuator_type = REGISTRY.get("clf_msgs/msg/ActuatorState")
+    dp = DomainParticipant(domain)
+    readers = {
+        "/gauge/force": DataReader(
+            dp, Topic(dp, "rt/gauge/force", force_type), qos=sensor_data_qos()
+        ),
+        "/actuator/state": DataReader(
+            dp, Topic(dp, "rt/actuator/state", actuator_type), qos=sensor_data_qos()
+        ),
+    }
+    # Control: a reliable reader of a best-effort stream must not match.
+    dp2 = DomainParticipant(domain)
+    reliable_force = DataReader(
+        dp2, Topic(dp2, "rt/gauge/force", force_type), qos=ros_default_qos()
+    )
+    collector = Collector(readers)
+    collector.start()
+    procs = Procs()
+    try:
+        rec = procs.start(
+            [
+                str(exe),
+                "record",
+                "--config",
+                str(RIG_CONFIG),
+                "--test",
+                "cv3",
+                "--out",
+                str(tmp_path),
+                "--quiet",
+                "--ros2",
+                "--ros2-streams",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            env=ros_env(domain),
+        )
+        # The in-process virtual rig: bring-up, settle, the start of the approach; then the
+        # operator's Ctrl-C (the motor stops, the file is closed).
+        time.sleep(8.0)
+        rec.send_signal(signal.SIGINT)
+        _, stderr = rec.communicate(timeout=120)
+        time.sleep(0.5)
+        incompatible = reliable_force.get_requested_incompatible_qos_status().total_count
+        reliable_matches = len(reliable_force.get_matched_publications())
+    finally:
+        collector.stop.set()
+        collector.join(timeout=10)
+        procs.stop_all()
+    # 130: the operator's stop; 3: an interlock of a loaded machine (strain late) ended it
+    # first. Either way the file is closed and holds what was logged.
+    assert rec.returncode in (0, 3, 130), stderr[-3000:]
+    logged: dict[str, dict[int, Any]] = {k: {} for k in readers}
+    with (tmp_path / "cv3.mcap").open("rb") as f:
+        for _schema, channel, _message, msg in make_reader(
+            f, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages(topics=list(readers)):
+            logged[channel.topic][msg.host_time_ns] = msg
+    for topic, type_name in (
+        ("/gauge/force", "clf_msgs::msg::dds_::Force_"),
+        ("/actuator/state", "clf_msgs::msg::dds_::ActuatorState_"),
+    ):
+        received = collector.samples[topic]
+        assert len(received) >= 20, (topic, len(received), stderr[-2000:])
+        for s in received:
+            m = logged[topic].get(s.host_time_ns)
+            assert m is not None, (topic, s)
+            for name in s.__annotations__:
+                assert same_value(getattr(s, name), getattr(m, name)), (topic, name, s, m)
+        ros = ros2_topic_line(stderr, topic)
+        # Every reading the recording logged was published (and nothing was refused).
+        assert ros["published"] >= len(logged[topic]) > 0, (topic, ros, len(logged[topic]))
+        assert ros["refused"] == 0, ros
+        matched = collector.matched[topic]
+        assert len(matched) == 1, matched
+        assert matched[0].topic_name == "rt" + topic
+        assert matched[0].type_name == type_name
+        assert matched[0].qos[Policy.Reliability] == Policy.Reliability.BestEffort
+    # Without --infer there is no estimate topic; and the reliable control did not match.
+    assert "/clf/estimate (" not in stderr, stderr[-2000:]
+    assert reliable_matches == 0 and incompatible >= 1
 
 
 # --- the estimator is not slowed by the publisher ---------------------------------------------

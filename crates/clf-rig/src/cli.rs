@@ -108,7 +108,8 @@ pub struct RecordArgs {
     /// With --infer: also write one JSON line per estimate to this file (a FIFO works).
     #[arg(long, value_name = "FILE", requires = "infer")]
     pub estimates: Option<PathBuf>,
-    /// With --infer: --ros2 publishes each estimate on the ROS 2 graph (as `infer --ros2`).
+    /// --ros2 publishes the estimates of --infer on the ROS 2 graph (as `infer --ros2`);
+    /// --ros2-streams adds every device reading the recorder logs.
     #[command(flatten)]
     pub ros2: Ros2Args,
     /// Every stream of the recording live (with --infer also the estimates, the shape and its
@@ -280,13 +281,15 @@ pub struct InferArgs {
 /// The ROS 2 options of `infer` and `record --infer`.
 #[derive(Debug, Clone, Default, Args)]
 pub struct Ros2Args {
-    /// Publish each estimate on the ROS 2 graph: /clf/estimate (clf_msgs/msg/ContactEstimate),
+    /// Publish on the ROS 2 graph: each estimate as /clf/estimate (clf_msgs/msg/ContactEstimate),
     /// reliable, keep last 10. The domain is ROS_DOMAIN_ID; ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
     /// (or ROS_LOCALHOST_ONLY=1) keeps it on this machine.
     #[arg(long)]
     pub ros2: bool,
-    /// With --ros2, also publish the device streams this command reads (/odisi/strain,
-    /// /actuator/state, /gauge/force) with the sensor-data QoS (best effort, keep last 5).
+    /// With --ros2, also publish the streams this command has, with the sensor-data QoS (best
+    /// effort, keep last 5): record publishes every device reading it logs (/odisi/strain,
+    /// /actuator/state, /gauge/force; with or without --infer); infer publishes the strain
+    /// frames it estimates on (/odisi/strain) and the shape from strain (/clf/shape).
     #[arg(long, requires = "ros2")]
     pub ros2_streams: bool,
 }

@@ -126,8 +126,6 @@ pub struct EstimatorStats {
     pub priority: String,
     /// Estimates lost per sink.
     pub dropped: Vec<(&'static str, u64)>,
-    /// The ROS 2 publisher's summary (`--ros2`).
-    pub ros2: Option<String>,
     /// The shape sink's summary line.
     pub shapes: Option<String>,
 }
@@ -170,10 +168,6 @@ impl EstimatorStats {
         if let Some(sh) = &self.shapes {
             s.push('\n');
             s.push_str(sh.trim_end());
-        }
-        if let Some(r) = &self.ros2 {
-            s.push('\n');
-            s.push_str(r.trim_end());
         }
         s
     }
@@ -403,7 +397,6 @@ pub struct LiveEstimates {
     current: Arc<std::sync::Mutex<Option<(crate::writer::WriterHandle, u64)>>>,
     written: Arc<AtomicU64>,
     sinks: Vec<std::thread::JoinHandle<()>>,
-    ros2: Option<crate::ros2::Ros2Output>,
     shapes: std::thread::JoinHandle<String>,
     tips: TruthTips,
 }
@@ -421,7 +414,7 @@ impl LiveEstimates {
         motor: watch::Receiver<MotorReading>,
         motor_period: Duration,
         jsonl: Option<&Path>,
-        ros2: Option<crate::ros2::Ros2Output>,
+        ros2: Option<crate::ros2::Ros2Handle>,
         shape: ShapeSinkConfig,
     ) -> anyhow::Result<Self> {
         let mut fanout = Fanout::default();
@@ -502,14 +495,13 @@ impl LiveEstimates {
             motor,
             motor_period,
             fanout,
-            ros2.as_ref().map(crate::ros2::Ros2Output::handle),
+            ros2,
         )?;
         Ok(Self {
             estimator,
             current,
             written,
             sinks,
-            ros2,
             shapes,
             tips,
         })
@@ -543,7 +535,6 @@ impl LiveEstimates {
         for s in self.sinks {
             let _ = s.join();
         }
-        stats.ros2 = self.ros2.map(crate::ros2::Ros2Output::finish);
         stats.shapes = self.shapes.join().ok();
         stats
     }

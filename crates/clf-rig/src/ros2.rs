@@ -42,13 +42,25 @@ mod imp {
         }
     }
 
-    /// Start the publisher when `--ros2` was given.
-    pub fn start(args: &Ros2Args) -> anyhow::Result<Option<Ros2Output>> {
+    /// Start the publisher when `--ros2` was given: `/clf/estimate` when the command
+    /// `estimates`, and with `--ros2-streams` the `streams` it has.
+    pub fn start(
+        args: &Ros2Args,
+        estimates: bool,
+        streams: &[Topic],
+    ) -> anyhow::Result<Option<Ros2Output>> {
         if !args.ros2 {
             return Ok(None);
         }
         let env = RosEnv::from_env().map_err(|e| exit::usage(anyhow!(e)))?;
-        let publisher = Ros2Publisher::start(Ros2Options::new(env, args.ros2_streams))?;
+        let mut options = Ros2Options::new(env, false);
+        if !estimates {
+            options.topics.clear();
+        }
+        if args.ros2_streams {
+            options.topics.extend(streams.iter().copied());
+        }
+        let publisher = Ros2Publisher::start(options)?;
         for t in publisher.topics() {
             tracing::info!(
                 "ROS 2: node {} publishes {} as DDS topic {} ({}), {:?} keep last {}",
@@ -161,7 +173,11 @@ mod imp {
         }
     }
 
-    pub fn start(args: &Ros2Args) -> anyhow::Result<Option<Ros2Output>> {
+    pub fn start(
+        args: &Ros2Args,
+        _estimates: bool,
+        _streams: &[Topic],
+    ) -> anyhow::Result<Option<Ros2Output>> {
         if args.ros2 {
             return Err(exit::usage(anyhow!(
                 "--ros2: this clf-rig was built without ROS 2 support; build it with `cargo build --release -p clf-rig --features ros2`"

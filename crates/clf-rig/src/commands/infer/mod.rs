@@ -49,7 +49,9 @@
 //!   line; `--mcap OUT.mcap` also records each strain frame used (`/odisi/strain`) and each
 //!   estimate with its force distribution (`/clf/estimate`); `--ros2` publishes each estimate on
 //!   the ROS 2 graph (`/clf/estimate`, and with `--ros2-streams` the strain frames used,
-//!   `/odisi/strain`) through a queue that never makes the estimator wait ([`crate::ros2`]).
+//!   `/odisi/strain`, and the shape from strain, `/clf/shape`) with writes that never make the
+//!   estimator wait ([`crate::ros2`]). `infer` reads no gauge and only the servo's position, so
+//!   `/gauge/force` and `/actuator/state` are `record`'s.
 //!   `--mcap` also records the shape from each frame's strain (`/clf/shape`,
 //!   [`clf_infer::shape`]); with `--sim-control` the summary gives the shape's tip error
 //!   against the rig's true tip.

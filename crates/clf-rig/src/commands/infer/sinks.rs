@@ -1,6 +1,6 @@
-//! Where each estimate of `infer` goes after its JSON line: the shape from the frame's strain,
-//! the live view, and the MCAP writer thread (encoding and compression happen there, not in
-//! the estimate loop).
+//! Where each estimate of `infer` goes after its JSON line: the shape from the frame's strain
+//! (published on the ROS 2 graph with `--ros2-streams`), the live view, and the MCAP writer
+//! thread (encoding and compression happen there, not in the estimate loop).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -20,7 +20,10 @@ pub(super) struct Sinks {
     pub(super) writer: Option<(WriterHandle, WriterThread, PathBuf)>,
     /// `--live`: the Foxglove WebSocket server.
     pub(super) live: Option<LiveServer>,
-    /// Reconstruct the shape from strain (for the live view, the file or the truth's tip).
+    /// `--ros2 --ros2-streams`: the shape goes on the graph as /clf/shape.
+    ros2: Option<crate::ros2::Ros2Handle>,
+    /// Reconstruct the shape from strain (for the live view, the file, ROS 2 or the truth's
+    /// tip).
     want_shape: bool,
     shapes: crate::live_view::ShapeStream,
     /// The metadata last handed to the writer (it is logged when it changes).
@@ -31,12 +34,15 @@ impl Sinks {
     pub(super) fn new(
         writer: Option<(WriterHandle, WriterThread, PathBuf)>,
         live: Option<LiveServer>,
+        ros2: Option<crate::ros2::Ros2Handle>,
         want_shape: bool,
     ) -> Self {
+        let ros2 = ros2.filter(|r| r.publishes(recording::Topic::Shape));
         Self {
             writer,
             live,
-            want_shape,
+            want_shape: want_shape || ros2.is_some(),
+            ros2,
             shapes: crate::live_view::ShapeStream::new(),
             md_logged: None,
         }
@@ -95,6 +101,9 @@ impl Sinks {
             Some(Ok(out)) => Some((out.message, out.scene)),
             _ => None,
         };
+        if let (Some(r), Some((sm, _))) = (&self.ros2, &shape_msgs) {
+            r.offer(recording::AnyMessage::Shape(sm.clone()));
+        }
         if let Some(l) = &self.live {
             if let Some((sm, scene)) = &shape_msgs {
                 l.offer(recording::AnyMessage::Shape(sm.clone()));

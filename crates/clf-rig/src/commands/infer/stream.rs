@@ -87,7 +87,11 @@ pub(super) async fn live(
     let started = Instant::now();
     let deadline = timing.duration.map(|d| tokio::time::Instant::now() + d);
     // First, so that a bad ROS 2 environment is refused before any device is opened.
-    let ros2 = crate::ros2::start(&args.ros2)?;
+    let ros2 = crate::ros2::start(
+        &args.ros2,
+        true,
+        &[recording::Topic::Strain, recording::Topic::Shape],
+    )?;
     let motor = match &args.motor {
         Some(path) => Some(open_motor(&args, &cfg, path).await?),
         None => None,
@@ -250,7 +254,12 @@ pub(super) async fn live(
         .map(|p| u64::try_from(p.as_nanos()).unwrap_or(u64::MAX));
     let mut pending = Some(first);
     // The metadata last handed to the writer (it is logged when it changes).
-    let mut sinks = Sinks::new(writer, live_server, want_shape);
+    let mut sinks = Sinks::new(
+        writer,
+        live_server,
+        ros2.as_ref().map(crate::ros2::Ros2Output::handle),
+        want_shape,
+    );
 
     let end = loop {
         let frame = match pending.take() {
@@ -370,7 +379,7 @@ pub(super) async fn live(
         *s.motor.entry(status_name(est.flags.motor)).or_default() += 1;
         s.latencies_ns.push(latency_ns);
         let line = EstimateLine::new(frame.host_time_ns, m.sequence, latency_ns, &est);
-        // The ROS 2 sink first: it only queues, and a controller waits for it.
+        // The ROS 2 sink first: a write that never waits, and a controller waits for it.
         if let Some(r) = &ros2 {
             r.offer(messages::estimate(frame.host_time_ns, made_ns, &est));
             if r.publishes(recording::Topic::Strain) {

@@ -52,11 +52,17 @@ impl Run<'_> {
         }
     }
 
-    /// Queue a message for the file; a full queue drops it and counts it in `dropped`.
+    /// Queue a message for the file; a full queue drops it and counts it in `dropped`. With
+    /// `--ros2-streams`, a device reading is published on the ROS 2 graph first (never waits).
     pub(super) fn send(&mut self, m: impl Into<recording::AnyMessage>) {
         let m = m.into();
         if let Some(v) = &self.view {
             v.offer(m.clone());
+        }
+        if let Some(r) = &self.dev.ros2
+            && r.publishes(m.topic())
+        {
+            r.offer(m.clone());
         }
         if !self.out.send(m) {
             self.dropped += 1;

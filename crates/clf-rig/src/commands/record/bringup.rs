@@ -32,6 +32,9 @@ pub(super) struct Devices {
     pub(super) gauges: usize,
     /// Newest motor position, published for live estimates.
     pub(super) motor_position: watch::Sender<estimate::MotorReading>,
+    /// The ROS 2 publisher (`--ros2`): estimates, and with `--ros2-streams` every device
+    /// reading the recorder logs (strain, actuator state, force).
+    pub(super) ros2: Option<crate::ros2::Ros2Handle>,
 }
 
 pub(super) enum SimLink {
@@ -217,6 +220,7 @@ pub(super) async fn connect(opts: &RecordOptions) -> anyhow::Result<Devices> {
         newest,
         gauges,
         motor_position: watch::Sender::new(None),
+        ros2: None,
     })
 }
 
@@ -245,14 +249,13 @@ pub(super) fn start_live(
         "live estimates with {} on channel {channel}, logged as /clf/estimate",
         cascade.manifest().name
     );
-    let ros2 = crate::ros2::start(&opts.ros2)?;
     estimate::LiveEstimates::start(
         cascade,
         dev.newest.clone(),
         dev.motor_position.subscribe(),
         crate::config::motor_poll_period(opts.config.motor.baud),
         opts.estimates.as_deref(),
-        ros2,
+        dev.ros2.clone(),
         estimate::ShapeSinkConfig {
             live: view,
             metadata: dev.odisi.metadata(),

@@ -98,7 +98,8 @@ pub struct RecordOptions {
     pub infer: Option<PathBuf>,
     /// With `infer`: also one JSON line per estimate to this file (`--estimates`).
     pub estimates: Option<PathBuf>,
-    /// With `infer`: publish the estimates on the ROS 2 graph (`--ros2`).
+    /// Publish on the ROS 2 graph: the estimates with `infer` (`--ros2`), the device streams
+    /// with `--ros2-streams`.
     pub ros2: crate::cli::Ros2Args,
     /// Called on every protocol event with the in-process virtual rig (if any); returning
     /// `true` is an operator stop. Tests inject simulator faults here.
@@ -166,14 +167,9 @@ pub fn rig_config(args: &RecordArgs) -> anyhow::Result<Config> {
 }
 
 pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
-    if args.ros2.ros2 && args.infer.is_none() {
+    if args.ros2.ros2 && args.infer.is_none() && !args.ros2.ros2_streams {
         return Err(exit::usage(anyhow::anyhow!(
-            "--ros2 publishes the live estimates: it needs --infer MODEL"
-        )));
-    }
-    if args.ros2.ros2_streams {
-        return Err(exit::usage(anyhow::anyhow!(
-            "--ros2-streams is not available with record yet (record --infer --ros2 publishes the estimates; infer --ros2 --ros2-streams publishes the strain frames)"
+            "--ros2 would publish nothing: it needs --infer MODEL (the live estimates) or --ros2-streams (the device streams)"
         )));
     }
     let config = rig_config(&args)?;
@@ -251,7 +247,18 @@ pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> 
         .map(estimate::load_cascade)
         .transpose()?;
     let mut signals = OperatorSignals::listen().context("installing the Ctrl-C handler")?;
+    // Before any device is opened, so that a bad ROS 2 environment is refused first.
+    let ros2 = crate::ros2::start(
+        &opts.ros2,
+        opts.infer.is_some(),
+        &[
+            recording::Topic::Strain,
+            recording::Topic::ActuatorState,
+            recording::Topic::Force,
+        ],
+    )?;
     let mut dev = bringup::connect(&opts).await?;
+    dev.ros2 = ros2.as_ref().map(crate::ros2::Ros2Output::handle);
     let view = match opts.live {
         Some(addr) => {
             let mut topics = vec![
@@ -308,6 +315,10 @@ pub async fn record(mut opts: RecordOptions) -> anyhow::Result<Vec<TestReport>> 
     }
     if let Some(v) = view {
         tracing::info!("{}", crate::live_view::summary(v).0.trim_end());
+    }
+    if let Some(r) = ros2 {
+        dev.ros2 = None;
+        tracing::info!("ROS 2 publisher:\n{}", r.finish().trim_end());
     }
     dev.motor_task.abort();
     let _ = dev.gauge.stop().await;
