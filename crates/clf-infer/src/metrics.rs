@@ -115,10 +115,7 @@ pub type RocCurve = (Vec<f64>, Vec<f64>);
 /// The ROC curve: false- and true-positive rates as the threshold sweeps down through the
 /// scores, one point per distinct score (ties form one step), from (0, 0) to (1, 1). `None`
 /// when the labels hold one class only.
-pub fn roc_curve(
-    labels: &[bool],
-    scores: &[f64],
-) -> Result<Option<RocCurve>, MetricsError> {
+pub fn roc_curve(labels: &[bool], scores: &[f64]) -> Result<Option<RocCurve>, MetricsError> {
     same_length("labels", labels.len(), "scores", scores.len())?;
     if let Some(index) = scores.iter().position(|s| !s.is_finite()) {
         return Err(MetricsError::NonFiniteScore {
