@@ -131,7 +131,8 @@ def test_metrics_are_the_numpy_numbers(seed: int) -> None:
     s = np.round(rng.random(n) * 0.6 + 0.4 * y, int(rng.integers(1, 4)))
     fpr, tpr, auc = ref_roc(y, s)
     got_fpr, got_tpr = metrics.roc_curve(y, s)
-    assert same_bits(got_fpr, fpr) and same_bits(got_tpr, tpr)
+    assert same_bits(got_fpr, fpr)
+    assert same_bits(got_tpr, tpr)
     assert metrics.roc_auc(y, s) == auc
     t = rng.normal(0, 10, n) * np.exp(rng.uniform(-8, 8, n))
     p = t + rng.normal(0, 1, n)

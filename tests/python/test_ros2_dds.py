@@ -704,7 +704,9 @@ def test_record_publishes_the_device_streams_it_logs(tmp_path: Path) -> None:
         rec.send_signal(signal.SIGINT)
         _, stderr = rec.communicate(timeout=120)
         time.sleep(0.5)
-        incompatible = reliable_force.get_requested_incompatible_qos_status().total_count
+        incompatible = (
+            reliable_force.get_requested_incompatible_qos_status().total_count
+        )
         reliable_matches = len(reliable_force.get_matched_publications())
     finally:
         collector.stop.set()
@@ -729,10 +731,19 @@ def test_record_publishes_the_device_streams_it_logs(tmp_path: Path) -> None:
             m = logged[topic].get(s.host_time_ns)
             assert m is not None, (topic, s)
             for name in s.__annotations__:
-                assert same_value(getattr(s, name), getattr(m, name)), (topic, name, s, m)
+                assert same_value(getattr(s, name), getattr(m, name)), (
+                    topic,
+                    name,
+                    s,
+                    m,
+                )
         ros = ros2_topic_line(stderr, topic)
         # Every reading the recording logged was published (and nothing was refused).
-        assert ros["published"] >= len(logged[topic]) > 0, (topic, ros, len(logged[topic]))
+        assert ros["published"] >= len(logged[topic]) > 0, (
+            topic,
+            ros,
+            len(logged[topic]),
+        )
         assert ros["refused"] == 0, ros
         matched = collector.matched[topic]
         assert len(matched) == 1, matched
@@ -741,7 +752,8 @@ def test_record_publishes_the_device_streams_it_logs(tmp_path: Path) -> None:
         assert matched[0].qos[Policy.Reliability] == Policy.Reliability.BestEffort
     # Without --infer there is no estimate topic; and the reliable control did not match.
     assert "/clf/estimate (" not in stderr, stderr[-2000:]
-    assert reliable_matches == 0 and incompatible >= 1
+    assert reliable_matches == 0
+    assert incompatible >= 1
 
 
 # --- the estimator is not slowed by the publisher ---------------------------------------------

@@ -76,7 +76,5 @@ def decode(tau: NDArray[np.floating], grid: RegionGrid) -> Decoded:
     t = np.ascontiguousarray(tau, dtype=np.float64)
     if t.ndim != 2 or t.shape[1] != grid.count:
         raise ShapeError(f"tau must have shape (n, {grid.count}), got {t.shape}")
-    force, loc, refined, region = _native.readout_batch(
-        t, int(grid.count), float(grid.length_mm)
-    )
+    force, loc, refined, region = _native.readout_batch(t, int(grid.count), float(grid.length_mm))
     return Decoded(force_n=force, location_mm=loc, refined_location_mm=refined, region=region)
