@@ -7,9 +7,9 @@ The virtual rig (`clf-rig sim`, 100 Hz strain) feeds two `infer` processes at on
 DDS subscriber on `rt/clf/estimate` (ROS default QoS) and `rt/odisi/strain` (sensor data), so
 the publisher does the work of a graph with a listener. Both summaries are printed side by
 side: frames, estimates, cascade latency percentiles, and for the ROS 2 run the time from an
-estimate being made to its DDS write returning (the publisher thread's `message to publish`
-figures, per topic; for strain frames it counts from the frame's arrival, so it includes the
-cascade). Target: estimate p99 <= 1 ms. DDS stays on the loopback interface.
+estimate being made to its DDS write returning (`message to publish`, per topic, with the time
+inside the write beside it; for strain frames it counts from the frame's arrival, so it includes
+the cascade). Target: estimate p99 <= 1 ms. DDS stays on the loopback interface.
 
 Run (from the repository root, after `cargo build --release -p clf-rig --features ros2`):
     $VENV/bin/python crates/clf-ros2/benches/publish_latency.py [--seconds 30] [--profile release]
