@@ -160,6 +160,18 @@ class TypeRegistry:
             return t.array[elem, int(size)]
         return elem
 
+    def add_schema(self, ros_type: str, data: str) -> None:
+        """Types from outside clf_msgs (visualization_msgs for /clf/scene and what it uses) from
+        an MCAP ros2msg schema: the top type, then each `MSG: pkg/msg/Type` dependency. A type
+        already known (every clf_msgs type, from its .msg file) is kept as it is."""
+        parts = re.split(r"^=+\nMSG: (\S+)\n", data, flags=re.MULTILINE)
+        texts = {ros_type: parts[0]}
+        for dep, text in zip(parts[1::2], parts[2::2]):
+            pkg, *_, name = dep.split("/")
+            texts[f"{pkg}/msg/{name}"] = text
+        for k, v in texts.items():
+            self.texts.setdefault(k, v)
+
     def get(self, ros_type: str) -> type[IdlStruct]:
         if ros_type not in self.types:
             pkg, _, name = ros_type.split("/")
@@ -398,6 +410,8 @@ def test_every_recorded_type_decodes_through_the_msg_derived_dds_type(
     assert len(messages) == len(expected)
     for i, ((schema, channel, message), exp) in enumerate(zip(messages, expected)):
         assert schema is not None and schema.name == exp["type"]
+        if not schema.name.startswith("clf_msgs/"):
+            REGISTRY.add_schema(schema.name, schema.data.decode())
         cls = REGISTRY.get(schema.name)
         sample = cls.deserialize(message.data)
         _same(exp["fields"], as_dict(sample), f"message {i} on {channel.topic}")
@@ -407,7 +421,9 @@ def test_every_recorded_type_decodes_through_the_msg_derived_dds_type(
         assert again.rstrip(b"\0") == message.data.rstrip(b"\0"), (i, channel.topic)
         seen.add(schema.name)
     # Every .msg file with a topic of its own was covered (Marker rides inside Markers).
-    assert seen | {"clf_msgs/msg/Marker"} == set(REGISTRY.texts), seen
+    clf_types = {f"clf_msgs/msg/{p.stem}" for p in MSG_DIR.glob("*.msg")}
+    assert (seen & clf_types) | {"clf_msgs/msg/Marker"} == clf_types, seen
+    assert {"std_msgs/msg/String", "visualization_msgs/msg/MarkerArray"} <= seen, seen
 
 
 def test_a_field_order_change_in_a_msg_file_would_be_caught() -> None:
