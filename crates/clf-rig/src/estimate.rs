@@ -489,14 +489,7 @@ impl LiveEstimates {
                 .name("clf-rig-estimate-shape".into())
                 .spawn(move || shape_sink(&mut rx, &cur, &tips, &shape))?
         };
-        let estimator = spawn_estimator(
-            cascade,
-            newest,
-            motor,
-            motor_period,
-            fanout,
-            ros2,
-        )?;
+        let estimator = spawn_estimator(cascade, newest, motor, motor_period, fanout, ros2)?;
         Ok(Self {
             estimator,
             current,
