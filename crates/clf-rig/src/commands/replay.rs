@@ -647,7 +647,7 @@ fn publish(
 }
 
 /// Frames per cascade batch in replay.
-pub const REPLAY_BATCH: usize = 32;
+pub const REPLAY_BATCH: usize = 16;
 
 /// Runs the cascade on the pending frames (one batch) and scores them; each frame's latency
 /// is the batch's time over its frames.
