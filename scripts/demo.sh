@@ -65,7 +65,8 @@ RECORD_PID=$!
 if [ "$LIVE" != off ]; then
     # The address record actually listens on, from its log (it says so before the first test).
     for _ in $(seq 100); do
-        URL=$(grep -o 'live view: ws://[^ ]*' "$OUT/record.log" 2>/dev/null | head -n1 | cut -d' ' -f3)
+        # Not there yet is not an error (set -e and pipefail would end the demo on it).
+        URL=$(grep -o 'live view: ws://[^ ]*' "$OUT/record.log" 2>/dev/null | head -n1 | cut -d' ' -f3 || true)
         [ -n "$URL" ] && break
         kill -0 "$RECORD_PID" 2>/dev/null || break
         sleep 0.2
