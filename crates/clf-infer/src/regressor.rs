@@ -132,10 +132,7 @@ fn check_value(
 /// A loaded, optimised CNN–FiLM.
 #[derive(Debug)]
 pub struct CnnFilm {
-    state: TypedSimpleState,
-    strain_pos: usize,
-    motor_pos: usize,
-    output_pos: usize,
+    plan: Plan,
     gauge_count: usize,
     regions: usize,
     /// Where the model came from, to make plans for batches of frames ([`CnnFilm::batched`]).
@@ -144,12 +141,56 @@ pub struct CnnFilm {
     spec: RegressorSpec,
 }
 
-/// A prepared plan: the state and the positions of the interface tensors.
+/// A prepared plan: the state, the positions of the interface tensors and the frames it takes.
+#[derive(Debug)]
 struct Plan {
     state: TypedSimpleState,
     strain_pos: usize,
     motor_pos: usize,
     output_pos: usize,
+    frames: usize,
+}
+
+impl Plan {
+    /// Runs the plan on a strain tensor and a motor tensor (given in the model's input order)
+    /// and copies the first `out.len()` values of its output into `out`. The output must hold
+    /// `frames × regions` values, all finite (a non-finite value is named by its region).
+    fn run_into(
+        &mut self,
+        strain: Tensor,
+        motor: Tensor,
+        regions: usize,
+        out: &mut [f32],
+    ) -> Result<(), RegressorError> {
+        let run = |e: TractError| RegressorError::Run(format!("{e:#}"));
+        let inputs: TVec<TValue> = if self.strain_pos < self.motor_pos {
+            tvec!(strain.into(), motor.into())
+        } else {
+            tvec!(motor.into(), strain.into())
+        };
+        let outputs = self.state.run(inputs).map_err(run)?;
+        let tau = outputs
+            .get(self.output_pos)
+            .ok_or_else(|| RegressorError::Run(format!("no output {}", self.output_pos)))?;
+        let view = tau.to_plain_array_view::<f32>().map_err(run)?;
+        let expected = self.frames * regions;
+        if view.len() != expected || out.len() > expected {
+            return Err(RegressorError::Run(format!(
+                "output has {} values, expected {expected}",
+                view.len()
+            )));
+        }
+        for (i, (o, &v)) in out.iter_mut().zip(view.iter()).enumerate() {
+            if !v.is_finite() {
+                return Err(RegressorError::NonFinite {
+                    index: i % regions,
+                    value: v,
+                });
+            }
+            *o = v;
+        }
+        Ok(())
+    }
 }
 
 /// ONNX element type of `int64`.
@@ -198,10 +239,7 @@ impl CnnFilm {
     ) -> Result<Self, RegressorError> {
         let plan = prepare(file, bytes, spec, 1)?;
         Ok(Self {
-            state: plan.state,
-            strain_pos: plan.strain_pos,
-            motor_pos: plan.motor_pos,
-            output_pos: plan.output_pos,
+            plan,
             gauge_count: spec.gauge_count,
             regions: spec.regions,
             file: file.to_string(),
@@ -218,10 +256,7 @@ impl CnnFilm {
         let batch = batch.max(1);
         let plan = prepare(&self.file, &self.onnx, &self.spec, batch)?;
         Ok(CnnFilmBatch {
-            state: plan.state,
-            strain_pos: plan.strain_pos,
-            motor_pos: plan.motor_pos,
-            output_pos: plan.output_pos,
+            plan,
             gauge_count: self.gauge_count,
             regions: self.regions,
             batch,
@@ -264,33 +299,7 @@ impl CnnFilm {
         let run = |e: TractError| RegressorError::Run(format!("{e:#}"));
         let s = Tensor::from_shape(&[1, 1, self.gauge_count], strain).map_err(run)?;
         let m = Tensor::from_shape(&[1, 1], &[motor]).map_err(run)?;
-        let mut inputs: TVec<TValue> = tvec!();
-        if self.strain_pos < self.motor_pos {
-            inputs.push(s.into());
-            inputs.push(m.into());
-        } else {
-            inputs.push(m.into());
-            inputs.push(s.into());
-        }
-        let outputs = self.state.run(inputs).map_err(run)?;
-        let tau = outputs
-            .get(self.output_pos)
-            .ok_or_else(|| RegressorError::Run(format!("no output {}", self.output_pos)))?;
-        let view = tau.to_plain_array_view::<f32>().map_err(run)?;
-        if view.len() != self.regions {
-            return Err(RegressorError::Run(format!(
-                "output has {} values, expected {}",
-                view.len(),
-                self.regions
-            )));
-        }
-        for (i, (o, &v)) in out.iter_mut().zip(view.iter()).enumerate() {
-            if !v.is_finite() {
-                return Err(RegressorError::NonFinite { index: i, value: v });
-            }
-            *o = v;
-        }
-        Ok(())
+        self.plan.run_into(s, m, self.regions, out)
     }
 
     /// Allocating form of [`CnnFilm::run_into`].
@@ -411,16 +420,14 @@ fn prepare(
         strain_pos,
         motor_pos,
         output_pos,
+        frames: batch,
     })
 }
 
 /// The CNN–FiLM planned for a batch of frames ([`CnnFilm::batched`]).
 #[derive(Debug)]
 pub struct CnnFilmBatch {
-    state: TypedSimpleState,
-    strain_pos: usize,
-    motor_pos: usize,
-    output_pos: usize,
+    plan: Plan,
     gauge_count: usize,
     regions: usize,
     batch: usize,
@@ -473,36 +480,7 @@ impl CnnFilmBatch {
         let s =
             Tensor::from_shape(&[self.batch, 1, self.gauge_count], &self.strain).map_err(run)?;
         let m = Tensor::from_shape(&[self.batch, 1], &self.motor).map_err(run)?;
-        let mut inputs: TVec<TValue> = tvec!();
-        if self.strain_pos < self.motor_pos {
-            inputs.push(s.into());
-            inputs.push(m.into());
-        } else {
-            inputs.push(m.into());
-            inputs.push(s.into());
-        }
-        let outputs = self.state.run(inputs).map_err(run)?;
-        let tau = outputs
-            .get(self.output_pos)
-            .ok_or_else(|| RegressorError::Run(format!("no output {}", self.output_pos)))?;
-        let view = tau.to_plain_array_view::<f32>().map_err(run)?;
-        if view.len() < out.len() {
-            return Err(RegressorError::Run(format!(
-                "output has {} values, expected at least {}",
-                view.len(),
-                out.len()
-            )));
-        }
-        for (i, (o, &v)) in out.iter_mut().zip(view.iter()).enumerate() {
-            if !v.is_finite() {
-                return Err(RegressorError::NonFinite {
-                    index: i % self.regions,
-                    value: v,
-                });
-            }
-            *o = v;
-        }
-        Ok(())
+        self.plan.run_into(s, m, self.regions, out)
     }
 }
 

@@ -152,7 +152,7 @@ pub(super) async fn live(
             return Err(e);
         }
         Err(end) => {
-            let mut s = empty_summary(end, started, &client, channel);
+            let mut s = empty_summary(end, started.elapsed(), client.stats(), channel);
             if let Some(mo) = motor {
                 s.motor_read_errors = mo.close().await;
             }
@@ -211,29 +211,12 @@ pub(super) async fn live(
         None => None,
     };
 
-    let mut s = Summary {
-        end: End::Duration,
-        elapsed: Duration::ZERO,
-        frames_seen: 0,
-        estimates: 0,
-        refused: 0,
-        dropped: 0,
-        rate_skipped: 0,
-        awaiting_check: 0,
-        contact: 0,
-        motor: BTreeMap::new(),
-        latencies_ns: Vec::new(),
-        motor_read_errors: 0,
-        mcap: None,
-        client: odisi::ClientStats::default(),
+    let mut s = empty_summary(
+        End::Duration,
+        Duration::ZERO,
+        odisi::ClientStats::default(),
         channel,
-        truth: None,
-        ros2: None,
-        shapes: 0,
-        shape_errors: 0,
-        tip_errors_mm: Vec::new(),
-        live: None,
-    };
+    );
     let mut live_topics = vec![
         recording::Topic::Strain,
         recording::Topic::ContactEstimate,

@@ -2,11 +2,10 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use clf_infer::ReplayMetrics;
 use clf_infer::metrics::LatencySummary;
-use odisi::Client;
 
 use super::End;
 
@@ -181,10 +180,16 @@ impl Summary {
     }
 }
 
-pub(super) fn empty_summary(end: End, started: Instant, client: &Client, channel: u8) -> Summary {
+/// A summary with nothing counted yet: `elapsed` so far and the interrogator client's `client` stats.
+pub(super) fn empty_summary(
+    end: End,
+    elapsed: Duration,
+    client: odisi::ClientStats,
+    channel: u8,
+) -> Summary {
     Summary {
         end,
-        elapsed: started.elapsed(),
+        elapsed,
         frames_seen: 0,
         estimates: 0,
         refused: 0,
@@ -196,7 +201,7 @@ pub(super) fn empty_summary(end: End, started: Instant, client: &Client, channel
         latencies_ns: Vec::new(),
         motor_read_errors: 0,
         mcap: None,
-        client: client.stats(),
+        client,
         channel,
         truth: None,
         ros2: None,
