@@ -22,7 +22,7 @@ use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use recording::{AnyMessage, RosMessage, Topic};
+use recording::{AnyMessage, Topic};
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::dds::{Context, Node, Publisher};
 use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions};
@@ -187,7 +187,7 @@ impl Ros2Sink {
         if self.writers.closed.load(Ordering::Acquire) {
             return Offer::Closed;
         }
-        let made_ns = log_time_ns(&msg);
+        let made_ns = msg.log_time_ns();
         let bytes = payload(&msg);
         let mut w = lock(slot);
         let Some(publisher) = &w.publisher else {
@@ -263,37 +263,9 @@ fn now_ns() -> u64 {
 
 /// The CDR payload of a message, without the 4-byte encapsulation header.
 fn payload(msg: &AnyMessage) -> Vec<u8> {
-    let mut bytes = match msg {
-        AnyMessage::Strain(m) => m.to_cdr(),
-        AnyMessage::OdisiMetadata(m) => m.to_cdr(),
-        AnyMessage::ActuatorState(m) => m.to_cdr(),
-        AnyMessage::ActuatorCommand(m) => m.to_cdr(),
-        AnyMessage::Force(m) => m.to_cdr(),
-        AnyMessage::Markers(m) => m.to_cdr(),
-        AnyMessage::ProtocolEvent(m) => m.to_cdr(),
-        AnyMessage::ContactEstimate(m) => m.to_cdr(),
-        AnyMessage::ContactTruth(m) => m.to_cdr(),
-        AnyMessage::Shape(m) => m.to_cdr(),
-        AnyMessage::Scene(m) => m.to_cdr(),
-    };
+    let mut bytes = msg.to_cdr();
     bytes.drain(..recording::cdr::CDR_LE_HEADER.len().min(bytes.len()));
     bytes
-}
-
-fn log_time_ns(msg: &AnyMessage) -> u64 {
-    match msg {
-        AnyMessage::Strain(m) => m.log_time_ns(),
-        AnyMessage::OdisiMetadata(m) => m.log_time_ns(),
-        AnyMessage::ActuatorState(m) => m.log_time_ns(),
-        AnyMessage::ActuatorCommand(m) => m.log_time_ns(),
-        AnyMessage::Force(m) => m.log_time_ns(),
-        AnyMessage::Markers(m) => m.log_time_ns(),
-        AnyMessage::ProtocolEvent(m) => m.log_time_ns(),
-        AnyMessage::ContactEstimate(m) => m.log_time_ns(),
-        AnyMessage::ContactTruth(m) => m.log_time_ns(),
-        AnyMessage::Shape(m) => m.log_time_ns(),
-        AnyMessage::Scene(m) => m.log_time_ns(),
-    }
 }
 
 fn participant(env: RosEnv) -> Result<Context, Ros2Error> {
