@@ -35,16 +35,41 @@ impl Schedstat {
         Self(std::fs::File::open("/proc/thread-self/schedstat").ok())
     }
 
-    fn switches(&self) -> Option<u64> {
+    fn field(&self, index: usize) -> Option<u64> {
         use std::os::unix::fs::FileExt;
         let mut buf = [0u8; 96];
         let n = self.0.as_ref()?.read_at(&mut buf, 0).ok()?;
         std::str::from_utf8(&buf[..n])
             .ok()?
             .split_whitespace()
-            .nth(2)?
+            .nth(index)?
             .parse()
             .ok()
+    }
+
+    fn switches(&self) -> Option<u64> {
+        self.field(2)
+    }
+
+    /// Time the thread has run on a CPU, ns.
+    fn cpu_ns(&self) -> Option<u64> {
+        self.field(0)
+    }
+}
+
+/// Frames per second of wall time and, when schedstat is readable, per second the thread ran
+/// on a CPU (what a shared machine's load does not change).
+fn rate(frames: usize, wall_s: f64, cpu_ns: Option<u64>) -> String {
+    #[allow(clippy::cast_precision_loss)]
+    let n = frames as f64;
+    match cpu_ns {
+        #[allow(clippy::cast_precision_loss)]
+        Some(ns) if ns > 0 => format!(
+            "{:.0} frames/s, {:.0} frames per thread-CPU second",
+            n / wall_s,
+            n / (ns as f64 * 1e-9)
+        ),
+        _ => format!("{:.0} frames/s", n / wall_s),
     }
 }
 
@@ -152,6 +177,23 @@ fn main() {
         );
     });
     show("cascade, contact frame", &contact);
+    // The same frame through `estimate_into` with one `Estimate` kept from run to run: no
+    // allocation of the cascade's own.
+    let mut kept = cascade
+        .estimate(&frame, MotorInput::Measured(motor))
+        .unwrap();
+    let reused = measure(|| {
+        cascade
+            .estimate_into(
+                black_box(&frame),
+                MotorInput::Measured(motor),
+                false,
+                &mut kept,
+            )
+            .unwrap();
+        black_box(&kept);
+    });
+    show("cascade, contact frame, estimate_into", &reused);
     let free = golden.cases.iter().find(|c| !c.expected.contact).unwrap();
     let free_frame = free.frame();
     let s = measure(|| {
@@ -176,6 +218,8 @@ fn main() {
             ..CascadeConfig::default()
         });
         let mut acc = ReplayAccumulator::new();
+        let sched = Schedstat::open();
+        let cpu0 = sched.cpu_ns();
         let t = Instant::now();
         let mut contacts = 0usize;
         for (f, m, truth) in &frames {
@@ -188,11 +232,11 @@ fn main() {
             contacts += usize::from(e.contact);
         }
         let secs = t.elapsed().as_secs_f64();
-        #[allow(clippy::cast_precision_loss)]
-        let rate = frames.len() as f64 / secs;
+        let cpu = sched.cpu_ns().zip(cpu0).map(|(b, a)| b.saturating_sub(a));
         println!(
-            "{name:<28} {} frames ({contacts} contact) in {secs:.3} s: {rate:.0} frames/s",
-            frames.len()
+            "{name:<28} {} frames ({contacts} contact) in {secs:.3} s: {}",
+            frames.len(),
+            rate(frames.len(), secs, cpu)
         );
         let m = acc.finish();
         assert_eq!(m.force_samples, m.contact_frames);
@@ -204,7 +248,7 @@ fn main() {
         regressor: RegressorPolicy::Always,
         ..CascadeConfig::default()
     });
-    for batch in [16usize, 64] {
+    for batch in [8usize, 16, 32, 64] {
         cascade.enable_batches(batch).unwrap();
         let input: Vec<BatchFrame<'_>> = frames
             .iter()
@@ -216,6 +260,8 @@ fn main() {
             .collect();
         let mut out = Vec::with_capacity(batch);
         let mut acc = ReplayAccumulator::new();
+        let sched = Schedstat::open();
+        let cpu0 = sched.cpu_ns();
         let t = Instant::now();
         let mut contacts = 0usize;
         for (chunk, truths) in input.chunks(batch).zip(frames.chunks(batch)) {
@@ -227,12 +273,12 @@ fn main() {
             }
         }
         let secs = t.elapsed().as_secs_f64();
-        #[allow(clippy::cast_precision_loss)]
-        let rate = frames.len() as f64 / secs;
+        let cpu = sched.cpu_ns().zip(cpu0).map(|(b, a)| b.saturating_sub(a));
         println!(
-            "{:<28} {} frames ({contacts} contact) in {secs:.3} s: {rate:.0} frames/s",
+            "{:<28} {} frames ({contacts} contact) in {secs:.3} s: {}",
             format!("replay (every frame, batch {batch})"),
-            frames.len()
+            frames.len(),
+            rate(frames.len(), secs, cpu)
         );
         let m = acc.finish();
         assert_eq!(m.force_samples, m.contact_frames);

@@ -122,6 +122,9 @@ pub struct Cascade {
     batched: Option<Batched>,
     /// The bundle's golden cases (the batch plan is checked on them).
     golden: crate::Golden,
+    /// A force-distribution buffer kept by [`Cascade::estimate_into`] while a frame did not
+    /// need one.
+    spare_tau: Vec<f32>,
 }
 
 /// The batch plan and its buffers.
@@ -190,6 +193,7 @@ impl Cascade {
             scratch: Preprocessed::default(),
             batched: None,
             golden,
+            spare_tau: Vec::new(),
         }
     }
 
@@ -462,15 +466,52 @@ impl Cascade {
         regress_anyway: bool,
     ) -> Result<Estimate, EstimateError> {
         let (mut est, motor_in) = self.classify(data, motor, regress_anyway)?;
-        let Some(m) = motor_in else {
-            return Ok(est);
-        };
+        if let Some(m) = motor_in {
+            self.regress(&mut est, m, Vec::new())?;
+        }
+        Ok(est)
+    }
+
+    /// [`Cascade::estimate_with`] into `out`, reusing the force distribution's buffer `out`
+    /// already holds (or one kept from an earlier call): with the same `out` from frame to
+    /// frame, the cascade allocates nothing of its own (tract still makes its intermediate
+    /// tensors). On an error `out` keeps its fields, without its force distribution if the
+    /// regressor failed.
+    pub fn estimate_into(
+        &mut self,
+        data: &[f32],
+        motor: MotorInput,
+        regress_anyway: bool,
+        out: &mut Estimate,
+    ) -> Result<(), EstimateError> {
+        let (mut est, motor_in) = self.classify(data, motor, regress_anyway)?;
+        let buffer = out
+            .tau
+            .take()
+            .unwrap_or_else(|| std::mem::take(&mut self.spare_tau));
+        match motor_in {
+            Some(m) => self.regress(&mut est, m, buffer)?,
+            None => self.spare_tau = buffer,
+        }
+        *out = est;
+        Ok(())
+    }
+
+    /// Run the regressor on the CNN input of `self.scratch` and `m` (the normalised motor
+    /// position) into `tau` (resized to the region count) and fill `est` from it.
+    fn regress(
+        &mut self,
+        est: &mut Estimate,
+        m: f32,
+        mut tau: Vec<f32>,
+    ) -> Result<(), EstimateError> {
         self.pre.cnn_input_into(&mut self.scratch)?;
-        let mut tau = vec![0.0f32; self.regions.count];
+        tau.clear();
+        tau.resize(self.regions.count, 0.0);
         self.regressor
             .run_into(&self.scratch.cnn_strain, m, &mut tau)?;
-        self.finish(&mut est, tau);
-        Ok(est)
+        self.finish(est, tau);
+        Ok(())
     }
 }
 

@@ -66,6 +66,7 @@ pub mod golden;
 pub mod metrics;
 pub mod preprocess;
 pub mod regressor;
+mod row_pool;
 pub mod shape;
 pub mod targets;
 pub mod trees;

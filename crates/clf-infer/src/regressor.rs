@@ -141,33 +141,78 @@ pub struct CnnFilm {
     spec: RegressorSpec,
 }
 
-/// A prepared plan: the state, the positions of the interface tensors and the frames it takes.
+/// A prepared plan: the state, its two input tensors (kept between runs and written in place)
+/// and the position of the output it reads.
 #[derive(Debug)]
 struct Plan {
     state: TypedSimpleState,
-    strain_pos: usize,
-    motor_pos: usize,
+    /// The input tensors in the model's input order. The state lets go of them when a run
+    /// ends, so the next run writes into the same memory instead of allocating.
+    inputs: [Arc<Tensor>; 2],
+    /// Which of `inputs` is the strain window (the other is the motor position).
+    strain_slot: usize,
     output_pos: usize,
     frames: usize,
 }
 
 impl Plan {
-    /// Runs the plan on a strain tensor and a motor tensor (given in the model's input order)
-    /// and copies the first `out.len()` values of its output into `out`. The output must hold
-    /// `frames × regions` values, all finite (a non-finite value is named by its region).
+    fn new(
+        state: TypedSimpleState,
+        strain_pos: usize,
+        output_pos: usize,
+        frames: usize,
+        gauge_count: usize,
+    ) -> TractResult<Self> {
+        let strain = Arc::new(Tensor::zero::<f32>(&[frames, 1, gauge_count])?);
+        let motor = Arc::new(Tensor::zero::<f32>(&[frames, 1])?);
+        let (inputs, strain_slot) = if strain_pos == 0 {
+            ([strain, motor], 0)
+        } else {
+            ([motor, strain], 1)
+        };
+        Ok(Self {
+            state,
+            inputs,
+            strain_slot,
+            output_pos,
+            frames,
+        })
+    }
+
+    /// Write input `slot` in place through `fill` (a fresh tensor of the same shape if tract
+    /// still held the old one).
+    fn fill(&mut self, slot: usize, fill: impl FnOnce(&mut [f32])) -> TractResult<()> {
+        let input = &mut self.inputs[slot];
+        if Arc::get_mut(input).is_none() {
+            *input = Arc::new(Tensor::zero::<f32>(input.shape())?);
+        }
+        let tensor = Arc::get_mut(input)
+            .ok_or_else(|| TractError::msg(format!("input {slot} is shared")))?;
+        let mut plain = tensor.try_as_plain_ram_mut()?;
+        fill(plain.as_slice_mut::<f32>()?);
+        Ok(())
+    }
+
+    /// Copy `strain` and `motor` into the start of the input tensors (the rest zero), run the
+    /// plan and copy the first `out.len()` values of its output into `out`. The output must
+    /// hold `frames × regions` values, all finite (a non-finite value is named by its region).
     fn run_into(
         &mut self,
-        strain: Tensor,
-        motor: Tensor,
+        strain: &[f32],
+        motor: &[f32],
         regions: usize,
         out: &mut [f32],
     ) -> Result<(), RegressorError> {
         let run = |e: TractError| RegressorError::Run(format!("{e:#}"));
-        let inputs: TVec<TValue> = if self.strain_pos < self.motor_pos {
-            tvec!(strain.into(), motor.into())
-        } else {
-            tvec!(motor.into(), strain.into())
-        };
+        self.fill(self.strain_slot, |dst| copy_padded(strain, dst))
+            .map_err(run)?;
+        self.fill(1 - self.strain_slot, |dst| copy_padded(motor, dst))
+            .map_err(run)?;
+        let inputs: TVec<TValue> = self
+            .inputs
+            .iter()
+            .map(|t| TValue::from_const(Arc::clone(t)))
+            .collect();
         let outputs = self.state.run(inputs).map_err(run)?;
         let tau = outputs
             .get(self.output_pos)
@@ -191,6 +236,13 @@ impl Plan {
         }
         Ok(())
     }
+}
+
+/// `src` into the start of `dst`, the rest of `dst` zero (a short batch).
+fn copy_padded(src: &[f32], dst: &mut [f32]) {
+    let (head, tail) = dst.split_at_mut(src.len().min(dst.len()));
+    head.copy_from_slice(&src[..head.len()]);
+    tail.fill(0.0);
 }
 
 /// ONNX element type of `int64`.
@@ -237,7 +289,7 @@ impl CnnFilm {
         bytes: &[u8],
         spec: &RegressorSpec,
     ) -> Result<Self, RegressorError> {
-        let plan = prepare(file, bytes, spec, 1)?;
+        let plan = prepare(file, bytes, spec, 1, Pools::Rows)?;
         Ok(Self {
             plan,
             gauge_count: spec.gauge_count,
@@ -254,14 +306,12 @@ impl CnnFilm {
     /// [`crate::Cascade::enable_batches`] before it is used.
     pub fn batched(&self, batch: usize) -> Result<CnnFilmBatch, RegressorError> {
         let batch = batch.max(1);
-        let plan = prepare(&self.file, &self.onnx, &self.spec, batch)?;
+        let plan = prepare(&self.file, &self.onnx, &self.spec, batch, Pools::Rows)?;
         Ok(CnnFilmBatch {
             plan,
             gauge_count: self.gauge_count,
             regions: self.regions,
             batch,
-            strain: vec![0.0; batch * self.gauge_count],
-            motor: vec![0.0; batch],
         })
     }
 
@@ -296,10 +346,7 @@ impl CnnFilm {
                 expected: self.regions,
             });
         }
-        let run = |e: TractError| RegressorError::Run(format!("{e:#}"));
-        let s = Tensor::from_shape(&[1, 1, self.gauge_count], strain).map_err(run)?;
-        let m = Tensor::from_shape(&[1, 1], &[motor]).map_err(run)?;
-        self.plan.run_into(s, m, self.regions, out)
+        self.plan.run_into(strain, &[motor], self.regions, out)
     }
 
     /// Allocating form of [`CnnFilm::run_into`].
@@ -310,6 +357,16 @@ impl CnnFilm {
     }
 }
 
+/// Which max pool the plan runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pools {
+    /// [`crate::row_pool::RowMaxPool`] wherever it applies (what the cascade runs).
+    Rows,
+    /// tract's own (the reference the tests compare with).
+    #[cfg_attr(not(test), allow(dead_code))]
+    Tract,
+}
+
 /// Decode, check and plan the model for `batch` frames (the file's interface is checked as
 /// exported, batch 1).
 fn prepare(
@@ -317,6 +374,7 @@ fn prepare(
     bytes: &[u8],
     spec: &RegressorSpec,
     batch: usize,
+    pools: Pools,
 ) -> Result<Plan, RegressorError> {
     let onnx = tract_onnx::onnx().with_ignore_value_info(true);
     let mut proto =
@@ -392,11 +450,11 @@ fn prepare(
             InferenceFact::dt_shape(f32::datum_type(), tvec!(batch, 1)),
         )
         .map_err(prepare)?;
-    let plan = model
-        .into_optimized()
-        .map_err(prepare)?
-        .into_runnable()
-        .map_err(prepare)?;
+    let mut optimized = model.into_optimized().map_err(prepare)?;
+    if pools == Pools::Rows {
+        crate::row_pool::replace_max_pools(&mut optimized).map_err(prepare)?;
+    }
+    let plan = optimized.into_runnable().map_err(prepare)?;
     let out_shape: Vec<TDim> = plan
         .model()
         .output_fact(output_pos)
@@ -415,13 +473,7 @@ fn prepare(
         });
     }
     let state = plan.spawn().map_err(prepare)?;
-    Ok(Plan {
-        state,
-        strain_pos,
-        motor_pos,
-        output_pos,
-        frames: batch,
-    })
+    Plan::new(state, strain_pos, output_pos, batch, spec.gauge_count).map_err(prepare)
 }
 
 /// The CNN–FiLM planned for a batch of frames ([`CnnFilm::batched`]).
@@ -431,8 +483,6 @@ pub struct CnnFilmBatch {
     gauge_count: usize,
     regions: usize,
     batch: usize,
-    strain: Vec<f32>,
-    motor: Vec<f32>,
 }
 
 impl CnnFilmBatch {
@@ -470,23 +520,82 @@ impl CnnFilmBatch {
                 });
             }
         }
-        let run = |e: TractError| RegressorError::Run(format!("{e:#}"));
-        let (head, tail) = self.strain.split_at_mut(strain.len());
-        head.copy_from_slice(strain);
-        tail.fill(0.0);
-        let (head, tail) = self.motor.split_at_mut(n);
-        head.copy_from_slice(motor);
-        tail.fill(0.0);
-        let s =
-            Tensor::from_shape(&[self.batch, 1, self.gauge_count], &self.strain).map_err(run)?;
-        let m = Tensor::from_shape(&[self.batch, 1], &self.motor).map_err(run)?;
-        self.plan.run_into(s, m, self.regions, out)
+        self.plan.run_into(strain, motor, self.regions, out)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn fixture_spec() -> RegressorSpec {
+        RegressorSpec {
+            strain_input: "strain".into(),
+            motor_input: "motor".into(),
+            output: "tau".into(),
+            gauge_count: 263,
+            regions: 64,
+        }
+    }
+
+    /// The plan the cascade runs (row pools, inputs written in place, one frame and a batch
+    /// with a short last run) gives tract's own plan's force distribution within 1e-5 N.
+    #[test]
+    fn tuned_plan_matches_tract_plan() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/bundle/cnn_film.onnx"
+        );
+        let bytes = std::fs::read(path).unwrap();
+        let spec = fixture_spec();
+        let mut reference = prepare(path, &bytes, &spec, 1, Pools::Tract).unwrap();
+        let mut single = CnnFilm::from_bytes(path, &bytes, &spec).unwrap();
+        let mut batch = single.batched(4).unwrap();
+        let plan = single.plan.state.model();
+        assert_eq!(
+            plan.nodes()
+                .iter()
+                .filter(|n| n.op.name() == "RowMaxPool")
+                .count(),
+            3,
+            "the fixture's three pools are row pools"
+        );
+        let frames: Vec<(Vec<f32>, f32)> = (0..7usize)
+            .map(|k| {
+                let strain = (0..263usize)
+                    .map(|i| (((i * 31 + k * 97) % 53) as f32 - 26.0) * 0.11)
+                    .collect();
+                (strain, k as f32 * 0.3 - 1.0)
+            })
+            .collect();
+        let mut want = vec![0.0f32; 64];
+        let mut got = vec![0.0f32; 64];
+        let mut worst = 0.0f32;
+        for (strain, motor) in &frames {
+            reference
+                .run_into(strain, &[*motor], 64, &mut want)
+                .unwrap();
+            single.run_into(strain, *motor, &mut got).unwrap();
+            for (a, b) in want.iter().zip(&got) {
+                worst = worst.max((a - b).abs());
+            }
+        }
+        for chunk in frames.chunks(4) {
+            let strain: Vec<f32> = chunk.iter().flat_map(|(s, _)| s.iter().copied()).collect();
+            let motor: Vec<f32> = chunk.iter().map(|(_, m)| *m).collect();
+            let mut out = vec![0.0f32; 64 * chunk.len()];
+            batch.run_into(&strain, &motor, &mut out).unwrap();
+            for ((strain, motor), got) in chunk.iter().zip(out.chunks(64)) {
+                reference
+                    .run_into(strain, &[*motor], 64, &mut want)
+                    .unwrap();
+                for (a, b) in want.iter().zip(got) {
+                    worst = worst.max((a - b).abs());
+                }
+            }
+        }
+        assert!(worst <= 1e-5, "tuned plan differs by {worst:e} N");
+    }
 
     #[test]
     fn garbage_is_a_decode_error() {

@@ -1,0 +1,243 @@
+//! A one-dimensional max pool over contiguous rows, put in the optimised tract plan in place of
+//! tract's own `OptMaxPool` where the pool is 1-D, unpadded and undilated.
+//!
+//! tract 0.23 has fast paths for 2-D pools only; a 1-D pool goes through its generic patch
+//! walk, about 7 µs for each of the CNN–FiLM's three pools on one frame (a fifth of the whole
+//! model). This op computes the same values (the same fold: the running maximum starts at
+//! `f32::MIN` and takes a tap only when it is greater, so a NaN tap is passed over exactly as
+//! tract passes it) in one pass over each `[frame, channel]` row.
+
+use tract_onnx::prelude::*;
+use tract_onnx::tract_core::internal::{
+    EvalContext, EvalOp, Op, StaticName, TypedOp, bail, ensure,
+};
+use tract_onnx::tract_core::ops::cnn::OptMaxPool;
+use tract_onnx::tract_core::ops::nn::DataFormat;
+
+/// Max pool of `kernel` taps every `stride` values along the last axis of an `[N, C, L]` f32
+/// tensor, without padding: `L` values in, `out_len` values out per row.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub(crate) struct RowMaxPool {
+    kernel: usize,
+    stride: usize,
+    in_len: usize,
+    out_len: usize,
+}
+
+impl Op for RowMaxPool {
+    fn name(&self) -> StaticName {
+        "RowMaxPool".into()
+    }
+
+    fn info(&self) -> TractResult<Vec<String>> {
+        Ok(vec![format!(
+            "kernel {} stride {}: {} -> {}",
+            self.kernel, self.stride, self.in_len, self.out_len
+        )])
+    }
+
+    fn as_typed(&self) -> Option<&dyn TypedOp> {
+        Some(self)
+    }
+}
+
+impl EvalOp for RowMaxPool {
+    fn eval_out_of_plan(&self, inputs: TVec<TValue>) -> TractResult<Option<TVec<TValue>>> {
+        Ok(Some(EvalOp::eval(
+            self,
+            &EvalContext::out_of_plan(),
+            inputs,
+        )?))
+    }
+
+    fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        let [input] = &inputs[..] else {
+            bail!("RowMaxPool takes one input, got {}", inputs.len());
+        };
+        let shape = input.shape();
+        let [n, c, len] = shape[..] else {
+            bail!("RowMaxPool takes a rank-3 input, got {shape:?}");
+        };
+        ensure!(
+            len == self.in_len,
+            "RowMaxPool planned for rows of {}, got {len}",
+            self.in_len
+        );
+        let plain = input.try_as_plain_ram()?;
+        let src = plain.as_slice::<f32>()?;
+        let mut output = Tensor::zero::<f32>(&[n, c, self.out_len])?;
+        self.pool_rows(src, output.try_as_plain_ram_mut()?.as_slice_mut::<f32>()?);
+        Ok(tvec!(output.into_tvalue()))
+    }
+}
+
+impl RowMaxPool {
+    fn pool_rows(&self, src: &[f32], dst: &mut [f32]) {
+        for (row, out) in src
+            .chunks_exact(self.in_len)
+            .zip(dst.chunks_exact_mut(self.out_len))
+        {
+            if self.kernel == 2 && self.stride == 2 {
+                for (o, pair) in out.iter_mut().zip(row.chunks_exact(2)) {
+                    *o = fold(fold(f32::MIN, pair[0]), pair[1]);
+                }
+            } else {
+                for (o, start) in out.iter_mut().zip((0..).step_by(self.stride)) {
+                    *o = row
+                        .get(start..start + self.kernel)
+                        .map_or(f32::MIN, |taps| taps.iter().copied().fold(f32::MIN, fold));
+                }
+            }
+        }
+    }
+}
+
+/// tract's fold for max pools: the tap replaces the running value only when greater.
+#[inline]
+fn fold(acc: f32, v: f32) -> f32 {
+    if acc < v { v } else { acc }
+}
+
+impl TypedOp for RowMaxPool {
+    fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
+        let [input] = inputs else {
+            bail!("RowMaxPool takes one input, got {}", inputs.len());
+        };
+        let mut shape: TVec<TDim> = input.shape.iter().cloned().collect();
+        let Some(last) = shape.last_mut() else {
+            bail!("RowMaxPool takes a rank-3 input, got a scalar");
+        };
+        *last = self.out_len.into();
+        Ok(tvec!(f32::fact(shape)))
+    }
+
+    fn as_op(&self) -> &dyn Op {
+        self
+    }
+
+    fn as_op_mut(&mut self) -> &mut dyn Op {
+        self
+    }
+}
+
+/// Replace every `OptMaxPool` of `model` that [`RowMaxPool`] computes (f32, channels first,
+/// 1-D, no padding, no dilation, no index output, fixed input shape whose output matches
+/// tract's own) by a `RowMaxPool`. Returns how many were replaced.
+pub(crate) fn replace_max_pools(model: &mut TypedModel) -> TractResult<usize> {
+    let candidates: Vec<usize> = model
+        .nodes()
+        .iter()
+        .filter(|n| n.op_is::<OptMaxPool>())
+        .map(|n| n.id)
+        .collect();
+    let mut replaced = 0;
+    for id in candidates {
+        let node = model.node(id);
+        let Some(op) = node.op_as::<OptMaxPool>() else {
+            continue;
+        };
+        let Some(&input) = node.inputs.first() else {
+            continue;
+        };
+        let fact = model.outlet_fact(input)?;
+        let Some(&[n, c, in_len]) = fact.shape.as_concrete() else {
+            continue;
+        };
+        let spec = &op.pool_spec;
+        if op.with_index_outputs.is_some()
+            || fact.datum_type != f32::datum_type()
+            || spec.data_format != DataFormat::NCHW
+            || spec.rank() != 1
+            || spec.dilation(0) != 1
+            || node.outputs.len() != 1
+        {
+            continue;
+        }
+        let padding = spec.computed_padding(&[in_len]);
+        let Some(p) = padding.first() else {
+            continue;
+        };
+        let (kernel, stride, out_len) = (spec.kernel_shape[0], spec.stride(0), p.convoluted);
+        if p.pad_before != 0
+            || p.pad_after != 0
+            || kernel == 0
+            || stride == 0
+            || out_len == 0
+            || (out_len - 1) * stride + kernel > in_len
+        {
+            continue;
+        }
+        let out_fact = model.outlet_fact(OutletId::new(id, 0))?;
+        if out_fact.shape.as_concrete() != Some(&[n, c, out_len][..]) {
+            continue;
+        }
+        let pool = RowMaxPool {
+            kernel,
+            stride,
+            in_len,
+            out_len,
+        };
+        let inputs = node.inputs.clone();
+        TypedModelPatch::replace_single_op(model, node, &inputs, pool)?.apply(model)?;
+        replaced += 1;
+    }
+    Ok(replaced)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tract_onnx::tract_core::ops::cnn::{MaxPool, PaddingSpec, PoolSpec};
+
+    /// tract's own pool and `RowMaxPool` on the same input (NaN taps included) give the same
+    /// values, bit for bit.
+    #[test]
+    fn row_pool_matches_tract_max_pool() {
+        for (n, c, len, kernel, stride) in [(1, 16, 257, 2, 2), (3, 4, 61, 2, 2), (2, 3, 20, 3, 2)]
+        {
+            let values: Vec<f32> = (0..n * c * len)
+                .map(|i| match i % 17 {
+                    5 => f32::NAN,
+                    k => ((i * 7919) % 101) as f32 * 0.37 - 18.0 + k as f32,
+                })
+                .collect();
+            let input = Tensor::from_shape(&[n, c, len], &values).unwrap();
+            let mut model = TypedModel::default();
+            let source = model.add_source("x", f32::fact([n, c, len])).unwrap();
+            let spec = PoolSpec {
+                data_format: DataFormat::NCHW,
+                kernel_shape: tvec!(kernel),
+                padding: PaddingSpec::Valid,
+                dilations: None,
+                strides: Some(tvec!(stride)),
+                input_channels: c,
+                output_channels: c,
+            };
+            let pooled = model
+                .wire_node("pool", MaxPool::new(spec, None), &[source])
+                .unwrap();
+            model.select_output_outlets(&pooled).unwrap();
+            let optimized = model.into_optimized().unwrap();
+            let mut rewritten = optimized.clone();
+            assert_eq!(replace_max_pools(&mut rewritten).unwrap(), 1);
+            let want = optimized
+                .into_runnable()
+                .unwrap()
+                .run(tvec!(input.clone().into()))
+                .unwrap();
+            let got = rewritten
+                .into_runnable()
+                .unwrap()
+                .run(tvec!(input.into()))
+                .unwrap();
+            let (want, got) = (
+                want[0].to_plain_array_view::<f32>().unwrap(),
+                got[0].to_plain_array_view::<f32>().unwrap(),
+            );
+            assert_eq!(want.shape(), got.shape());
+            for (a, b) in want.iter().zip(got.iter()) {
+                assert_eq!(a.to_bits(), b.to_bits(), "{a} vs {b}");
+            }
+        }
+    }
+}
