@@ -66,10 +66,10 @@ pub mod golden;
 pub mod metrics;
 pub mod preprocess;
 pub mod regressor;
-mod row_pool;
 pub mod shape;
 pub mod targets;
 pub mod trees;
+mod tuning;
 
 pub use bundle::{Bundle, BundleError, Manifest, StreamMismatch};
 pub use cascade::{

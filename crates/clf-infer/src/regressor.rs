@@ -1,8 +1,9 @@
 //! The CNN–FiLM force-distribution regressor, run through tract.
 //!
 //! The ONNX model is decoded, its interface checked against the bundle (input and output names,
-//! element types, fixed shapes), then typed with fixed input facts, optimised and made runnable
-//! once. A [`CnnFilm`] keeps one tract state and reuses it for every frame.
+//! element types, fixed shapes), then typed with fixed input facts, decluttered, rewritten where
+//! the crate's `tuning` knows faster code, optimised and made runnable once. A [`CnnFilm`] keeps
+//! one tract state and its two input tensors and reuses them for every frame.
 
 use thiserror::Error;
 use tract_onnx::pb;
@@ -289,7 +290,7 @@ impl CnnFilm {
         bytes: &[u8],
         spec: &RegressorSpec,
     ) -> Result<Self, RegressorError> {
-        let plan = prepare(file, bytes, spec, 1, Pools::Rows)?;
+        let plan = prepare(file, bytes, spec, 1, Tuning::Rewritten)?;
         Ok(Self {
             plan,
             gauge_count: spec.gauge_count,
@@ -306,7 +307,7 @@ impl CnnFilm {
     /// [`crate::Cascade::enable_batches`] before it is used.
     pub fn batched(&self, batch: usize) -> Result<CnnFilmBatch, RegressorError> {
         let batch = batch.max(1);
-        let plan = prepare(&self.file, &self.onnx, &self.spec, batch, Pools::Rows)?;
+        let plan = prepare(&self.file, &self.onnx, &self.spec, batch, Tuning::Rewritten)?;
         Ok(CnnFilmBatch {
             plan,
             gauge_count: self.gauge_count,
@@ -357,12 +358,12 @@ impl CnnFilm {
     }
 }
 
-/// Which max pool the plan runs.
+/// Whether the plan is tract's own or rewritten by [`crate::tuning`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Pools {
-    /// [`crate::row_pool::RowMaxPool`] wherever it applies (what the cascade runs).
-    Rows,
-    /// tract's own (the reference the tests compare with).
+enum Tuning {
+    /// 1-D convolutions stated in 2-D, 1-D max pools as row pools (what the cascade runs).
+    Rewritten,
+    /// tract's own plan (the reference the tests compare with).
     #[cfg_attr(not(test), allow(dead_code))]
     Tract,
 }
@@ -374,7 +375,7 @@ fn prepare(
     bytes: &[u8],
     spec: &RegressorSpec,
     batch: usize,
-    pools: Pools,
+    tuning: Tuning,
 ) -> Result<Plan, RegressorError> {
     let onnx = tract_onnx::onnx().with_ignore_value_info(true);
     let mut proto =
@@ -450,9 +451,14 @@ fn prepare(
             InferenceFact::dt_shape(f32::datum_type(), tvec!(batch, 1)),
         )
         .map_err(prepare)?;
-    let mut optimized = model.into_optimized().map_err(prepare)?;
-    if pools == Pools::Rows {
-        crate::row_pool::replace_max_pools(&mut optimized).map_err(prepare)?;
+    let mut optimized = model.into_typed().map_err(prepare)?;
+    optimized.declutter().map_err(prepare)?;
+    if tuning == Tuning::Rewritten {
+        crate::tuning::lift_convs(&mut optimized).map_err(prepare)?;
+    }
+    optimized.optimize().map_err(prepare)?;
+    if tuning == Tuning::Rewritten {
+        crate::tuning::replace_max_pools(&mut optimized).map_err(prepare)?;
     }
     let plan = optimized.into_runnable().map_err(prepare)?;
     let out_shape: Vec<TDim> = plan
@@ -538,8 +544,9 @@ mod tests {
         }
     }
 
-    /// The plan the cascade runs (row pools, inputs written in place, one frame and a batch
-    /// with a short last run) gives tract's own plan's force distribution within 1e-5 N.
+    /// The plan the cascade runs (convolutions in 2-D, row pools, inputs written in place; one
+    /// frame, and a batch with a short last run) gives tract's own plan's force distribution
+    /// within 1e-5 N.
     #[test]
     fn tuned_plan_matches_tract_plan() {
         let path = concat!(
@@ -548,7 +555,7 @@ mod tests {
         );
         let bytes = std::fs::read(path).unwrap();
         let spec = fixture_spec();
-        let mut reference = prepare(path, &bytes, &spec, 1, Pools::Tract).unwrap();
+        let mut reference = prepare(path, &bytes, &spec, 1, Tuning::Tract).unwrap();
         let mut single = CnnFilm::from_bytes(path, &bytes, &spec).unwrap();
         let mut batch = single.batched(4).unwrap();
         let plan = single.plan.state.model();

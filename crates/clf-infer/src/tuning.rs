@@ -1,17 +1,25 @@
-//! A one-dimensional max pool over contiguous rows, put in the optimised tract plan in place of
-//! tract's own `OptMaxPool` where the pool is 1-D, unpadded and undilated.
+//! Rewrites of the CNN–FiLM's tract model that tract 0.23 does not make itself. Each computes
+//! what tract's own plan computes (tests compare them); they only pick faster code.
 //!
-//! tract 0.23 has fast paths for 2-D pools only; a 1-D pool goes through its generic patch
-//! walk, about 7 µs for each of the CNN–FiLM's three pools on one frame (a fifth of the whole
-//! model). This op computes the same values (the same fold: the running maximum starts at
-//! `f32::MIN` and takes a tap only when it is greater, so a NaN tap is passed over exactly as
-//! tract passes it) in one pass over each `[frame, channel]` row.
+//! * [`lift_convs`]: a 1-D convolution is stated as a 2-D one over a single row before tract's
+//!   code generation, which then may pick its direct spatial convolution (`conv_w4`), written
+//!   for 2-D only: the CNN–FiLM's first convolution (one input channel) drops from about 10 µs
+//!   through im2col and a matrix product to about 4 µs. A convolution that gains nothing keeps
+//!   tract's usual path and two free reshapes.
+//! * [`RowMaxPool`]: a one-dimensional max pool over contiguous rows, put in the optimised plan
+//!   in place of tract's `OptMaxPool` where the pool is 1-D, unpadded and undilated. tract 0.23
+//!   has fast paths for 2-D pools only; a 1-D pool goes through its generic patch walk, about
+//!   7 µs for each of the CNN–FiLM's three pools on one frame. `RowMaxPool` computes the same
+//!   values (the same fold: the running maximum starts at `f32::MIN` and takes a tap only when
+//!   it is greater, so a NaN tap is passed over exactly as tract passes it) in one pass over
+//!   each `[frame, channel]` row.
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::{
     EvalContext, EvalOp, Op, StaticName, TypedOp, bail, ensure,
 };
-use tract_onnx::tract_core::ops::cnn::OptMaxPool;
+use tract_onnx::tract_core::ops::change_axes::AxisOp;
+use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat, OptMaxPool, PaddingSpec};
 use tract_onnx::tract_core::ops::nn::DataFormat;
 
 /// Max pool of `kernel` taps every `stride` values along the last axis of an `[N, C, L]` f32
@@ -118,6 +126,79 @@ impl TypedOp for RowMaxPool {
     fn as_op_mut(&mut self) -> &mut dyn Op {
         self
     }
+}
+
+/// State every 1-D f32 convolution of the decluttered `model` (channels first, kernel
+/// `[out, in, k]`, not quantized) as a 2-D convolution over one row: its input and kernel get a
+/// unit axis before the spatial one, its output loses it again. Run before tract's code
+/// generation (`TypedModel::optimize`), which keeps a 2-D convolution 2-D. Returns how many
+/// were restated.
+pub(crate) fn lift_convs(model: &mut TypedModel) -> TractResult<usize> {
+    let candidates: Vec<usize> = model
+        .nodes()
+        .iter()
+        .filter(|n| n.op_is::<Conv>())
+        .map(|n| n.id)
+        .collect();
+    let mut lifted = 0;
+    for id in candidates {
+        let node = model.node(id);
+        let Some(conv) = node.op_as::<Conv>() else {
+            continue;
+        };
+        let spec = &conv.pool_spec;
+        let Some(&input) = node.inputs.first() else {
+            continue;
+        };
+        if spec.rank() != 1
+            || conv.q_params.is_some()
+            || conv.kernel_fmt != KernelFormat::OIHW
+            || spec.data_format != DataFormat::NCHW
+            || model.outlet_fact(input)?.datum_type != f32::datum_type()
+            || node.inputs.len() < 2
+            || node.outputs.len() != 1
+        {
+            continue;
+        }
+        let padding = match &spec.padding {
+            PaddingSpec::Explicit(before, after) => {
+                PaddingSpec::Explicit(tvec!(0, before[0]), tvec!(0, after[0]))
+            }
+            PaddingSpec::ExplicitOnnxPool(before, after, ceil) => {
+                PaddingSpec::ExplicitOnnxPool(tvec!(0, before[0]), tvec!(0, after[0]), *ceil)
+            }
+            PaddingSpec::Valid => PaddingSpec::Valid,
+            // SAME padding of a unit axis with a unit kernel is none, but leave it to tract.
+            PaddingSpec::SameUpper | PaddingSpec::SameLower => continue,
+        };
+        let mut spec = spec.clone();
+        spec.padding = padding;
+        spec.kernel_shape.insert(0, 1);
+        if let Some(s) = spec.strides.as_mut() {
+            s.insert(0, 1);
+        }
+        if let Some(d) = spec.dilations.as_mut() {
+            d.insert(0, 1);
+        }
+        let op = Conv {
+            pool_spec: spec,
+            ..conv.clone()
+        };
+        let name = node.name.clone();
+        let inputs = node.inputs.clone();
+        let mut patch = TypedModelPatch::default();
+        let mut taps = patch.taps(model, &inputs)?;
+        for (slot, what) in [(0, "input"), (1, "kernel")] {
+            taps[slot] =
+                patch.wire_node(format!("{name}.row_{what}"), AxisOp::Add(2), &[taps[slot]])?[0];
+        }
+        let wire = patch.wire_node(format!("{name}.row"), op, &taps)?[0];
+        let wire = patch.wire_node(format!("{name}.row_output"), AxisOp::Rm(2), &[wire])?[0];
+        patch.shunt_outside(model, OutletId::new(id, 0), wire)?;
+        patch.apply(model)?;
+        lifted += 1;
+    }
+    Ok(lifted)
 }
 
 /// Replace every `OptMaxPool` of `model` that [`RowMaxPool`] computes (f32, channels first,
