@@ -19,8 +19,10 @@ place along the fiber applies at every other.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -231,6 +233,98 @@ def set_seed(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+class _PairMax(torch.autograd.Function):
+    """``MaxPool1d(2)`` with the same values and the same gradient, for training on CPU.
+
+    To backpropagate, torch's pooling keeps the index of each maximum, and its CPU kernel that
+    does so costs about 20 times the one that does not (1.7 ms against 0.08 ms for a batch of
+    64 x 16 x 257). Here the forward pass is the pooling without indices plus a mask of where the
+    odd element won (strictly greater: a tie goes to the first element, as in torch's pooling),
+    and the backward pass writes the gradient into the even and odd elements through the mask.
+    With the stride equal to the kernel no input feeds two outputs, so the gradient is the same
+    bit for bit.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, x: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        y = nn.functional.max_pool1d(x, 2)
+        n = 2 * y.shape[-1]
+        ctx.save_for_backward(torch.gt(x[..., 1:n:2], x[..., 0:n:2]))
+        ctx.length = x.shape[-1]
+        return y
+
+    @staticmethod
+    def backward(ctx: Any, g: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        (odd,) = ctx.saved_tensors
+        n = 2 * g.shape[-1]
+        gx = g.new_zeros((*g.shape[:-1], ctx.length))
+        g_odd = g * odd
+        gx[..., 1:n:2] = g_odd
+        gx[..., 0:n:2] = g - g_odd
+        return gx
+
+
+def _pair_max(x: torch.Tensor) -> torch.Tensor:
+    if torch.is_grad_enabled() and x.requires_grad:
+        return _PairMax.apply(x)  # type: ignore[no-any-return]
+    return nn.functional.max_pool1d(x, 2)
+
+
+def _is_pair_pool(m: nn.Module) -> bool:
+    def one(v: object) -> object:
+        return v[0] if isinstance(v, tuple) and len(v) == 1 else v
+
+    return (
+        type(m) is nn.MaxPool1d
+        and one(m.kernel_size) == 2
+        and one(m.stride) in (2, None)
+        and one(m.padding) == 0
+        and one(m.dilation) == 1
+        and not m.ceil_mode
+        and not m.return_indices
+    )
+
+
+_previous_loop = False
+
+
+@contextmanager
+def previous_loop() -> Iterator[None]:
+    """Inside, :func:`fit` and :func:`clf_rig.recipes.fit_local` train as they did before the
+    speedups of :func:`speed_up_training` and :data:`optimizer_options`: the same weights,
+    slower (``py/scripts/time_training.py`` times both; the tests compare them)."""
+    global _previous_loop
+    before = _previous_loop
+    _previous_loop = True
+    try:
+        yield
+    finally:
+        _previous_loop = before
+
+
+def optimizer_options() -> dict[str, Any]:
+    """Options of the training loops' Adam / AdamW: one multi-tensor step over the parameters
+    (``foreach``) instead of a Python loop over them; the same update, a third of the time."""
+    return {} if _previous_loop else {"foreach": True}
+
+
+def speed_up_training(model: nn.Module) -> Callable[[], None]:
+    """Make ``model``'s ``MaxPool1d(2)`` layers train through :class:`_PairMax` (the same values
+    and gradients, faster; without gradients they pool as before); returns the function that
+    undoes it (call it once training is over). The module tree, its state dict and its export
+    are unchanged."""
+    pools = [] if _previous_loop else [m for m in model.modules() if _is_pair_pool(m)]
+    for m in pools:
+        m.forward = _pair_max  # an instance attribute: nn.Module.__call__ calls it
+
+    def restore() -> None:
+        for m in pools:
+            if "forward" in m.__dict__:
+                del m.forward
+
+    return restore
+
+
 def _check(x_strain: NDArray, x_motor: NDArray, tau: NDArray | None = None) -> None:
     if x_strain.dtype != np.float32 or x_motor.dtype != np.float32:
         raise TypeError(
@@ -277,7 +371,10 @@ def fit(
     xm = torch.from_numpy(np.ascontiguousarray(x_motor))
     y = torch.from_numpy(np.ascontiguousarray(tau / config.force_scale_n, dtype=np.float32))
     opt = torch.optim.Adam(
-        model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+        model.parameters(),
+        lr=config.learning_rate,
+        weight_decay=config.weight_decay,
+        **optimizer_options(),
     )
     loss_fn = nn.MSELoss()
     gen = torch.Generator().manual_seed(config.seed)
@@ -285,6 +382,7 @@ def fit(
     # BatchNorm needs more than one value per channel: drop a last batch of one.
     epochs = progress if progress is not None else range(config.epochs)
     model.train()
+    restore = speed_up_training(model)
     for _ in epochs:
         perm = torch.randperm(n, generator=gen)
         for start in range(0, n, config.batch_size):
@@ -295,6 +393,7 @@ def fit(
             loss = loss_fn(model(xs[idx], xm[idx]), y[idx])
             loss.backward()
             opt.step()
+    restore()
     model.eval()
     model.scale_output(config.force_scale_n)
     return model

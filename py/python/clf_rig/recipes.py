@@ -183,12 +183,15 @@ def fit_local(
     strain_scale = float(stats.strain_std[0])
     motor_scale = float(stats.motor_std_mm)
     params = model.parameters()
-    optim = torch.optim.AdamW(params, lr=opt.learning_rate, weight_decay=opt.weight_decay)
+    optim = torch.optim.AdamW(
+        params, lr=opt.learning_rate, weight_decay=opt.weight_decay, **cnn.optimizer_options()
+    )
     steps = max(1, config.epochs * ((n + config.batch_size - 1) // config.batch_size))
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(optim, steps)
     gen = torch.Generator().manual_seed(config.seed)
     epochs = progress if progress is not None else range(config.epochs)
     model.train()
+    restore = cnn.speed_up_training(model)
     for _ in epochs:
         perm = torch.randperm(n, generator=gen)
         for start in range(0, n, config.batch_size):
@@ -206,6 +209,7 @@ def fit_local(
             (ce + opt.force_weight * fl).backward()
             optim.step()
             sched.step()
+    restore()
     model.eval()
     model.scale_output(config.force_scale_n)
     return model
