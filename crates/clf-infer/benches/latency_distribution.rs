@@ -194,6 +194,25 @@ fn main() {
         black_box(&kept);
     });
     show("cascade, contact frame, estimate_into", &reused);
+
+    // The CNN–FiLM alone on the same frame's input: the plan the cascade runs, and tract's
+    // own plan of the same model (no rewrites), in the same run.
+    let bundle = clf_infer::Bundle::load(common::bundle_dir()).unwrap();
+    let strain = cascade.last_preprocessed().cnn_strain.clone();
+    let m = bundle.manifest.preprocessing.motor_input(motor);
+    let mut untuned = bundle.regressor.__tract_plan().unwrap();
+    let mut tuned = bundle.regressor;
+    let mut tau = vec![0.0f32; tuned.regions()];
+    let cnn = measure(|| {
+        tuned.run_into(black_box(&strain), m, &mut tau).unwrap();
+        black_box(&tau);
+    });
+    show("CNN-FiLM alone, tuned plan", &cnn);
+    let cnn_tract = measure(|| {
+        untuned.run_into(black_box(&strain), m, &mut tau).unwrap();
+        black_box(&tau);
+    });
+    show("CNN-FiLM alone, tract's own plan", &cnn_tract);
     let free = golden.cases.iter().find(|c| !c.expected.contact).unwrap();
     let free_frame = free.frame();
     let s = measure(|| {

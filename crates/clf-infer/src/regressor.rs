@@ -316,6 +316,21 @@ impl CnnFilm {
         })
     }
 
+    /// The same model planned by tract alone, without the crate's rewrites (the reference
+    /// the benches measure the tuned plan against).
+    #[doc(hidden)]
+    pub fn __tract_plan(&self) -> Result<Self, RegressorError> {
+        let plan = prepare(&self.file, &self.onnx, &self.spec, 1, Tuning::Tract)?;
+        Ok(Self {
+            plan,
+            gauge_count: self.gauge_count,
+            regions: self.regions,
+            file: self.file.clone(),
+            onnx: std::sync::Arc::clone(&self.onnx),
+            spec: self.spec.clone(),
+        })
+    }
+
     /// Number of strain values the model takes.
     pub fn gauge_count(&self) -> usize {
         self.gauge_count
@@ -363,8 +378,7 @@ impl CnnFilm {
 enum Tuning {
     /// 1-D convolutions stated in 2-D, 1-D max pools as row pools (what the cascade runs).
     Rewritten,
-    /// tract's own plan (the reference the tests compare with).
-    #[cfg_attr(not(test), allow(dead_code))]
+    /// tract's own plan (the reference the tests and benches compare with).
     Tract,
 }
 
