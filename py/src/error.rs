@@ -216,18 +216,46 @@ pub fn golden(e: clf_infer::GoldenError) -> PyErr {
 
 // --- rig-sim --------------------------------------------------------------------------------
 
-/// `rig_sim::SimError`, variant by variant.
+/// `rig_sim::SimError`, variant by variant. An error of one protocol run carries the run as
+/// attributes of the `SimulationError`: `test_id` (str) and `repetition` (int).
 pub fn sim(e: rig_sim::SimError) -> PyErr {
     use rig_sim::SimError as E;
     let msg = e.to_string();
-    match e {
+    let run = match e {
+        E::InRun {
+            test_id,
+            repetition,
+            ..
+        }
+        | E::StopForceNotReached {
+            test_id,
+            repetition,
+            ..
+        }
+        | E::ProtocolAborted {
+            test_id,
+            repetition,
+            ..
+        } => Some((test_id, repetition)),
         E::InvalidParameter { .. }
         | E::UnknownTestId(_)
         | E::NoConvergence { .. }
-        | E::ContactOffRod { .. }
-        | E::StopForceNotReached { .. }
-        | E::ProtocolAborted { .. } => SimulationError::new_err(msg),
-    }
+        | E::ContactOffRod { .. } => None,
+    };
+    let err = SimulationError::new_err(msg);
+    let Some((test_id, repetition)) = run else {
+        return err;
+    };
+    Python::attach(|py| {
+        let value = err.value(py);
+        match (
+            value.setattr("test_id", test_id),
+            value.setattr("repetition", repetition),
+        ) {
+            (Ok(()), Ok(())) => err,
+            (Err(e), _) | (_, Err(e)) => e,
+        }
+    })
 }
 
 // --- recording ------------------------------------------------------------------------------

@@ -273,7 +273,11 @@ impl Session<'_> {
     fn mechanics(&mut self, t_ns: u64) -> Result<(), SimError> {
         let dt = secs(t_ns.saturating_sub(self.mech_ns));
         let travel = self.rig.ticks_to_travel(self.servo.position(t_ns));
-        self.rig.step(dt, travel)?;
+        self.rig.step(dt, travel).map_err(|e| SimError::InRun {
+            test_id: self.test.to_string(),
+            repetition: self.repetition,
+            source: Box::new(e),
+        })?;
         self.mech_ns = t_ns;
         self.force.set(self.rig.truth().axial_force_n);
         Ok(())

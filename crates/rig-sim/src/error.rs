@@ -30,13 +30,29 @@ pub enum SimError {
         /// Commanded tendon travel, mm.
         travel_mm: f64,
     },
-    /// The rolling contact point left the rod (past the tip or behind the base).
-    #[error("contact point left the rod: s_c = {s_c_mm:.3} mm (rod length {length_mm} mm)")]
+    /// The rolling contact left the rod: over the pole of its rounded tip (surface coordinate
+    /// `L + r·π/2`, see `rod::ContactSolution::surface`). The tip passes the probe; the model
+    /// does not follow a rod hooked behind it.
+    #[error(
+        "the contact slid off the rod over its tip at tendon travel {travel_mm:.4} mm (surface coordinate {s_c_mm:.3} mm, rod length {length_mm} mm): the probe is at the end of the rod's reach"
+    )]
     ContactOffRod {
-        /// Contact arc length reached, mm.
+        /// Contact surface coordinate reached, mm.
         s_c_mm: f64,
         /// Rod length, mm.
         length_mm: f64,
+        /// Commanded tendon travel, mm.
+        travel_mm: f64,
+    },
+    /// The physics failed during a protocol run: which run, where the tendon was, and why.
+    #[error("test {test_id} repetition {repetition}: {source}")]
+    InRun {
+        /// Test id.
+        test_id: String,
+        /// Repetition.
+        repetition: u32,
+        /// The failure.
+        source: Box<SimError>,
     },
     /// A protocol run did not reach the stop force within the travel limit.
     #[error(

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::SimError;
 use crate::geometry::{Placement, Side, TestId};
 use crate::params::RigParams;
-use crate::rod::{Actuation, Equilibrium, Obstacle, Rod, SolverState, solve};
+use crate::rod::{Actuation, Equilibrium, Obstacle, Rod, Slip, SolverState, solve};
 use crate::sensor::{
     ContactBending, ContactImprint, FiberScale, GaugeLayout, NoiseReport, apply_odisi_noise,
     bending_strain, smooth_pattern,
@@ -135,7 +135,9 @@ pub struct Rig {
     visc_incr: Vec<f64>,
     friction_dir: f64,
     travel_mm: f64,
-    s_c_history: [f64; 2],
+    /// Surface coordinate of the last step's contact, m (NaN out of contact): the reference
+    /// of the probe friction's slip.
+    last_surface_m: f64,
     stick_slip_ue: f64,
     temperature_c: f64,
     wander: f64,
@@ -192,7 +194,7 @@ impl Rig {
             visc_incr: vec![0.0; cells],
             friction_dir: -1.0,
             travel_mm: 0.0,
-            s_c_history: [f64::NAN; 2],
+            last_surface_m: f64::NAN,
             stick_slip_ue: 0.0,
             temperature_c: 0.0,
             wander: 0.0,
@@ -353,7 +355,7 @@ impl Rig {
         self.visc_incr.iter_mut().for_each(|k| *k = 0.0);
         self.friction_dir = -1.0;
         self.travel_mm = 0.0;
-        self.s_c_history = [f64::NAN; 2];
+        self.last_surface_m = f64::NAN;
         self.stick_slip_ue = 0.0;
         self.time_s = 0.0;
         self.occluded.iter_mut().for_each(|o| *o = false);
@@ -387,11 +389,15 @@ impl Rig {
         self.travel_mm = travel_mm;
         let sign = self.bend_sign();
         let mu_c = self.params.probe.friction;
-        let contact_friction = if mu_c > 0.0 && self.s_c_history.iter().all(|s| s.is_finite()) {
-            let ds = self.s_c_history[1] - self.s_c_history[0];
-            sign * mu_c * (ds / 0.005).tanh()
+        // Coulomb friction at the probe against the contact's slip over this step (stick or
+        // slide, solved with the equilibrium); none at the step that makes contact.
+        let (contact_friction, slip) = if mu_c > 0.0 && self.last_surface_m.is_finite() {
+            let slip = Slip {
+                previous_surface: self.last_surface_m,
+            };
+            (sign * mu_c, Some(slip))
         } else {
-            0.0
+            (0.0, None)
         };
         let act = Actuation {
             sign,
@@ -401,6 +407,7 @@ impl Rig {
             tendon_stiffness: tp.stiffness_n_per_mm * 1e3,
             capstan: self.friction_dir * tp.friction,
             contact_friction,
+            slip,
         };
         let obstacle = self.setup.as_ref().map(|s| s.obstacle);
         let visc: &[f64] = if self.visc_fraction > 0.0 {
@@ -408,33 +415,13 @@ impl Rig {
         } else {
             &[]
         };
-        self.eq = match solve(
+        self.eq = solve(
             &self.run.rod,
             &act,
             obstacle.as_ref(),
             visc,
             &mut self.solver,
-        ) {
-            Ok(eq) => eq,
-            // A Coulomb contact can lose its solution when the slip direction flips (the
-            // regularised friction is taken from the previous step). Fall back to a
-            // frictionless contact for this step rather than stop the run.
-            Err(_) if act.contact_friction != 0.0 => {
-                self.solver.reset();
-                let act = Actuation {
-                    contact_friction: 0.0,
-                    ..act
-                };
-                solve(
-                    &self.run.rod,
-                    &act,
-                    obstacle.as_ref(),
-                    visc,
-                    &mut self.solver,
-                )?
-            }
-            Err(e) => return Err(e),
-        };
+        )?;
         self.time_s += dt_s;
         // Memory updates after the solve.
         if self.visc_fraction > 0.0 && dt_s > 0.0 {
@@ -450,8 +437,7 @@ impl Rig {
                 *inc = self.visc_fraction * h * *kv;
             }
         }
-        let s_c = self.eq.contact.map_or(f64::NAN, |c| c.s_c * 1e3);
-        self.s_c_history = [self.s_c_history[1], s_c];
+        self.last_surface_m = self.eq.contact.map_or(f64::NAN, |c| c.surface);
         let fp = &self.params.fiber;
         let target = -fp.axial_coupling * self.eq.tension_base / fp.ribbon_ea_n * 1e6;
         let thr = self.params.drift.stick_slip_threshold_ue;

@@ -17,6 +17,12 @@
 //! ```
 //!
 //! Displacement control: the tendon travel Δl fixes the tip angle, `θ(L) = b·(Δl − T_base/k_t)/d`.
+//!
+//! The contact is located by its surface coordinate σ: the arc length along the rod's side up to
+//! `L`, then `L + r·α` over the rounded tip (radius r, the contact normal turned by α from the
+//! side's normal toward the rod's axis, about the tip's centreline point), to the pole at
+//! `α = π/2`. Probe friction is Coulomb's, stick or slide, solved with the equilibrium
+//! ([`Actuation::slip`]).
 
 use nalgebra::{Matrix4, Vector4};
 
@@ -33,6 +39,8 @@ const MAX_ITERATIONS: usize = 40;
 #[derive(Debug, Clone)]
 pub struct Rod {
     length: f64,
+    /// Body radius r, m: the radius of the rounded tip a contact can roll onto.
+    radius: f64,
     h: f64,
     n: usize,
     /// ∫ ds / EI_inst over each cell, 1/(N·m)·m = 1/N... (rad per N·m of moment).
@@ -125,6 +133,7 @@ impl Rod {
         let total_compliance = compliance.iter().sum();
         Ok(Self {
             length,
+            radius: p.radius_mm * 1e-3,
             h,
             n,
             compliance,
@@ -137,6 +146,15 @@ impl Rod {
     /// Rod length, m.
     pub fn length(&self) -> f64 {
         self.length
+    }
+    /// Body radius, m.
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
+    /// Largest contact surface coordinate σ (m, see [`ContactSolution::surface`]): the pole
+    /// of the rounded tip, `L + r·π/2`. A contact beyond it has slid off the tip.
+    pub fn surface_end(&self) -> f64 {
+        self.length + self.radius * std::f64::consts::FRAC_PI_2
     }
     /// Cell length, m.
     pub fn cell_length(&self) -> f64 {
@@ -525,9 +543,21 @@ pub struct Actuation {
     pub tendon_stiffness: f64,
     /// Signed capstan coefficient (see [`Load::capstan`]).
     pub capstan: f64,
-    /// Signed effective Coulomb coefficient at the probe: the tangential force is
-    /// `μ_eff·F_n` along the probe tangent `(−sin φ, cos φ)`.
+    /// Signed Coulomb coefficient μ at the probe: the tangential force is `μ_eff·F_n` along
+    /// the probe tangent `(−sin φ, cos φ)`. Without [`Self::slip`], `μ_eff` is this value.
     pub contact_friction: f64,
+    /// Where the contact was at the previous step. With it the friction is Coulomb's, solved
+    /// with the equilibrium: the contact slides over this step (`μ_eff = ±contact_friction`,
+    /// `+` when the surface coordinate σ grows) or sticks at the previous σ (`|μ_eff| ≤ μ`), so
+    /// that a reversal holds while the tangential force crosses the friction cone.
+    pub slip: Option<Slip>,
+}
+
+/// The reference of the Coulomb friction at the probe over one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Slip {
+    /// Surface coordinate σ ([`ContactSolution::surface`]) of the previous step's contact, m.
+    pub previous_surface: f64,
 }
 
 impl Actuation {
@@ -553,8 +583,14 @@ impl Actuation {
 /// The contact part of an equilibrium.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ContactSolution {
-    /// Arc length of the contact point, m.
+    /// Arc length of the contact point on the centreline, m (at most the rod length).
     pub s_c: f64,
+    /// Surface coordinate σ of the contact, m: the arc length `s_c` along the side, and past
+    /// the tip `L + r·α` on the rounded tip (radius r, the contact normal turned by α from the
+    /// side's normal toward the tip's axis). `s_c = min(σ, L)`.
+    pub surface: f64,
+    /// Effective signed friction coefficient the equilibrium was solved with.
+    pub friction: f64,
     /// Angle of the contact normal (from the probe centre to the rod centreline), rad.
     pub phi: f64,
     /// Normal force, N (≥ 0).
@@ -647,8 +683,10 @@ pub struct SolverState {
     contact: Option<(f64, Vector4<f64>)>,
     /// The contact solution before that, for a linear predictor in travel.
     previous: Option<(f64, Vector4<f64>)>,
-    /// Last contact Jacobian.
-    jacobian: Option<Matrix4<f64>>,
+    /// Last contact Jacobian and the friction mode it belongs to.
+    jacobian: Option<(Mode, Matrix4<f64>)>,
+    /// Effective friction coefficient of the last contact (the warm start of a sticking one).
+    friction: f64,
 }
 
 impl SolverState {
@@ -674,7 +712,8 @@ impl SolverState {
         }
         Some(u1 + (u1 - u0) * (step / dt))
     }
-    fn accept_contact(&mut self, travel: f64, u: Vector4<f64>) {
+    fn accept_contact(&mut self, travel: f64, u: Vector4<f64>, friction: f64) {
+        self.friction = friction;
         self.previous = self
             .contact
             .filter(|(t, _)| (t - travel).abs() > 1e-12)
@@ -689,18 +728,47 @@ impl SolverState {
     }
 }
 
+/// How the probe friction enters one contact solve, and what the fourth unknown is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Friction {
+    /// A given effective coefficient; the unknowns are (T_base, F_n, φ, σ).
+    Coefficient(f64),
+    /// The contact sticks at this σ; the unknowns are (T_base, F_n, φ, μ_eff).
+    Stick(f64),
+}
+
+/// The friction mode a Jacobian was built for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mode {
+    /// A coefficient given by the caller (no slip reference).
+    Given,
+    /// Sliding toward growing (`true`) or shrinking σ.
+    Slide(bool),
+    Stick,
+}
+
 struct ContactProblem<'a> {
     rod: &'a Rod,
     act: &'a Actuation,
     obstacle: &'a Obstacle,
     visc: &'a [f64],
+    friction: Friction,
 }
 
 impl ContactProblem<'_> {
+    /// Surface coordinate σ and effective friction coefficient of the unknowns `u`.
+    fn surface_and_friction(&self, u: &Vector4<f64>) -> (f64, f64) {
+        match self.friction {
+            Friction::Coefficient(mu) => (u[3], mu),
+            Friction::Stick(surface) => (surface, u[3]),
+        }
+    }
+
     fn point_load(&self, u: &Vector4<f64>) -> (PointLoad, [f64; 2], f64) {
-        let (fnorm, phi, s_c) = (u[1], u[2], u[3]);
+        let (fnorm, phi) = (u[1], u[2]);
+        let (surface, mu) = self.surface_and_friction(u);
+        let s_c = surface.min(self.rod.length());
         let (sp, cp) = phi.sin_cos();
-        let mu = self.act.contact_friction;
         let force = [fnorm * (cp - mu * sp), fnorm * (sp + mu * cp)];
         let axial = -(force[0] * self.obstacle.axis[0] + force[1] * self.obstacle.axis[1]);
         let shift = axial * self.obstacle.compliance;
@@ -722,7 +790,11 @@ impl ContactProblem<'_> {
         let r0 = end.theta_l - self.act.theta_target(u[0]);
         let r1 = (end.p_c[0] - pl.p_c[0]) / POSITION_SCALE;
         let r2 = (end.p_c[1] - pl.p_c[1]) / POSITION_SCALE;
-        let mut r3 = end.theta_c - u[2] - self.act.sign * std::f64::consts::FRAC_PI_2;
+        // On the rounded tip (σ > L) the contact normal turns from the side's normal toward the
+        // tip's axis by α = (σ − L)/r, about the tip's centreline point.
+        let (surface, _) = self.surface_and_friction(u);
+        let cap = (surface - self.rod.length()).max(0.0) / self.rod.radius();
+        let mut r3 = end.theta_c - u[2] - self.act.sign * (std::f64::consts::FRAC_PI_2 + cap);
         r3 = (r3 + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
         Vector4::new(r0, r1, r2, r3)
     }
@@ -742,22 +814,43 @@ pub fn solve(
 ) -> Result<Equilibrium, SimError> {
     let mut evaluations = 0usize;
     if let (Some(obs), Some(u0)) = (obstacle, state.predict(act.travel)) {
-        match solve_contact(
+        let mut outcome = solve_contact(
             rod,
             act,
             obs,
             visc,
             u0,
+            state.friction,
             &mut state.jacobian,
             &mut evaluations,
-        ) {
-            Ok(u) if u[1] >= 0.0 => {
-                state.accept_contact(act.travel, u);
-                return Ok(finish_contact(rod, act, obs, visc, &u, evaluations));
+        );
+        if outcome.is_err()
+            && let Some(from) = state.contact
+        {
+            // The warm start failed: walk the travel from the last converged contact.
+            state.jacobian = None;
+            outcome = continue_contact(
+                rod,
+                act,
+                obs,
+                visc,
+                from,
+                state.friction,
+                &mut state.jacobian,
+                &mut evaluations,
+            );
+        }
+        match outcome {
+            Ok((u, mu)) if u[1] >= 0.0 => {
+                state.accept_contact(act.travel, u, mu);
+                return Ok(finish_contact(rod, act, obs, visc, &u, mu, evaluations));
             }
             // Negative normal force: the rod has left the probe. Fall through to free bending.
             Ok(_) => {}
-            // A warm start that fails (e.g. a large jump in travel) retries from the free shape.
+            // The contact slid over the pole of the rounded tip: the rod's tip passes the probe,
+            // which the model does not follow (the rod would hook behind it on the way back).
+            Err(e @ SimError::ContactOffRod { .. }) => return Err(e),
+            // Otherwise the free shape decides: clear of the probe, or a fresh contact solve.
             Err(_) => {}
         }
         state.leave_contact();
@@ -772,7 +865,16 @@ pub fn solve(
     let phi = (p[1] - obs.centre[1]).atan2(p[0] - obs.centre[0]);
     let u0 = Vector4::new(free.tension_base, 1e-6, phi, s_min);
     let mut jac = None;
-    let u = solve_contact(rod, act, obs, visc, u0, &mut jac, &mut evaluations)?;
+    let (u, mu) = solve_contact(
+        rod,
+        act,
+        obs,
+        visc,
+        u0,
+        act.contact_friction,
+        &mut jac,
+        &mut evaluations,
+    )?;
     if u[1] < 0.0 {
         // Penetration with a pulling contact force cannot happen for a convex probe on the
         // concave side; report it as non-convergence rather than return a wrong state.
@@ -783,17 +885,20 @@ pub fn solve(
             travel_mm: act.travel * 1e3,
         });
     }
-    state.accept_contact(act.travel, u);
+    state.accept_contact(act.travel, u, mu);
     state.jacobian = jac;
-    Ok(finish_contact(rod, act, obs, visc, &u, evaluations))
+    Ok(finish_contact(rod, act, obs, visc, &u, mu, evaluations))
 }
 
+/// The equilibrium of converged contact unknowns `u` = (T_base, F_n, φ, σ) with the effective
+/// friction coefficient `mu`.
 fn finish_contact(
     rod: &Rod,
     act: &Actuation,
     obs: &Obstacle,
     visc: &[f64],
     u: &Vector4<f64>,
+    mu: f64,
     evaluations: usize,
 ) -> Equilibrium {
     let problem = ContactProblem {
@@ -801,6 +906,7 @@ fn finish_contact(
         act,
         obstacle: obs,
         visc,
+        friction: Friction::Coefficient(mu),
     };
     let (pl, centre, axial) = problem.point_load(u);
     let load = act.load(u[0], Some(pl));
@@ -811,7 +917,9 @@ fn finish_contact(
         tension_tip: u[0] * (-act.capstan * end.theta_l.abs()).exp(),
         theta_tip: end.theta_l,
         contact: Some(ContactSolution {
-            s_c: u[3],
+            s_c: pl.s_c,
+            surface: u[3],
+            friction: mu,
             phi: u[2],
             normal_force: u[1],
             force: pl.force,
@@ -945,27 +1053,147 @@ fn fd_jacobian(
     j
 }
 
+/// Continuation in travel: from the converged contact `from` = (travel, unknowns) to
+/// `act.travel` in steps that halve on failure (each re-solved from the last converged state
+/// with a fresh Jacobian) and grow again on success. Returns the solution at `act.travel`, or
+/// that of the first step whose normal force is negative (the rod leaves the probe on the way).
+#[allow(clippy::too_many_arguments)] // the solver's inputs and its warm-start memory
+fn continue_contact(
+    rod: &Rod,
+    act: &Actuation,
+    obstacle: &Obstacle,
+    visc: &[f64],
+    from: (f64, Vector4<f64>),
+    friction: f64,
+    jac: &mut Option<(Mode, Matrix4<f64>)>,
+    evaluations: &mut usize,
+) -> Result<(Vector4<f64>, f64), SimError> {
+    const HALVINGS: i32 = 8;
+    let (mut done, mut u) = from;
+    let mut mu = friction;
+    let total = act.travel - done;
+    let smallest = total.abs() * 0.5_f64.powi(HALVINGS);
+    let mut step = 0.5 * total;
+    loop {
+        let last = (act.travel - done).abs() <= step.abs();
+        let next = if last { act.travel } else { done + step };
+        let sub = Actuation {
+            travel: next,
+            ..*act
+        };
+        match solve_contact(rod, &sub, obstacle, visc, u, mu, jac, evaluations) {
+            Ok((un, m)) if un[1] < 0.0 || last => return Ok((un, m)),
+            Ok((un, m)) => {
+                (done, u, mu) = (next, un, m);
+                step *= 2.0;
+            }
+            Err(e @ SimError::ContactOffRod { .. }) => return Err(e),
+            Err(e) => {
+                *jac = None;
+                step *= 0.5;
+                if step.abs() < smallest || step == 0.0 {
+                    return Err(e);
+                }
+            }
+        }
+    }
+}
+
+/// One contact solve from `u0` = (T_base, F_n, φ, σ); `friction` is the last effective friction
+/// coefficient (the warm start of a sticking contact). Returns the unknowns (σ the surface
+/// coordinate) and the effective friction coefficient.
+///
+/// With a slip reference ([`Actuation::slip`]) the friction is Coulomb's, a complementarity
+/// solved by its modes: slide on (the direction the warm start moves in first), stick at the
+/// previous σ, slide the other way. A sliding solution must move in its direction and a
+/// sticking one must need no more than μ; the first mode that holds is the equilibrium.
+#[allow(clippy::too_many_arguments)] // the solver's inputs and its warm-start memory
 fn solve_contact(
     rod: &Rod,
     act: &Actuation,
     obstacle: &Obstacle,
     visc: &[f64],
     u0: Vector4<f64>,
-    jac: &mut Option<Matrix4<f64>>,
+    friction: f64,
+    jac: &mut Option<(Mode, Matrix4<f64>)>,
     evaluations: &mut usize,
-) -> Result<Vector4<f64>, SimError> {
-    let p = ContactProblem {
+) -> Result<(Vector4<f64>, f64), SimError> {
+    let problem = |friction| ContactProblem {
         rod,
         act,
         obstacle,
         visc,
+        friction,
     };
-    let length = rod.length();
+    let mut attempt = |mode: Mode, friction: Friction, u0: Vector4<f64>| {
+        let mut j = jac.filter(|(m, _)| *m == mode).map(|(_, j)| j);
+        let out = newton(&problem(friction), u0, &mut j, evaluations);
+        *jac = j.map(|j| (mode, j));
+        out
+    };
+    let mu = act.contact_friction;
+    let Some(slip) = act.slip.filter(|_| mu != 0.0) else {
+        return attempt(Mode::Given, Friction::Coefficient(mu), u0).map(|u| (u, mu));
+    };
+    let reference = slip.previous_surface;
+    let forward = u0[3] > reference || (u0[3] == reference && friction * mu >= 0.0);
+    let mut last_error = None;
+    let modes = [Mode::Slide(forward), Mode::Stick, Mode::Slide(!forward)];
+    for mode in modes {
+        match mode {
+            Mode::Slide(fwd) => {
+                let m = if fwd { mu } else { -mu };
+                match attempt(mode, Friction::Coefficient(m), u0) {
+                    // Slides the way its friction assumes (or not at all: the cone's edge).
+                    Ok(u) if (u[3] - reference) * m.signum() * mu.signum() >= -1e-12 => {
+                        return Ok((u, m));
+                    }
+                    Ok(_) => {}
+                    Err(e @ SimError::ContactOffRod { .. }) => return Err(e),
+                    Err(e) => last_error = Some(e),
+                }
+            }
+            Mode::Stick | Mode::Given => {
+                let start = Vector4::new(u0[0], u0[1], u0[2], friction.clamp(-mu.abs(), mu.abs()));
+                match attempt(mode, Friction::Stick(reference), start) {
+                    Ok(u) if u[3].abs() <= mu.abs() * (1.0 + 1e-9) => {
+                        return Ok((Vector4::new(u[0], u[1], u[2], reference), u[3]));
+                    }
+                    Ok(_) => {}
+                    Err(e) => last_error = Some(e),
+                }
+            }
+        }
+    }
+    Err(last_error.unwrap_or(SimError::NoConvergence {
+        stage: "contact (no consistent stick or slip)",
+        iterations: 0,
+        residual: f64::NAN,
+        travel_mm: act.travel * 1e3,
+    }))
+}
+
+/// Damped Newton on one contact problem, with a Broyden-updated Jacobian (`jac`, rebuilt by
+/// finite differences when it stops making progress), a trust region on φ and σ and a
+/// backtracking line search.
+fn newton(
+    p: &ContactProblem<'_>,
+    u0: Vector4<f64>,
+    jac: &mut Option<Matrix4<f64>>,
+    evaluations: &mut usize,
+) -> Result<Vector4<f64>, SimError> {
+    let (rod, act) = (p.rod, p.act);
+    let end = rod.surface_end();
     let h = rod.cell_length();
+    let sliding = matches!(p.friction, Friction::Coefficient(_));
     let clamp = |mut u: Vector4<f64>| {
-        u[3] = u[3].clamp(0.5 * h, length - 1e-9);
+        if sliding {
+            u[3] = u[3].clamp(0.5 * h, end - 1e-9);
+        }
         u
     };
+    // Trust region of the fourth unknown: 10 mm of σ, or 0.3 of friction coefficient.
+    let fourth = if sliding { 0.01 } else { 0.3 };
     let mut u = clamp(u0);
     let mut r = p.residual(&u);
     *evaluations += 1;
@@ -973,10 +1201,12 @@ fn solve_contact(
     for iteration in 0..MAX_ITERATIONS {
         let norm = max_norm(&r);
         if norm < TOLERANCE {
-            if u[3] >= length - 1e-6 {
+            let (surface, _) = p.surface_and_friction(&u);
+            if surface >= end - 1e-6 {
                 return Err(SimError::ContactOffRod {
-                    s_c_mm: u[3] * 1e3,
-                    length_mm: length * 1e3,
+                    s_c_mm: surface * 1e3,
+                    length_mm: rod.length() * 1e3,
+                    travel_mm: act.travel * 1e3,
                 });
             }
             return Ok(u);
@@ -984,7 +1214,7 @@ fn solve_contact(
         let j = match jac {
             Some(j) => *j,
             None => {
-                let j = fd_jacobian(&p, &u, &r, evaluations);
+                let j = fd_jacobian(p, &u, &r, evaluations);
                 fresh = true;
                 *jac = Some(j);
                 j
@@ -1003,7 +1233,7 @@ fn solve_contact(
             continue;
         };
         // Trust region on the geometric unknowns.
-        let limit = (du[2].abs() / 0.3).max(du[3].abs() / 0.01).max(1.0);
+        let limit = (du[2].abs() / 0.3).max(du[3].abs() / fourth).max(1.0);
         du /= limit;
         let mut lambda = 1.0;
         let mut accepted = None;

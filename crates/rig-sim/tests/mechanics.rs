@@ -25,6 +25,7 @@ fn act(sign: f64, travel_m: f64) -> Actuation {
         tendon_stiffness: f64::INFINITY,
         capstan: 0.0,
         contact_friction: 0.0,
+        slip: None,
     }
 }
 
@@ -467,5 +468,148 @@ fn tendon_takeup_moves_the_onset_per_run_but_not_the_bend() {
             (a - tip_angles[0]).abs() < 0.01,
             "tip angles at onset {tip_angles:?}"
         );
+    }
+}
+
+/// The study's `probe` family (clf_rig.study.FAMILIES): a larger probe, a contact angle and
+/// Coulomb friction at the probe.
+fn probe_family() -> RigParams {
+    let mut p = RigParams::default();
+    p.probe.radius_mm = 3.5;
+    p.probe.contact_angle_deg = 20.0;
+    p.probe.friction = 0.3;
+    p
+}
+
+/// Equilibrium of one contact step, checked from the solution itself: moment balance along
+/// the rod, the contact point at the probe's reach from its centre, the contact normal
+/// perpendicular to the rod's side (or turned by σ − L over r on the rounded tip), and the
+/// friction inside Coulomb's cone. `balance` bounds the relative moment-balance error. Returns
+/// the contact's surface coordinate and friction.
+fn check_contact_equilibrium(rig: &Rig, mu: f64, balance: f64) -> Option<(f64, f64)> {
+    let eq = rig.equilibrium();
+    let c = eq.contact?;
+    let rod = rig.rod();
+    let p = rig.params();
+    let mb = eq.moment_balance_error(rod);
+    assert!(mb < balance, "moment balance {mb:e} at σ {} m", c.surface);
+    let reach = (p.rod.radius_mm + p.probe.radius_mm) * 1e-3;
+    let n = [
+        c.point[0] - c.probe_centre[0],
+        c.point[1] - c.probe_centre[1],
+    ];
+    let dist = n[0].hypot(n[1]);
+    assert!(
+        (dist - reach).abs() < 1e-9,
+        "contact {dist} m from the probe centre"
+    );
+    let theta = eq.shape.theta_at(c.s_c, rod.cell_length());
+    let along = (n[0] * theta.cos() + n[1] * theta.sin()) / dist;
+    let cap = (c.surface - rod.length()).max(0.0) / rod.radius();
+    // On the side the normal is perpendicular to the tangent; on the tip it leans back by α
+    // (to within the node-to-node interpolation of the tangent angle in `theta_at`).
+    assert!(
+        (along + cap.sin()).abs() < 1e-5,
+        "normal·tangent {along} on the {} (α {cap})",
+        if cap > 0.0 { "tip" } else { "side" }
+    );
+    assert!(c.s_c <= rod.length() && c.surface >= c.s_c);
+    assert!(
+        c.friction.abs() <= mu * (1.0 + 1e-9),
+        "friction {}",
+        c.friction
+    );
+    Some((c.surface, c.friction))
+}
+
+/// Rig seed 1, cv8 of the probe family stopped the study: at the reversal of the approach the
+/// probe friction, taken from the previous step's rolling direction, flipped sign every step
+/// (+0.3, −0.3, ...) and the contact solve diverged. Coulomb friction solved with the
+/// equilibrium sticks there instead: the whole protocol runs, and over a pull and return
+/// through the same contact every step is in equilibrium, slides the way its friction
+/// opposes or sticks inside the cone, and the reversal sticks.
+#[test]
+fn probe_family_contact_sticks_at_the_reversal_and_stays_in_equilibrium() {
+    let params = probe_family();
+    let mu = params.probe.friction;
+    let mut rig = Rig::new(params.clone(), 1).unwrap();
+    let frames = rig_sim::run_test(&mut rig, "cv8".parse().unwrap(), Default::default())
+        .expect("probe family, rig seed 1, cv8 simulates");
+    assert!(frames.iter().filter(|f| f.truth.in_contact).count() > 100);
+
+    let mut rig = Rig::new(params, 1).unwrap();
+    rig.set_test(Some("cv8".parse().unwrap())).unwrap();
+    rig.start_run(1).unwrap();
+    let (mut travel, mut peak, mut sticks, mut slides) = (0.0, 0.0_f64, 0, 0);
+    let mut last: Option<(f64, f64)> = None;
+    let mut step = |rig: &mut Rig, travel: f64, sticks: &mut usize, slides: &mut usize| {
+        rig.step(0.05, travel).unwrap();
+        let now = check_contact_equilibrium(rig, mu, 1e-4);
+        if let (Some((s0, _)), Some((s1, f))) = (last, now) {
+            if f.abs() < mu * (1.0 - 1e-9) {
+                assert_eq!(s1, s0, "a contact inside the cone sticks");
+                *sticks += 1;
+            } else {
+                // Friction +μ (cv: sign +1) goes with a growing surface coordinate.
+                assert!((s1 - s0) * f >= -1e-12, "slides against its friction");
+                *slides += 1;
+            }
+        }
+        last = now;
+        rig.truth().axial_force_n
+    };
+    while peak < 0.1 {
+        travel += 0.04;
+        peak = peak.max(step(&mut rig, travel, &mut sticks, &mut slides));
+    }
+    for _ in 0..60 {
+        travel -= 0.01;
+        step(&mut rig, travel, &mut sticks, &mut slides);
+    }
+    assert!(slides > 20, "{slides} sliding steps");
+    assert!(sticks >= 1, "the reversal never stuck");
+}
+
+/// A soft rod with the probe 10 mm from its tip (the study's `soft-rod` family, cv8): the
+/// contact rolls onto the rounded tip and the run reaches the stop force there; in the third
+/// repetition it rolls over the tip's pole, and the error says which run and why.
+#[test]
+fn contact_rolls_onto_the_rounded_tip_and_sliding_off_it_is_a_typed_error() {
+    let mut params = RigParams::default();
+    params.rod.ei_eff_nm2 = 6.0e-4;
+    params.rod.notch_ratio = 0.15;
+    let mut rig = Rig::new(params.clone(), 1).unwrap();
+    let frames = rig_sim::run_repetition(&mut rig, "cv8".parse().unwrap(), 1, Default::default())
+        .expect("repetition 1 reaches the stop force");
+    assert!(frames.iter().any(|f| f.truth.in_contact));
+
+    rig.set_test(Some("cv8".parse().unwrap())).unwrap();
+    rig.start_run(1).unwrap();
+    let (mut travel, mut on_tip) = (0.0, 0);
+    while rig.truth().axial_force_n < 0.1 {
+        travel += 0.04;
+        rig.step(0.05, travel).unwrap();
+        // Pressed on its tip the soft rod takes an S shape; the cell where θ changes sign
+        // carries the kink of the tendon's capstan law, which the check sees at 2e-4.
+        if let Some((surface, _)) = check_contact_equilibrium(&rig, 0.0, 1e-3) {
+            on_tip += usize::from(surface > rig.rod().length());
+        }
+    }
+    assert!(on_tip > 0, "the contact never reached the tip");
+
+    let mut rig = Rig::new(params, 1).unwrap();
+    match rig_sim::run_test(&mut rig, "cv8".parse().unwrap(), Default::default()) {
+        Err(SimError::InRun {
+            test_id,
+            repetition,
+            source,
+        }) => {
+            assert_eq!((test_id.as_str(), repetition), ("cv8", 3));
+            assert!(
+                matches!(*source, SimError::ContactOffRod { .. }),
+                "{source}"
+            );
+        }
+        other => panic!("expected the contact to slide off the tip, got {other:?}"),
     }
 }
