@@ -180,3 +180,37 @@ def test_study_refuses_bad_requests(tmp_path) -> None:
         study.run_study([spec], cfgs, tmp_path, test_ids=["cv1", "cv2"], hold_out=["cc8"])
     with pytest.raises(ClfError, match="named twice"):
         study.run_study([spec, spec], cfgs, tmp_path)
+
+
+def test_a_data_set_that_cannot_be_simulated_names_its_robot_and_run(tmp_path, capsys) -> None:
+    """The soft-rod family's cv8 (rig seed 1): in its third repetition the contact rolls over
+    the rod's tip. The virtual rig's error carries the run; the study's names the robot too,
+    writes no file, and the CLI reports it as a typed error (exit 2)."""
+    spec = study.DatasetSpec.parse("soft-rod:1")
+    with pytest.raises(SimulationError) as native:
+        sources.simulate(["cv8"], 3, 1, params_json=sources.rig_params(spec.overrides))
+    assert (native.value.test_id, native.value.repetition) == ("cv8", 3)
+    path = tmp_path / "soft.npz"
+    task = study.DatasetTask(spec, ("cv8",), 3, 20.0, str(path))
+    with pytest.raises(study.StudyDataError) as err:
+        study.make_dataset(task)
+    e = err.value
+    assert isinstance(e, SimulationError)
+    assert (e.dataset, e.family, e.seed, e.test_id, e.repetition) == (
+        "soft-rod-s1",
+        "soft-rod",
+        1,
+        "cv8",
+        3,
+    )
+    assert "slid off the rod over its tip" in e.reason
+    assert not e.reason.startswith("test cv8")
+    assert "soft-rod-s1 (family 'soft-rod', rig seed 1" in str(e)
+    assert "test id cv8 repetition 3 cannot be simulated" in str(e)
+    assert not path.exists()
+    argv = ["study", "--datasets", "soft-rod:1", "--test-ids", "cv8", "--data-dir"]
+    argv += [str(tmp_path / "data"), "--out", str(tmp_path / "out")]
+    assert cli.main(argv) == 2
+    msg = capsys.readouterr().err
+    assert "StudyDataError: study data set soft-rod-s1" in msg
+    assert "test id cv8 repetition 3" in msg

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from clf_rig.dataset import PAPER_TEST_IDS, Dataset, id_order
-from clf_rig.errors import ClfError, DatasetError
+from clf_rig.errors import ClfError, DatasetError, SimulationError
 
 # Virtual-rig families: overrides of rig_sim::RigParams (dotted names) away from the calibrated
 # defaults (crates/rig-sim/README.md). The local contact terms first: the calibrated rig's
@@ -146,22 +146,74 @@ class CrossTask:
 Cols = dict[str, NDArray]
 
 
+class StudyDataError(SimulationError):
+    """A data set of the study cannot be simulated: which virtual robot (``dataset``,
+    ``family``, ``seed``, ``overrides``), which run (``test_id`` and ``repetition``, ``None``
+    when the failure is not one run's) and why (``reason``, the virtual rig's own error)."""
+
+    def __init__(
+        self,
+        spec: DatasetSpec,
+        test_id: str | None,
+        repetition: int | None,
+        reason: str,
+    ) -> None:
+        self.dataset = spec.name
+        self.family = spec.family
+        self.seed = spec.seed
+        self.overrides = dict(spec.overrides)
+        self.test_id = test_id
+        self.repetition = repetition
+        self.reason = reason
+        run = "" if test_id is None else f"test id {test_id}"
+        if test_id is not None and repetition is not None:
+            run += f" repetition {repetition}"
+        where = f"{run} cannot be simulated" if run else "cannot be simulated"
+        super().__init__(
+            f"study data set {spec.name} (family {spec.family!r}, rig seed {spec.seed}, "
+            f"overrides {json.dumps(self.overrides, sort_keys=True)}): {where}: {reason}"
+        )
+
+    def __reduce__(self) -> tuple[Any, ...]:  # picklable across the executor's processes
+        spec = DatasetSpec(self.family, self.seed, self.overrides)
+        return (type(self), (spec, self.test_id, self.repetition, self.reason))
+
+
+def _study_data_error(spec: DatasetSpec, e: SimulationError) -> StudyDataError:
+    """The virtual rig's error ``e`` with the robot it happened on (and the run, which the
+    native error carries as ``test_id`` and ``repetition`` attributes)."""
+    test_id = getattr(e, "test_id", None)
+    rep = getattr(e, "repetition", None)
+    reason = str(e)
+    prefix = f"test {test_id} repetition {rep}: "
+    if test_id is not None and reason.startswith(prefix):
+        reason = reason[len(prefix) :]
+    return StudyDataError(spec, test_id, rep, reason)
+
+
 def make_dataset(task: DatasetTask) -> str:
-    """Simulate the data set of ``task`` (unless its file exists); returns its path."""
+    """Simulate the data set of ``task`` (unless its file exists); returns its path.
+
+    A data set the virtual rig cannot simulate raises :class:`StudyDataError`, naming the
+    family, the rig seed, the test id and repetition, and the reason; no file is written.
+    """
     from clf_rig import sources
 
     p = Path(task.path)
     if p.exists():
         return str(p)
     params = sources.rig_params(task.spec.overrides)
-    if task.dense_step_mm is not None:
-        d = sources.simulate_dense(
-            task.dense_step_mm, task.repetitions, task.spec.seed, task.rate_hz, params
-        )
-    else:
-        d = sources.simulate(
-            list(task.test_ids), task.repetitions, task.spec.seed, task.rate_hz, params
-        )
+    try:
+        if task.dense_step_mm is not None:
+            d = sources.simulate_dense(
+                task.dense_step_mm, task.repetitions, task.spec.seed, task.rate_hz, params
+            )
+        else:
+            d = sources.simulate(
+                list(task.test_ids), task.repetitions, task.spec.seed, task.rate_hz, params
+            )
+    except SimulationError as e:
+        raise _study_data_error(task.spec, e) from e
     d.meta["study_family"] = task.spec.family
     d.meta["study_overrides"] = task.spec.overrides
     p.parent.mkdir(parents=True, exist_ok=True)
