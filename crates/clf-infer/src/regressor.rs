@@ -376,7 +376,8 @@ impl CnnFilm {
 /// Whether the plan is tract's own or rewritten by [`crate::tuning`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Tuning {
-    /// 1-D convolutions stated in 2-D, 1-D max pools as row pools (what the cascade runs).
+    /// 1-D convolutions stated in 2-D, 1-D max pools as row pools, FiLM as a channel affine
+    /// (what the cascade runs).
     Rewritten,
     /// tract's own plan (the reference the tests and benches compare with).
     Tract,
@@ -473,6 +474,7 @@ fn prepare(
     optimized.optimize().map_err(prepare)?;
     if tuning == Tuning::Rewritten {
         crate::tuning::replace_max_pools(&mut optimized).map_err(prepare)?;
+        crate::tuning::replace_channel_affines(&mut optimized).map_err(prepare)?;
     }
     let plan = optimized.into_runnable().map_err(prepare)?;
     let out_shape: Vec<TDim> = plan
@@ -580,6 +582,14 @@ mod tests {
                 .count(),
             3,
             "the fixture's three pools are row pools"
+        );
+        assert_eq!(
+            plan.nodes()
+                .iter()
+                .filter(|n| n.op.name() == "ChannelAffine")
+                .count(),
+            1,
+            "the fixture's FiLM is a channel affine"
         );
         let frames: Vec<(Vec<f32>, f32)> = (0..7usize)
             .map(|k| {

@@ -13,11 +13,16 @@
 //!   values (the same fold: the running maximum starts at `f32::MIN` and takes a tap only when
 //!   it is greater, so a NaN tap is passed over exactly as tract passes it) in one pass over
 //!   each `[frame, channel]` row.
+//! * [`ChannelAffine`]: FiLM's `x · γ + β` with one `γ` and one `β` per `[frame, channel]`
+//!   row, which tract 0.23 fuses into a chain of broadcast steps taking about 4 µs for the
+//!   CNN–FiLM's 64 × 30 values on one frame; this op makes the same two roundings (a product,
+//!   then a sum) in one pass over each row.
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::{
     EvalContext, EvalOp, Op, StaticName, TypedOp, bail, ensure,
 };
+use tract_onnx::tract_core::ops::binary::OptBinChain;
 use tract_onnx::tract_core::ops::change_axes::AxisOp;
 use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat, OptMaxPool, PaddingSpec};
 use tract_onnx::tract_core::ops::nn::DataFormat;
@@ -265,6 +270,135 @@ pub(crate) fn replace_max_pools(model: &mut TypedModel) -> TractResult<usize> {
     Ok(replaced)
 }
 
+/// `x · γ + β` over an `[N, C, L]` f32 tensor `x`, with `γ` and `β` of shape `[N, C, 1]`: the
+/// product and then the sum, each rounded to f32, as tract's two steps compute them.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub(crate) struct ChannelAffine {
+    len: usize,
+}
+
+impl Op for ChannelAffine {
+    fn name(&self) -> StaticName {
+        "ChannelAffine".into()
+    }
+
+    fn info(&self) -> TractResult<Vec<String>> {
+        Ok(vec![format!("rows of {}", self.len)])
+    }
+
+    fn as_typed(&self) -> Option<&dyn TypedOp> {
+        Some(self)
+    }
+}
+
+impl EvalOp for ChannelAffine {
+    fn eval_out_of_plan(&self, inputs: TVec<TValue>) -> TractResult<Option<TVec<TValue>>> {
+        Ok(Some(EvalOp::eval(
+            self,
+            &EvalContext::out_of_plan(),
+            inputs,
+        )?))
+    }
+
+    fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        let mut inputs = inputs.into_iter();
+        let (Some(x), Some(gamma), Some(beta), None) =
+            (inputs.next(), inputs.next(), inputs.next(), inputs.next())
+        else {
+            bail!("ChannelAffine takes three inputs");
+        };
+        let rows = x.len() / self.len.max(1);
+        ensure!(
+            x.len() == rows * self.len && gamma.len() == rows && beta.len() == rows,
+            "ChannelAffine planned for rows of {}, got {:?}, {:?}, {:?}",
+            self.len,
+            x.shape(),
+            gamma.shape(),
+            beta.shape()
+        );
+        // The input's memory when tract holds it nowhere else (the usual case), else a copy.
+        let mut out = x.into_tensor();
+        let gamma = gamma.try_as_plain_ram()?;
+        let beta = beta.try_as_plain_ram()?;
+        let (gamma, beta) = (gamma.as_slice::<f32>()?, beta.as_slice::<f32>()?);
+        let mut plain = out.try_as_plain_ram_mut()?;
+        let values = plain.as_slice_mut::<f32>()?;
+        for ((row, &g), &b) in values.chunks_exact_mut(self.len).zip(gamma).zip(beta) {
+            for v in row {
+                *v = *v * g + b;
+            }
+        }
+        Ok(tvec!(out.into_tvalue()))
+    }
+}
+
+impl TypedOp for ChannelAffine {
+    fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
+        let Some(x) = inputs.first() else {
+            bail!("ChannelAffine takes three inputs");
+        };
+        Ok(tvec!(x.without_value()))
+    }
+
+    fn as_op(&self) -> &dyn Op {
+        self
+    }
+
+    fn as_op_mut(&mut self) -> &mut dyn Op {
+        self
+    }
+}
+
+/// Replace every `OptBinChain` of `model` that is a multiplication then an addition of an f32
+/// `[N, C, L]` tensor (its first input) by `[N, C, 1]` ones by a [`ChannelAffine`]. Returns how
+/// many were replaced.
+pub(crate) fn replace_channel_affines(model: &mut TypedModel) -> TractResult<usize> {
+    use tract_onnx::prelude::tract_linalg::BinOp;
+    let candidates: Vec<usize> = model
+        .nodes()
+        .iter()
+        .filter(|n| n.op_is::<OptBinChain>())
+        .map(|n| n.id)
+        .collect();
+    let mut replaced = 0;
+    for id in candidates {
+        let node = model.node(id);
+        let Some(chain) = node.op_as::<OptBinChain>() else {
+            continue;
+        };
+        let [mul, add] = &chain.steps[..] else {
+            continue;
+        };
+        if mul.linalg_op != BinOp::Mul || add.linalg_op != BinOp::Add || node.inputs.len() != 3 {
+            continue;
+        }
+        let facts = node
+            .inputs
+            .iter()
+            .map(|&i| model.outlet_fact(i))
+            .collect::<TractResult<Vec<_>>>()?;
+        let shapes: Vec<Option<&[usize]>> = facts.iter().map(|f| f.shape.as_concrete()).collect();
+        let (Some(&[n, c, len]), Some(gamma), Some(beta)) = (shapes[0], shapes[1], shapes[2])
+        else {
+            continue;
+        };
+        if facts.iter().any(|f| f.datum_type != f32::datum_type())
+            || gamma != [n, c, 1]
+            || beta != [n, c, 1]
+            || len == 0
+            || model.outlet_fact(OutletId::new(id, 0))?.shape.as_concrete()
+                != Some(&[n, c, len][..])
+        {
+            continue;
+        }
+        let inputs = node.inputs.clone();
+        TypedModelPatch::replace_single_op(model, node, &inputs, ChannelAffine { len })?
+            .apply(model)?;
+        replaced += 1;
+    }
+    Ok(replaced)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -311,6 +445,53 @@ mod tests {
                 .unwrap()
                 .run(tvec!(input.into()))
                 .unwrap();
+            let (want, got) = (
+                want[0].to_plain_array_view::<f32>().unwrap(),
+                got[0].to_plain_array_view::<f32>().unwrap(),
+            );
+            assert_eq!(want.shape(), got.shape());
+            for (a, b) in want.iter().zip(got.iter()) {
+                assert_eq!(a.to_bits(), b.to_bits(), "{a} vs {b}");
+            }
+        }
+    }
+
+    /// tract's own Mul-then-Add chain and `ChannelAffine` give the same values, bit for bit
+    /// (shapes large enough for tract to fuse the two steps, as it does for the CNN–FiLM).
+    #[test]
+    fn channel_affine_matches_tract_chain() {
+        use tract_onnx::tract_core::ops::math::{add, mul};
+        for (n, c, len) in [(1usize, 64usize, 30usize), (3, 16, 40)] {
+            let fill = |k: usize, m: usize| -> Vec<f32> {
+                (0..k)
+                    .map(|i| ((i * 7919 + m) % 97) as f32 * 0.173 - 8.0)
+                    .collect()
+            };
+            let mut model = TypedModel::default();
+            let x = model.add_source("x", f32::fact([n, c, len])).unwrap();
+            let g = model.add_source("g", f32::fact([n, c, 1])).unwrap();
+            let b = model.add_source("b", f32::fact([n, c, 1])).unwrap();
+            let scaled = model.wire_node("mul", mul(), &[g, x]).unwrap();
+            let shifted = model.wire_node("add", add(), &[scaled[0], b]).unwrap();
+            model.select_output_outlets(&shifted).unwrap();
+            let optimized = model.into_optimized().unwrap();
+            let mut rewritten = optimized.clone();
+            assert_eq!(replace_channel_affines(&mut rewritten).unwrap(), 1);
+            let inputs = || -> TVec<TValue> {
+                tvec!(
+                    Tensor::from_shape(&[n, c, len], &fill(n * c * len, 1))
+                        .unwrap()
+                        .into(),
+                    Tensor::from_shape(&[n, c, 1], &fill(n * c, 2))
+                        .unwrap()
+                        .into(),
+                    Tensor::from_shape(&[n, c, 1], &fill(n * c, 3))
+                        .unwrap()
+                        .into()
+                )
+            };
+            let want = optimized.into_runnable().unwrap().run(inputs()).unwrap();
+            let got = rewritten.into_runnable().unwrap().run(inputs()).unwrap();
             let (want, got) = (
                 want[0].to_plain_array_view::<f32>().unwrap(),
                 got[0].to_plain_array_view::<f32>().unwrap(),
