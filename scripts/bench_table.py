@@ -1,13 +1,16 @@
 #!/usr/bin/env python3
 """`make bench`: every bench of the workspace, then one table of the figures.
 
-Runs the headline bench (`benches/headline.rs`: OMSP bytes in, estimate line out) and each
-crate's benches, keeps each output under ``--out`` (default ``reports/bench``), and writes
-``table.md`` there: figure, goal, the Python path measured in the same run, and the machine
-(CPU, cores, load average during the bench: the machine may be shared). Benches whose figures
-are not tabulated here keep their full output in their log. Standard library only.
+Runs the headline bench (`benches/headline.rs`: OMSP bytes in, estimate line out), each crate's
+benches and the regressor's training epoch (`py/scripts/time_training.py`), keeps each output
+under ``--out`` (default ``reports/bench``) as ``NAME.log``, and writes ``table.md`` there: the
+figure, clf-rig's value, the goal, the Python or previous path measured in the same run, and the
+machine (load average before and after that bench, and when it ran: the machine may be shared).
+``--only NAME ...`` runs some of the benches; the table still lists every bench that has a log
+in ``--out``, each from its own last run, so a long set can be run in parts. Benches whose
+figures are not tabulated here keep their full output in their log. Standard library only.
 
-    python3 scripts/bench_table.py [--out DIR] [--only NAME ...] [--cargo CARGO]
+    python3 scripts/bench_table.py [--out DIR] [--only NAME ...] [--cargo CARGO] [--python PY]
 """
 
 from __future__ import annotations
@@ -25,18 +28,19 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# (name, cargo bench arguments)
+# (name, cargo bench arguments); "training" is the Python script, not a cargo bench
 BENCHES = [
     ("headline", ["-p", "clf-rig-benches", "--bench", "headline"]),
     ("odisi-decode", ["-p", "odisi", "--bench", "decode"]),
     ("clf-infer-latency", ["-p", "clf-infer", "--bench", "latency_distribution"]),
     ("clf-infer-cascade", ["-p", "clf-infer", "--bench", "cascade"]),
+    ("training", []),
     ("odisi-stream", ["-p", "odisi", "--bench", "stream"]),
     ("actuator-codec", ["-p", "actuator", "--bench", "codec"]),
     ("actuator-poll", ["-p", "actuator", "--bench", "poll"]),
     ("gauge-poll-rate", ["-p", "gauge", "--bench", "poll_rate"]),
     ("mocap-label", ["-p", "mocap", "--bench", "label"]),
-    ("rig-sim", ["-p", "rig-sim"]),
+    ("rig-sim", ["-p", "rig-sim", "--bench", "solve"]),
     ("recording-writer", ["-p", "recording", "--bench", "writer"]),
     ("recording-dataset", ["-p", "recording", "--bench", "dataset"]),
     ("clf-rig-replay", ["-p", "clf-rig", "--bench", "replay"]),
@@ -136,6 +140,28 @@ def rows_for(name: str, text: str) -> list[tuple[str, str, str, str]]:
                     f"previous (frame by frame) {rate}",
                 )
             )
+    elif name == "training":
+        line = next((ln for ln in text.splitlines()[::-1] if ln.startswith("{")), "{}")
+        v = json.loads(line)
+        names = {"paper": "CnnFilm (paper)", "clf2": "LocalNet (clf2)"}
+        for recipe, r in (v.get("recipes") or {}).items():
+            cur, prev = r.get("current") or {}, r.get("previous") or {}
+            same = (
+                "identical weights" if r.get("identical_weights") else "weights DIFFER"
+            )
+            figure = (
+                f"training, one epoch of {names.get(recipe, recipe)}, "
+                f"{r.get('contact_frames', 0):,} contact frames of {v.get('frames', 0):,}, "
+                f"{v.get('threads')} torch thread"
+            )
+            value = (
+                f"{cur.get('epoch_s', float('nan')):.2f} s "
+                f"({r.get('speedup', float('nan')):.2f}x)"
+            )
+            previous = (
+                f"previous loop {prev.get('epoch_s', float('nan')):.2f} s, {same}"
+            )
+            rows.append((figure, value, "½ the previous loop's", previous))
     return rows
 
 
@@ -154,59 +180,100 @@ def machine() -> str:
     return f"{model}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()}, {rustc}"
 
 
+def command(name: str, cargo_args: list[str], args: argparse.Namespace) -> list[str]:
+    if name == "training":
+        return [args.python, "py/scripts/time_training.py", "--json"]
+    return [args.cargo, "bench", "--locked", *cargo_args]
+
+
+def run(name: str, cmd: list[str], out: Path) -> bool:
+    """Run one bench; its log starts with one line of JSON: the command, when, the load."""
+    print(f"== {name}: {' '.join(cmd)}", flush=True)
+    env = dict(os.environ)
+    if (
+        name == "training"
+    ):  # the package of this checkout (its native module built in place)
+        env["PYTHONPATH"] = os.pathsep.join(
+            p for p in (str(ROOT / "py" / "python"), env.get("PYTHONPATH")) if p
+        )
+    load0 = os.getloadavg()[0]
+    started = _dt.datetime.now(_dt.UTC)
+    t = time.monotonic()
+    proc = subprocess.run(
+        cmd, check=False, cwd=ROOT, capture_output=True, text=True, env=env
+    )
+    secs = time.monotonic() - t
+    load1 = os.getloadavg()[0]
+    meta = {
+        "cmd": cmd,
+        "utc": f"{started:%Y-%m-%d %H:%M}",
+        "seconds": round(secs),
+        "load": [load0, load1],
+        "returncode": proc.returncode,
+    }
+    (out / f"{name}.log").write_text(
+        f"{json.dumps(meta)}\n$ {' '.join(cmd)}\n{proc.stdout}\n--- stderr ---\n{proc.stderr}"
+    )
+    if proc.returncode != 0:
+        print(f"   failed ({proc.returncode}), see {out / (name + '.log')}", flush=True)
+        return False
+    print(f"   {secs:.0f} s, load average {load0:.1f} → {load1:.1f}", flush=True)
+    return True
+
+
+def table_rows(name: str, out: Path) -> list[tuple[str, ...]]:
+    """The table's rows of one bench from its log (none if it has no log of this format)."""
+    log = out / f"{name}.log"
+    try:
+        head, _, rest = log.read_text().partition("\n")
+        meta = json.loads(head)
+    except (OSError, ValueError):
+        return []
+    stdout = rest.partition("\n")[2].rsplit("\n--- stderr ---\n", 1)[0]
+    l0, l1 = meta["load"]
+    where = f"load {l0:.1f} → {l1:.1f}, {meta['utc']} UTC"
+    if meta["returncode"] != 0:
+        return [(name, "failed", "–", "–", where, log.name)]
+    rows = rows_for(name, stdout)
+    if not rows:
+        return [(f"{name} (figures in its log)", "see log", "–", "–", where, log.name)]
+    return [(*r, where, log.name) for r in rows]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "reports" / "bench")
     ap.add_argument("--only", nargs="*", help="bench names to run (default: all)")
     ap.add_argument("--cargo", default=os.environ.get("CARGO", "cargo"))
+    ap.add_argument("--python", default=os.environ.get("CLF_PYTHON", sys.executable))
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    selected = [b for b in BENCHES if not args.only or b[0] in args.only]
-    if not selected:
+    unknown = sorted(set(args.only or []) - {b[0] for b in BENCHES})
+    if unknown:
         print(
-            f"no bench named {args.only}; known: {[b[0] for b in BENCHES]}",
+            f"no bench named {unknown}; known: {[b[0] for b in BENCHES]}",
             file=sys.stderr,
         )
         return 2
-    table = []
-    failed = []
-    for name, cargo_args in selected:
-        cmd = [args.cargo, "bench", "--locked", *cargo_args]
-        print(f"== {name}: {' '.join(cmd)}", flush=True)
-        load0 = os.getloadavg()[0]
-        t = time.monotonic()
-        proc = subprocess.run(
-            cmd, check=False, cwd=ROOT, capture_output=True, text=True
-        )
-        secs = time.monotonic() - t
-        load1 = os.getloadavg()[0]
-        log = args.out / f"{name}.log"
-        log.write_text(
-            f"$ {' '.join(cmd)}\n{proc.stdout}\n--- stderr ---\n{proc.stderr}"
-        )
-        load = f"{load0:.1f} → {load1:.1f}"
-        if proc.returncode != 0:
-            failed.append(name)
-            table.append((name, "failed", "–", "–", load, log.name))
-            print(f"   failed ({proc.returncode}), see {log}", flush=True)
-            continue
-        rows = rows_for(name, proc.stdout)
-        for fig, val, goal, py in rows:
-            table.append((fig, val, goal, py, load, log.name))
-        if not rows:
-            table.append(
-                (f"{name} (figures in its log)", "see log", "–", "–", load, log.name)
-            )
-        print(f"   {secs:.0f} s, load average {load}", flush=True)
+    selected = [b for b in BENCHES if not args.only or b[0] in args.only]
+    failed = [
+        name
+        for name, cargo_args in selected
+        if not run(name, command(name, cargo_args, args), args.out)
+    ]
+    table = [r for name, _ in BENCHES for r in table_rows(name, args.out)]
     lines = [
         "# clf-rig benches",
         "",
         (
-            f"Machine: {machine()}. Run {_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M} UTC by "
-            "`make bench`. Load average: 1-minute, before → after each bench."
+            f"Machine: {machine()}. Written {_dt.datetime.now(_dt.UTC):%Y-%m-%d %H:%M} UTC by "
+            "`make bench` (`scripts/bench_table.py`; `BENCH_ONLY=...` runs some benches, the "
+            "others keep their last log). Each figure comes from one bench run, beside the "
+            "Python or previous path in the same run; machine: the 1-minute load average "
+            "before → after that bench, and when it ran."
         ),
         "",
-        "| figure | clf-rig | goal | Python or previous path, same run | load | log |",
+        "| figure | clf-rig | goal | Python or previous path, same run | machine | log |",
         "|---|---|---|---|---|---|",
     ]
     lines += [f"| {' | '.join(r)} |" for r in table]

@@ -257,10 +257,11 @@ class _PairMax(torch.autograd.Function):
     def backward(ctx: Any, g: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         (odd,) = ctx.saved_tensors
         n = 2 * g.shape[-1]
-        gx = g.new_zeros((*g.shape[:-1], ctx.length))
+        gx = g.new_empty((*g.shape[:-1], ctx.length))
         g_odd = g * odd
         gx[..., 1:n:2] = g_odd
         gx[..., 0:n:2] = g - g_odd
+        gx[..., n:] = 0.0  # an odd length's last element, which no output reads
         return gx
 
 
