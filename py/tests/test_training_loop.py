@@ -53,12 +53,40 @@ def test_pair_max_pools_and_backpropagates_as_max_pool(shape: tuple[int, ...]) -
 
 
 def test_speed_up_training_swaps_only_pair_pools_and_restores_them() -> None:
-    net = nn.Sequential(nn.MaxPool1d(2), nn.MaxPool1d(3), nn.MaxPool1d(2, ceil_mode=True))
+    relu = nn.ReLU()
+    net = nn.Sequential(
+        nn.MaxPool1d(2),
+        nn.MaxPool1d(3),
+        nn.MaxPool1d(2, ceil_mode=True),
+        nn.ReLU(),
+        nn.MaxPool1d(2),  # this ReLU and pool swap places
+        relu,
+        nn.MaxPool1d(2),
+        relu,  # a shared ReLU stays where it is
+    )
+    x = torch.randn(2, 3, 96, requires_grad=True)
+    before = net(x)
+    g = torch.randn_like(before)
+    before.backward(g)
+    grad, x.grad = x.grad.clone(), None
     restore = cnn.speed_up_training(net)
-    assert [("forward" in m.__dict__) for m in net] == [True, False, False]
+    assert [("forward" in m.__dict__) for m in net] == [
+        True,
+        False,
+        False,
+        True,
+        True,
+        False,
+        True,
+        False,
+    ]
+    after = net(x)
+    after.backward(g)
+    assert torch.equal(before, after)
+    assert torch.equal(grad, x.grad)
     with torch.no_grad():  # without gradients it pools as before
-        x = torch.randn(2, 3, 12)
-        assert torch.equal(net[0](x), nn.functional.max_pool1d(x, 2))
+        y = torch.randn(2, 3, 12)
+        assert torch.equal(net[0](y), nn.functional.max_pool1d(y, 2))
     restore()
     assert not any("forward" in m.__dict__ for m in net)
     with cnn.previous_loop():

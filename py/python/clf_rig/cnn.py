@@ -309,17 +309,52 @@ def optimizer_options() -> dict[str, Any]:
     return {} if _previous_loop else {"foreach": True}
 
 
+def _identity(x: torch.Tensor) -> torch.Tensor:
+    return x
+
+
+def _relu_pair_max(x: torch.Tensor) -> torch.Tensor:
+    return torch.relu(_pair_max(x))
+
+
 def speed_up_training(model: nn.Module) -> Callable[[], None]:
-    """Make ``model``'s ``MaxPool1d(2)`` layers train through :class:`_PairMax` (the same values
-    and gradients, faster; without gradients they pool as before); returns the function that
-    undoes it (call it once training is over). The module tree, its state dict and its export
-    are unchanged."""
-    pools = [] if _previous_loop else [m for m in model.modules() if _is_pair_pool(m)]
-    for m in pools:
-        m.forward = _pair_max  # an instance attribute: nn.Module.__call__ calls it
+    """Make ``model``'s ``MaxPool1d(2)`` layers train through :class:`_PairMax`; returns the
+    function that undoes it (call it once training is over).
+
+    A ``ReLU`` followed by such a pool in an ``nn.Sequential`` becomes the pool followed by the
+    ReLU, on half the values: ``max(relu(a), relu(b)) == relu(max(a, b))`` exactly, and the
+    gradient is the same (it reaches the larger input where that is positive, nothing
+    otherwise; a tie goes to the first either way). Values and gradients are unchanged, bit for
+    bit; without gradients the layers pool as before. The module tree, its state dict and its
+    export are unchanged.
+    """
+    if _previous_loop:
+        return lambda: None
+    uses: dict[int, int] = {}
+    for _, m in model.named_modules(remove_duplicate=False):
+        uses[id(m)] = uses.get(id(m), 0) + 1
+    patched: dict[int, tuple[nn.Module, Callable[[torch.Tensor], torch.Tensor]]] = {}
+    for seq in model.modules():
+        if not isinstance(seq, nn.Sequential):
+            continue
+        layers = list(seq)
+        for a, b in zip(layers, layers[1:], strict=False):
+            if (
+                type(a) is nn.ReLU
+                and not a.inplace
+                and _is_pair_pool(b)
+                and uses[id(a)] == uses[id(b)] == 1
+            ):
+                patched[id(a)] = (a, _identity)
+                patched[id(b)] = (b, _relu_pair_max)
+    for m in model.modules():
+        if _is_pair_pool(m) and id(m) not in patched:
+            patched[id(m)] = (m, _pair_max)
+    for m, forward in patched.values():
+        m.forward = forward  # an instance attribute: nn.Module.__call__ calls it
 
     def restore() -> None:
-        for m in pools:
+        for m, _ in patched.values():
             if "forward" in m.__dict__:
                 del m.forward
 
