@@ -12,7 +12,7 @@ import pytest
 from clf_rig import cli, cnn, sources, train
 from clf_rig.cnn import CnnConfig
 from clf_rig.dataset import Dataset
-from clf_rig.errors import DatasetError, SimulationError
+from clf_rig.errors import ClfError, DatasetError, SimulationError
 from clf_rig.gb import GbConfig
 
 from .conftest import synthetic_dataset
@@ -187,7 +187,7 @@ def test_study_scores_a_recipe_with_and_without_pretraining(tmp_path, monkeypatc
 
     monkeypatch.setattr(sources, "simulate", fake_simulate)
     monkeypatch.setattr(sources, "simulate_dense", fake_dense)
-    pre = study.PretrainSpec(study.DatasetSpec.parse("calibrated:7"), 5.0, 1)
+    pre = study.PretrainSpec((study.DatasetSpec.parse("calibrated:7"),), 5.0, 1)
     cfg = _cfg("paper")
     res = study.run_study(
         [study.DatasetSpec.parse("bending-only:1")],
@@ -207,6 +207,71 @@ def test_study_scores_a_recipe_with_and_without_pretraining(tmp_path, monkeypatc
     assert len(list((tmp_path / "cache" / "pretrained").glob("*.pt"))) == 1
     for r in res.rows:
         assert np.isfinite(r["mean"]["loc_mae_mm"])
+
+
+def test_study_pretrains_on_several_robots_pooled(tmp_path, monkeypatch) -> None:
+    """--pretrain-sim with several robots: each one's dense set is simulated with its own
+    family's parameters, and the recipe pretrains once on the pooled set, runs kept apart."""
+    from clf_rig import study
+
+    monkeypatch.setenv("CLF_RIG_CACHE", str(tmp_path / "cache"))
+    train._PRETRAINED.clear()
+    dense_params: list[dict] = []
+
+    def fake_simulate(test_ids, repetitions, seed, rate_hz, params_json=None, **_kw):
+        return synthetic_dataset(list(test_ids), frames_per_id=25, seed=seed)
+
+    def fake_dense(step_mm, repetitions, seed, rate_hz, params_json=None, **_kw):
+        dense_params.append(json.loads(params_json or "{}"))
+        return synthetic_dataset(["cv1", "cc1"], frames_per_id=25, seed=seed + len(dense_params))
+
+    monkeypatch.setattr(sources, "simulate", fake_simulate)
+    monkeypatch.setattr(sources, "simulate_dense", fake_dense)
+    robots = tuple(study.DatasetSpec.parse(x) for x in ("calibrated:7", "bending-only:7"))
+    res = study.run_study(
+        [study.DatasetSpec.parse("calibrated:1")],
+        study.recipe_configs(_cfg("clf2"), ["clf2"]),
+        tmp_path / "data",
+        test_ids=["cv3", "cc3", "cv4"],
+        hold_out=["cv3"],
+        pretrain=study.PretrainSpec(robots, 5.0, 1),
+    )
+    assert len(dense_params) == 2
+    assert dense_params[1]["fiber"]["imprint_ue_per_n"] == 0.0  # bending-only's own physics
+    assert "imprint_ue_per_n" not in dense_params[0].get("fiber", {})
+    pooled = res.settings["configs"]["clf2+pretrain"]["pretrain"]
+    assert pooled.endswith("dense-calibrated-s7+bending-only-s7-5mm-1rep-20hz.npz")
+    mixed = Dataset.load(pooled)
+    assert len(mixed) == 2 * 2 * 25
+    runs = {(t, int(r)) for t, r in zip(mixed.test_id, mixed.repetition)}
+    assert len(runs) == 2 * 2 * 3  # 2 robots x 2 ids x 3 repetitions, none merged
+    assert len(list((tmp_path / "cache" / "pretrained").glob("*.pt"))) == 1
+    with pytest.raises(ClfError, match="named twice"):
+        study.PretrainSpec((robots[0], robots[0]))
+
+
+def test_dataset_families_pools_virtual_robots(tmp_path, monkeypatch) -> None:
+    """`dataset --simulate --families A B`: one set of both robots, each simulated with its
+    family's overrides (and --set on top), runs kept apart; an unknown family is refused."""
+    seen: list[dict] = []
+
+    def fake_dense(step_mm, repetitions, seed, rate_hz, params_json=None, **_kw):
+        seen.append(json.loads(params_json or "{}"))
+        return synthetic_dataset(["cv1", "cc1"], frames_per_id=20, seed=len(seen))
+
+    monkeypatch.setattr(sources, "simulate_dense", fake_dense)
+    out = tmp_path / "pool.npz"
+    argv = ["dataset", "--simulate", "--dense-sites", "5", "--families", "calibrated"]
+    argv += ["local-double", "--set", "odisi.white_ue=6", "--out", str(out)]
+    assert cli.main(argv) == 0
+    assert [p.get("fiber", {}).get("imprint_ue_per_n") for p in seen] == [None, 24000.0]
+    assert all(p["odisi"]["white_ue"] == 6 for p in seen)
+    d = Dataset.load(out)
+    assert d.meta["families"] == ["calibrated", "local-double"]
+    assert len({(t, int(r)) for t, r in zip(d.test_id, d.repetition)}) == 2 * 2 * 3
+    bad = ["dataset", "--simulate", "--families", "nope", "--out", str(tmp_path / "x.npz")]
+    assert cli.main(bad) == 2
+    assert not (tmp_path / "x.npz").exists()
 
 
 def test_study_tasks_are_kept_and_reused(tmp_path, monkeypatch) -> None:

@@ -182,11 +182,17 @@ def test_study_refuses_bad_requests(tmp_path) -> None:
         study.run_study([spec, spec], cfgs, tmp_path)
 
 
-def test_a_data_set_that_cannot_be_simulated_names_its_robot_and_run(tmp_path, capsys) -> None:
-    """The soft-rod family's cv8 (rig seed 1): in its third repetition the contact rolls over
-    the rod's tip. The virtual rig's error carries the run; the study's names the robot too,
-    writes no file, and the CLI reports it as a typed error (exit 2)."""
-    spec = study.DatasetSpec.parse("soft-rod:1")
+def test_a_data_set_that_cannot_be_simulated_names_its_robot_and_run(
+    tmp_path, capsys, monkeypatch
+) -> None:
+    """The soft rod with its last jig site at 160 mm, cv8 (rig seed 1): in its third repetition
+    the contact rolls over the rod's tip (the soft-rod family puts that site at 155 mm for this
+    reason). The virtual rig's error carries the run; the study's names the robot too, writes
+    no file, and the CLI reports it as a typed error (exit 2)."""
+    soft = dict(study.FAMILIES["soft-rod"])
+    del soft["probe.jig_locations_mm"]  # the rig's default sites, the last at 160 mm
+    monkeypatch.setitem(study.FAMILIES, "soft-rod-160", soft)
+    spec = study.DatasetSpec.parse("soft-rod-160:1")
     with pytest.raises(SimulationError) as native:
         sources.simulate(["cv8"], 3, 1, params_json=sources.rig_params(spec.overrides))
     assert (native.value.test_id, native.value.repetition) == ("cv8", 3)
@@ -197,20 +203,20 @@ def test_a_data_set_that_cannot_be_simulated_names_its_robot_and_run(tmp_path, c
     e = err.value
     assert isinstance(e, SimulationError)
     assert (e.dataset, e.family, e.seed, e.test_id, e.repetition) == (
-        "soft-rod-s1",
-        "soft-rod",
+        "soft-rod-160-s1",
+        "soft-rod-160",
         1,
         "cv8",
         3,
     )
     assert "slid off the rod over its tip" in e.reason
     assert not e.reason.startswith("test cv8")
-    assert "soft-rod-s1 (family 'soft-rod', rig seed 1" in str(e)
+    assert "soft-rod-160-s1 (family 'soft-rod-160', rig seed 1" in str(e)
     assert "test id cv8 repetition 3 cannot be simulated" in str(e)
     assert not path.exists()
-    argv = ["study", "--datasets", "soft-rod:1", "--test-ids", "cv8", "--data-dir"]
+    argv = ["study", "--datasets", "soft-rod-160:1", "--test-ids", "cv8", "--data-dir"]
     argv += [str(tmp_path / "data"), "--out", str(tmp_path / "out")]
     assert cli.main(argv) == 2
     msg = capsys.readouterr().err
-    assert "StudyDataError: study data set soft-rod-s1" in msg
+    assert "StudyDataError: study data set soft-rod-160-s1" in msg
     assert "test id cv8 repetition 3" in msg

@@ -248,6 +248,15 @@ def parser() -> argparse.ArgumentParser:
         "e.g. --set fiber.imprint_ue_per_n=0",
     )
     p.add_argument(
+        "--families",
+        nargs="+",
+        default=None,
+        metavar="FAMILY",
+        help="with --simulate: one data set of several virtual robots, each a family of "
+        "clf_rig.study.FAMILIES (e.g. calibrated bending-only local-double; --set applies to "
+        "each), runs kept apart: a pretraining set that does not lean on one robot's physics",
+    )
+    p.add_argument(
         "--labels",
         choices=("truth", "mocap"),
         default="truth",
@@ -335,10 +344,12 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--pretrain-sim",
+        nargs="+",
         default=None,
         metavar="FAMILY:SEED",
-        help="also score each recipe pretrained on this virtual robot's dense sites and "
-        "fine-tuned on each data set's training ids (rows `<recipe>+pretrain`)",
+        help="also score each recipe pretrained on these virtual robots' dense sites (one "
+        "robot, or several pooled) and fine-tuned on each data set's training ids (rows "
+        "`<recipe>+pretrain`)",
     )
     p.add_argument(
         "--pretrain-step-mm", type=float, default=5.0, help="site spacing of --pretrain-sim"
@@ -521,7 +532,9 @@ def _study(a: argparse.Namespace, argv: list[str]) -> int:
     pre = None
     if a.pretrain_sim is not None:
         pre = study.PretrainSpec(
-            study.DatasetSpec.parse(a.pretrain_sim), a.pretrain_step_mm, a.pretrain_repetitions
+            tuple(study.DatasetSpec.parse(x) for x in a.pretrain_sim),
+            a.pretrain_step_mm,
+            a.pretrain_repetitions,
         )
     configs = study.recipe_configs(base, a.recipes)
     for v in a.variants:
@@ -561,6 +574,34 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
+def _simulate(a: argparse.Namespace, params: str | None) -> Any:
+    """One virtual robot's data set for `dataset --simulate` (jig sites or dense sites)."""
+    from clf_rig import sources
+
+    if a.dense_sites is not None:
+        with _executor(a.ray, a.jobs, 1) as ex:
+            return sources.simulate_dense(
+                a.dense_sites,
+                a.repetitions,
+                a.seed,
+                a.rate_hz,
+                params,
+                executor=None if a.ray is None and a.jobs == 1 else ex,
+            )
+    if a.ray is None and a.jobs == 1:
+        return sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz, params)
+    with _executor(a.ray, a.jobs, 1) as ex:
+        return sources.simulate(
+            a.test_ids,
+            a.repetitions,
+            a.seed,
+            a.rate_hz,
+            params,
+            executor=ex,
+            progress=_bar("test ids", len(a.test_ids)),
+        )
+
+
 def _run(a: argparse.Namespace, argv: list[str]) -> int:
     from tqdm import tqdm
 
@@ -575,32 +616,31 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
             raise ClfError("--set overrides virtual-rig parameters: it needs --simulate")
         if a.dense_sites is not None and not a.simulate:
             raise ClfError("--dense-sites needs --simulate")
+        if a.families and not a.simulate:
+            raise ClfError("--families needs --simulate")
         if a.simulate:
-            params = a.sim_params.read_text(encoding="utf-8") if a.sim_params else None
-            params = sources.rig_params(dict(map(sources.parse_override, a.overrides)), params)
-            if a.dense_sites is not None:
-                with _executor(a.ray, a.jobs, 1) as ex:
-                    d = sources.simulate_dense(
-                        a.dense_sites,
-                        a.repetitions,
-                        a.seed,
-                        a.rate_hz,
-                        params,
-                        executor=None if a.ray is None and a.jobs == 1 else ex,
-                    )
-            elif a.ray is None and a.jobs == 1:
-                d = sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz, params)
-            else:
-                with _executor(a.ray, a.jobs, 1) as ex:
-                    d = sources.simulate(
-                        a.test_ids,
-                        a.repetitions,
-                        a.seed,
-                        a.rate_hz,
-                        params,
-                        executor=ex,
-                        progress=_bar("test ids", len(a.test_ids)),
-                    )
+            from clf_rig.dataset import Dataset
+            from clf_rig.study import FAMILIES
+
+            unknown = sorted(set(a.families or ()) - set(FAMILIES))
+            if unknown:
+                raise ClfError(
+                    f"unknown virtual-rig families {', '.join(unknown)} (known: "
+                    f"{', '.join(FAMILIES)})"
+                )
+            base = a.sim_params.read_text(encoding="utf-8") if a.sim_params else None
+            user = dict(map(sources.parse_override, a.overrides))
+            parts = []
+            for fam in a.families or [None]:
+                overrides = {**(FAMILIES[fam] if fam else {}), **user}
+                part = _simulate(a, sources.rig_params(overrides, base))
+                if fam:
+                    part.meta["study_family"] = fam
+                    part.meta["study_overrides"] = overrides
+                parts.append(part)
+            d = parts[0] if len(parts) == 1 else Dataset.concat_runs(parts)
+            if len(parts) > 1:
+                d.meta["families"] = list(a.families)
         else:
             d = sources.from_recordings(
                 a.recordings,

@@ -10,7 +10,7 @@ rig goes through the native bindings (:mod:`clf_rig.sources`).
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -164,6 +164,20 @@ class Dataset:
             ),
             meta=dict(parts[0].meta),
         )
+
+    @classmethod
+    def concat_runs(cls, parts: list[Dataset]) -> Dataset:
+        """:meth:`concat` of data sets whose runs are apart (other robots, other sites): each
+        part's repetitions are numbered after the previous part's, so that (test id,
+        repetition) stays one run. ``meta["parts"]`` keeps each part's metadata."""
+        shifted = []
+        offset = 0
+        for p in parts:
+            shifted.append(replace(p, repetition=p.repetition + offset))
+            offset += int(p.repetition.max()) + 1 if len(p) else 0
+        out = cls.concat(shifted)
+        out.meta["parts"] = [dict(p.meta) for p in parts]
+        return out
 
 
 def _as(a: Any, dtype: Any, name: str, ndim: int, n: int | None = None) -> NDArray:

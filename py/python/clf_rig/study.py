@@ -46,7 +46,13 @@ FAMILIES: dict[str, dict[str, Any]] = {
     "local-half": {"fiber.imprint_ue_per_n": 6000.0, "fiber.contact_share": 0.05},
     "local-double": {"fiber.imprint_ue_per_n": 24000.0, "fiber.contact_share": 0.2},
     "stiff-rod": {"rod.ei_eff_nm2": 2.0e-3, "rod.notch_ratio": 0.6},
-    "soft-rod": {"rod.ei_eff_nm2": 6.0e-4, "rod.notch_ratio": 0.15},
+    # a robot this soft bends its tip past a probe at 160 mm before the gauge reads the stop
+    # force (the contact rolls over the tip): its rig puts the last jig site at 155 mm
+    "soft-rod": {
+        "rod.ei_eff_nm2": 6.0e-4,
+        "rod.notch_ratio": 0.15,
+        "probe.jig_locations_mm": [20.0, 40.0, 60.0, 80.0, 100.0, 120.0, 140.0, 155.0],
+    },
     "tendon": {"tendon.stiffness_n_per_mm": 2.0, "tendon.friction": 0.25},
     "pickup": {
         "fiber.delta_mm": 0.12,
@@ -102,15 +108,28 @@ class DatasetSpec:
 
 @dataclass(frozen=True)
 class PretrainSpec:
-    """A pretraining set: one virtual robot's contacts at sites every ``step_mm``."""
+    """A pretraining set: contacts at sites every ``step_mm`` on one virtual robot, or on
+    several (their data sets concatenated: a net pretrained on robots whose physics differs
+    cannot lean on what only one of them has)."""
 
-    spec: DatasetSpec
+    specs: tuple[DatasetSpec, ...]
     step_mm: float = 5.0
     repetitions: int = 1
 
+    def __post_init__(self) -> None:
+        if not self.specs:
+            raise ClfError("a pretraining set needs at least one virtual robot")
+        names = [s.name for s in self.specs]
+        if len(set(names)) != len(names):
+            raise ClfError(f"a pretraining robot is named twice: {names}")
+
     @property
     def name(self) -> str:
-        return f"dense-{self.spec.name}-{self.step_mm:g}mm-{self.repetitions}rep"
+        robots = "+".join(s.name for s in self.specs)
+        return f"dense-{robots}-{self.step_mm:g}mm-{self.repetitions}rep"
+
+    def part_name(self, spec: DatasetSpec) -> str:
+        return f"dense-{spec.name}-{self.step_mm:g}mm-{self.repetitions}rep"
 
 
 @dataclass(frozen=True)
@@ -221,6 +240,21 @@ def make_dataset(task: DatasetTask) -> str:
     d.save(tmp)
     tmp.replace(p)
     return str(p)
+
+
+def mixture(parts: Sequence[str], path: Path) -> str:
+    """One data set of several (a pretraining set over several robots, runs kept apart:
+    :meth:`Dataset.concat_runs`); one part is itself."""
+    if len(parts) == 1:
+        return str(parts[0])
+    if path.exists():
+        return str(path)
+    mixed = Dataset.concat_runs([Dataset.load(p) for p in parts])
+    mixed.meta["study_mixture"] = [str(p) for p in parts]
+    tmp = path.with_name(path.stem + ".tmp.npz")
+    mixed.save(tmp)
+    tmp.replace(path)
+    return str(path)
 
 
 _PREPARED: dict[tuple[str, float], Any] = {}
@@ -396,24 +430,26 @@ def run_study(
         for s in specs
     ]
     if pretrain is not None:
-        dtasks.append(
+        dtasks += [
             DatasetTask(
-                pretrain.spec,
+                spec,
                 tuple(PAPER_TEST_IDS),
                 pretrain.repetitions,
                 rate_hz,
-                str(ddir / f"{pretrain.name}-{rate_hz:g}hz.npz"),
+                str(ddir / f"{pretrain.part_name(spec)}-{rate_hz:g}hz.npz"),
                 pretrain.step_mm,
             )
-        )
+            for spec in pretrain.specs
+        ]
     made = list(mapper(make_dataset, dtasks))
     paths = dict(zip(names, made))
     if pretrain is not None:
+        pre_path = mixture(made[len(specs) :], ddir / f"{pretrain.name}-{rate_hz:g}hz.npz")
         pick = set(configs if pretrain_recipes is None else pretrain_recipes)
         if not pick <= set(configs):
             raise ClfError(f"pretrain recipes {sorted(pick - set(configs))} are not in the study")
         configs = dict(configs) | {
-            f"{k}+pretrain": replace(c, pretrain=made[-1]) for k, c in configs.items() if k in pick
+            f"{k}+pretrain": replace(c, pretrain=pre_path) for k, c in configs.items() if k in pick
         }
         pre = [c.to_json() for k, c in configs.items() if k.endswith("+pretrain")]
         for _ in mapper(_pretrain_task, pre):  # once per recipe, cached for every fold
