@@ -65,9 +65,11 @@ fmt: venv
 	$(PY) -m ruff format $(PY_SOURCES)
 
 # Every bench (release build; the headline bench first: OMSP bytes in, estimate line out, beside
-# the paper-style Python path), then one table of figure, goal, Python in the same run and the
-# machine: reports/bench/table.md, each bench's output beside it. BENCH_ONLY="headline ..."
-# runs some of them (names in scripts/bench_table.py).
+# the paper-style Python path; the training epoch, previous loop beside current, needs the
+# extension built in place: make python-ext), then one table of figure, goal, Python in the same
+# run and the machine: reports/bench/table.md, each bench's output beside it.
+# BENCH_ONLY="headline ..." runs some of them (names in scripts/bench_table.py); the table keeps
+# the others' figures from their last logs.
 bench: venv
 	CARGO=$(CARGO) CLF_PYTHON=$(PY) ODISI_BENCH_PYTHON=$(PY) $(PY) scripts/bench_table.py $(if $(BENCH_ONLY),--only $(BENCH_ONLY))
 

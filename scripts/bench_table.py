@@ -162,6 +162,66 @@ def rows_for(name: str, text: str) -> list[tuple[str, str, str, str]]:
                 f"previous loop {prev.get('epoch_s', float('nan')):.2f} s, {same}"
             )
             rows.append((figure, value, "½ the previous loop's", previous))
+    elif name == "odisi-stream":
+        m = re.search(
+            r"newest-only @1 kHz.*?p50 (\S+ µs), p90 \S+ µs, p99 (\S+ µs)", text
+        )
+        if m:
+            rows.append(
+                (
+                    "OMSP stream at 1 kHz, newest-only: latency write → consumer, p50 / p99",
+                    f"{m.group(1)} / {m.group(2)}",
+                    "–",
+                    "–",
+                )
+            )
+        m = re.search(
+            r"lossless @1 kHz, ([\d.]+) s: simulator sent (\d+).*?lost (\d+)", text
+        )
+        if m:
+            rows.append(
+                (
+                    f"OMSP stream at 1 kHz, lossless, {m.group(1)} s: measurements lost",
+                    f"{m.group(3)} of {int(m.group(2)):,}",
+                    "0",
+                    "–",
+                )
+            )
+    elif name == "gauge-poll-rate":
+        for m in re.finditer(
+            r"^\s+(with unit|numeric only), line model, sim thread\s+([\d.]+) polls/s.*?"
+            r"wire limit\s+([\d.]+)/s",
+            text,
+            re.MULTILINE,
+        ):
+            rows.append(
+                (
+                    f"DFG55 ?C polls per second over a pty at 115 200 baud ({m.group(1)})",
+                    f"{float(m.group(2)):,.0f}/s",
+                    f"the wire's {float(m.group(3)):,.0f}/s",
+                    "–",
+                )
+            )
+    if not rows:
+        rows = criterion_rows(text)
+    return rows
+
+
+def criterion_rows(text: str) -> list[tuple[str, str, str, str]]:
+    """One row per criterion benchmark of a bench without rows of its own: the middle
+    estimate of its time (and of its throughput, if it reports one)."""
+    rows = []
+    pat = re.compile(
+        r"^(\S[^\n]*?)\s*\n?\s+time:\s+\[\S+ \S+ (\S+) (\S+) \S+ \S+\]"
+        r"(?:\s*\n\s+thrpt:\s+\[\S+ \S+ (\S+) (\S+) \S+ \S+\])?",
+        re.MULTILINE,
+    )
+    for m in pat.finditer(text):
+        us = float(m.group(2)) * UNIT_US.get(m.group(3), float("nan"))
+        value = f"{us * 1e3:.0f} ns" if us < 1.0 else fmt(us)
+        if m.group(4):
+            value += f" ({m.group(4)} {m.group(5)})"
+        rows.append((m.group(1).strip(), value, "–", "–"))
     return rows
 
 
@@ -246,6 +306,11 @@ def main() -> int:
     ap.add_argument("--only", nargs="*", help="bench names to run (default: all)")
     ap.add_argument("--cargo", default=os.environ.get("CARGO", "cargo"))
     ap.add_argument("--python", default=os.environ.get("CLF_PYTHON", sys.executable))
+    ap.add_argument(
+        "--table-only",
+        action="store_true",
+        help="run nothing: rewrite table.md from the logs",
+    )
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     unknown = sorted(set(args.only or []) - {b[0] for b in BENCHES})
@@ -256,6 +321,8 @@ def main() -> int:
         )
         return 2
     selected = [b for b in BENCHES if not args.only or b[0] in args.only]
+    if args.table_only:
+        selected = []
     failed = [
         name
         for name, cargo_args in selected
