@@ -337,7 +337,8 @@ def main() -> int:
             "`make bench` (`scripts/bench_table.py`; `BENCH_ONLY=...` runs some benches, the "
             "others keep their last log). Each figure comes from one bench run, beside the "
             "Python or previous path in the same run; machine: the 1-minute load average "
-            "before → after that bench, and when it ran."
+            "before → after that bench, and when it ran; log: the bench's full output, written "
+            "beside this table."
         ),
         "",
         "| figure | clf-rig | goal | Python or previous path, same run | machine | log |",
