@@ -1,5 +1,6 @@
 //! Latency distribution of the whole cascade on one contact frame (p50/p90/p99/p99.9 over
-//! 10 000 runs, which criterion does not report), replay rate on one core, and the Python
+//! 10 000 runs, which criterion does not report), for the paper-recipe fixture bundle and,
+//! in the same run, the `clf2` fixture bundle (LocalNet regressor), replay rate on one core, and the Python
 //! baseline on the same bundle's weights (scikit-learn `predict_proba` with PyTorch eager, and
 //! with onnxruntime, batch 1; `benches/python_baseline.py` loads the bundle, nothing is
 //! retrained) measured in the same run.
@@ -156,6 +157,44 @@ fn python() -> Option<PathBuf> {
     Some("python3".into())
 }
 
+/// The `clf2` fixture bundle's cascade on one contact frame, and its LocalNet alone (the
+/// cascade's tuned plan and tract's own plan).
+fn clf2(tau: &mut Vec<f32>) {
+    let dir = common::clf2_bundle_dir();
+    let (mut cascade, golden) = common::load_from(&dir, CascadeConfig::default());
+    let (frame, motor) = common::contact_frame(&golden);
+    assert!(
+        cascade
+            .estimate(&frame, MotorInput::Measured(motor))
+            .unwrap()
+            .contact
+    );
+    let contact = measure(|| {
+        black_box(
+            cascade
+                .estimate(black_box(&frame), MotorInput::Measured(motor))
+                .unwrap(),
+        );
+    });
+    show("clf2 cascade, contact frame", &contact);
+    let bundle = clf_infer::Bundle::load(&dir).unwrap();
+    let strain = cascade.last_preprocessed().cnn_strain.clone();
+    let m = bundle.manifest.preprocessing.motor_input(motor);
+    let mut untuned = bundle.regressor.__tract_plan().unwrap();
+    let mut tuned = bundle.regressor;
+    tau.resize(tuned.regions(), 0.0);
+    let cnn = measure(|| {
+        tuned.run_into(black_box(&strain), m, tau).unwrap();
+        black_box(&tau);
+    });
+    show("clf2 LocalNet alone, tuned plan", &cnn);
+    let cnn_tract = measure(|| {
+        untuned.run_into(black_box(&strain), m, tau).unwrap();
+        black_box(&tau);
+    });
+    show("clf2 LocalNet alone, tract's own plan", &cnn_tract);
+}
+
 fn main() {
     let (mut cascade, golden) = common::load(CascadeConfig::default());
     let (frame, motor) = common::contact_frame(&golden);
@@ -223,6 +262,10 @@ fn main() {
         );
     });
     show("cascade, free frame", &s);
+
+    // The `clf2` recipe's fixture bundle (LocalNet regressor) in the same run: its cascade on
+    // its own first contact case, and its regressor alone, tuned and tract's own plan.
+    clf2(&mut tau);
 
     // Replay rate over many frames on one core: as `clf-rig replay` runs it (regressor on
     // classifier contact or true contact, metrics accumulated), and with the regressor forced

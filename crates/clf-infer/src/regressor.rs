@@ -569,6 +569,26 @@ mod tests {
             env!("CARGO_MANIFEST_DIR"),
             "/tests/fixtures/bundle/cnn_film.onnx"
         );
+        tuned_matches_tract(path, 3, 1);
+    }
+
+    /// The same for the `clf2` recipe's LocalNet (dilated convolutions, residual adds, FiLM,
+    /// the fixed region matrix and the softmax): its two pools are row pools and its force
+    /// distribution is tract's own within 1e-5 N. Its FiLM is not a channel affine: tract
+    /// fuses the last residual add with FiLM's multiply-add into one three-step chain, which
+    /// [`crate::tuning::replace_channel_affines`] leaves to tract.
+    #[test]
+    fn tuned_plan_matches_tract_plan_clf2() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/bundle-clf2/cnn_film.onnx"
+        );
+        tuned_matches_tract(path, 2, 0);
+    }
+
+    /// The tuned single-frame and 4-frame plans of the model at `path` against tract's own
+    /// plan on seven frames; `pools` row pools and `affines` channel affines in the tuned plan.
+    fn tuned_matches_tract(path: &str, pools: usize, affines: usize) {
         let bytes = std::fs::read(path).unwrap();
         let spec = fixture_spec();
         let mut reference = prepare(path, &bytes, &spec, 1, Tuning::Tract).unwrap();
@@ -580,16 +600,16 @@ mod tests {
                 .iter()
                 .filter(|n| n.op.name() == "RowMaxPool")
                 .count(),
-            3,
-            "the fixture's three pools are row pools"
+            pools,
+            "the fixture's pools are row pools"
         );
         assert_eq!(
             plan.nodes()
                 .iter()
                 .filter(|n| n.op.name() == "ChannelAffine")
                 .count(),
-            1,
-            "the fixture's FiLM is a channel affine"
+            affines,
+            "the fixture's channel affines (FiLM)"
         );
         let frames: Vec<(Vec<f32>, f32)> = (0..7usize)
             .map(|k| {

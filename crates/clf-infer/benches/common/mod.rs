@@ -9,9 +9,19 @@ pub fn bundle_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bundle")
 }
 
+/// The fixture bundle of the `clf2` recipe (the LocalNet regressor).
+pub fn clf2_bundle_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bundle-clf2")
+}
+
 /// The cascade and its golden cases.
 pub fn load(config: CascadeConfig) -> (Cascade, Golden) {
-    let bundle = Bundle::load(bundle_dir()).expect("fixture bundle loads");
+    load_from(&bundle_dir(), config)
+}
+
+/// The cascade of the bundle in `dir` and its golden cases.
+pub fn load_from(dir: &std::path::Path, config: CascadeConfig) -> (Cascade, Golden) {
+    let bundle = Bundle::load(dir).expect("fixture bundle loads");
     let golden = Golden::from_json(&bundle.golden_json).expect("golden parses");
     (Cascade::new(bundle, config), golden)
 }
