@@ -573,17 +573,16 @@ mod tests {
     }
 
     /// The same for the `clf2` recipe's LocalNet (dilated convolutions, residual adds, FiLM,
-    /// the fixed region matrix and the softmax): its two pools are row pools and its force
-    /// distribution is tract's own within 1e-5 N. Its FiLM is not a channel affine: tract
-    /// fuses the last residual add with FiLM's multiply-add into one three-step chain, which
-    /// [`crate::tuning::replace_channel_affines`] leaves to tract.
+    /// the fixed region matrix and the softmax): its two pools are row pools, its last
+    /// residual add with FiLM's multiply-add (one three-step chain in tract's plan) a channel
+    /// affine with a residual, and its force distribution tract's own within 1e-5 N.
     #[test]
     fn tuned_plan_matches_tract_plan_clf2() {
         let path = concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/tests/fixtures/bundle-clf2/cnn_film.onnx"
         );
-        tuned_matches_tract(path, 2, 0);
+        tuned_matches_tract(path, 2, 1);
     }
 
     /// The tuned single-frame and 4-frame plans of the model at `path` against tract's own

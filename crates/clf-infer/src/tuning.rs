@@ -16,7 +16,9 @@
 //! * [`ChannelAffine`]: FiLM's `x · γ + β` with one `γ` and one `β` per `[frame, channel]`
 //!   row, which tract 0.23 fuses into a chain of broadcast steps taking about 4 µs for the
 //!   CNN–FiLM's 64 × 30 values on one frame; this op makes the same two roundings (a product,
-//!   then a sum) in one pass over each row.
+//!   then a sum) in one pass over each row. Where a residual sum comes first (the `clf2`
+//!   LocalNet's last residual block feeds FiLM, and tract fuses `(x + r) · γ + β` into one
+//!   three-step chain), the op takes the residual too and makes the same three roundings.
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::{
@@ -271,10 +273,13 @@ pub(crate) fn replace_max_pools(model: &mut TypedModel) -> TractResult<usize> {
 }
 
 /// `x · γ + β` over an `[N, C, L]` f32 tensor `x`, with `γ` and `β` of shape `[N, C, 1]`: the
-/// product and then the sum, each rounded to f32, as tract's two steps compute them.
+/// product and then the sum, each rounded to f32, as tract's two steps compute them. With
+/// `residual`, `(x + r) · γ + β` with `r` of `x`'s shape (inputs `x, r, γ, β`): the sum, the
+/// product and the sum, each rounded, as tract's three steps compute them.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub(crate) struct ChannelAffine {
     len: usize,
+    residual: bool,
 }
 
 impl Op for ChannelAffine {
@@ -283,7 +288,11 @@ impl Op for ChannelAffine {
     }
 
     fn info(&self) -> TractResult<Vec<String>> {
-        Ok(vec![format!("rows of {}", self.len)])
+        Ok(vec![format!(
+            "rows of {}{}",
+            self.len,
+            if self.residual { ", residual" } else { "" }
+        )])
     }
 
     fn as_typed(&self) -> Option<&dyn TypedOp> {
@@ -302,14 +311,23 @@ impl EvalOp for ChannelAffine {
 
     fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
         let mut inputs = inputs.into_iter();
+        let x = inputs.next();
+        let residual = if self.residual { inputs.next() } else { None };
         let (Some(x), Some(gamma), Some(beta), None) =
-            (inputs.next(), inputs.next(), inputs.next(), inputs.next())
+            (x, inputs.next(), inputs.next(), inputs.next())
         else {
-            bail!("ChannelAffine takes three inputs");
+            bail!("ChannelAffine takes three inputs, four with a residual");
         };
+        ensure!(
+            residual.is_some() == self.residual,
+            "ChannelAffine planned with a residual, got none"
+        );
         let rows = x.len() / self.len.max(1);
         ensure!(
-            x.len() == rows * self.len && gamma.len() == rows && beta.len() == rows,
+            x.len() == rows * self.len
+                && gamma.len() == rows
+                && beta.len() == rows
+                && residual.as_ref().is_none_or(|r| r.len() == x.len()),
             "ChannelAffine planned for rows of {}, got {:?}, {:?}, {:?}",
             self.len,
             x.shape(),
@@ -323,9 +341,24 @@ impl EvalOp for ChannelAffine {
         let (gamma, beta) = (gamma.as_slice::<f32>()?, beta.as_slice::<f32>()?);
         let mut plain = out.try_as_plain_ram_mut()?;
         let values = plain.as_slice_mut::<f32>()?;
-        for ((row, &g), &b) in values.chunks_exact_mut(self.len).zip(gamma).zip(beta) {
-            for v in row {
-                *v = *v * g + b;
+        if let Some(r) = residual {
+            let r = r.try_as_plain_ram()?;
+            let r = r.as_slice::<f32>()?;
+            for (((row, res), &g), &b) in values
+                .chunks_exact_mut(self.len)
+                .zip(r.chunks_exact(self.len))
+                .zip(gamma)
+                .zip(beta)
+            {
+                for (v, &q) in row.iter_mut().zip(res) {
+                    *v = (*v + q) * g + b;
+                }
+            }
+        } else {
+            for ((row, &g), &b) in values.chunks_exact_mut(self.len).zip(gamma).zip(beta) {
+                for v in row {
+                    *v = *v * g + b;
+                }
             }
         }
         Ok(tvec!(out.into_tvalue()))
@@ -350,8 +383,10 @@ impl TypedOp for ChannelAffine {
 }
 
 /// Replace every `OptBinChain` of `model` that is a multiplication then an addition of an f32
-/// `[N, C, L]` tensor (its first input) by `[N, C, 1]` ones by a [`ChannelAffine`]. Returns how
-/// many were replaced.
+/// `[N, C, L]` tensor (its first input) by `[N, C, 1]` ones, or the same after the addition of
+/// a second `[N, C, L]` tensor, by a [`ChannelAffine`]. (Addition and multiplication of two
+/// f32 values give the same bits in either order, so which operand tract holds as the chain's
+/// accumulator does not matter.) Returns how many were replaced.
 pub(crate) fn replace_channel_affines(model: &mut TypedModel) -> TractResult<usize> {
     use tract_onnx::prelude::tract_linalg::BinOp;
     let candidates: Vec<usize> = model
@@ -366,10 +401,13 @@ pub(crate) fn replace_channel_affines(model: &mut TypedModel) -> TractResult<usi
         let Some(chain) = node.op_as::<OptBinChain>() else {
             continue;
         };
-        let [mul, add] = &chain.steps[..] else {
-            continue;
+        let ops: Vec<BinOp> = chain.steps.iter().map(|s| s.linalg_op).collect();
+        let residual = match ops[..] {
+            [BinOp::Mul, BinOp::Add] => false,
+            [BinOp::Add, BinOp::Mul, BinOp::Add] => true,
+            _ => continue,
         };
-        if mul.linalg_op != BinOp::Mul || add.linalg_op != BinOp::Add || node.inputs.len() != 3 {
+        if node.inputs.len() != ops.len() + 1 {
             continue;
         }
         let facts = node
@@ -378,11 +416,12 @@ pub(crate) fn replace_channel_affines(model: &mut TypedModel) -> TractResult<usi
             .map(|&i| model.outlet_fact(i))
             .collect::<TractResult<Vec<_>>>()?;
         let shapes: Vec<Option<&[usize]>> = facts.iter().map(|f| f.shape.as_concrete()).collect();
-        let (Some(&[n, c, len]), Some(gamma), Some(beta)) = (shapes[0], shapes[1], shapes[2])
-        else {
+        let (full, rest) = shapes.split_at(usize::from(residual) + 1);
+        let (Some(&[n, c, len]), Some(gamma), Some(beta)) = (full[0], rest[0], rest[1]) else {
             continue;
         };
         if facts.iter().any(|f| f.datum_type != f32::datum_type())
+            || full.iter().any(|s| *s != Some(&[n, c, len][..]))
             || gamma != [n, c, 1]
             || beta != [n, c, 1]
             || len == 0
@@ -392,7 +431,7 @@ pub(crate) fn replace_channel_affines(model: &mut TypedModel) -> TractResult<usi
             continue;
         }
         let inputs = node.inputs.clone();
-        TypedModelPatch::replace_single_op(model, node, &inputs, ChannelAffine { len })?
+        TypedModelPatch::replace_single_op(model, node, &inputs, ChannelAffine { len, residual })?
             .apply(model)?;
         replaced += 1;
     }
@@ -445,6 +484,58 @@ mod tests {
                 .unwrap()
                 .run(tvec!(input.into()))
                 .unwrap();
+            let (want, got) = (
+                want[0].to_plain_array_view::<f32>().unwrap(),
+                got[0].to_plain_array_view::<f32>().unwrap(),
+            );
+            assert_eq!(want.shape(), got.shape());
+            for (a, b) in want.iter().zip(got.iter()) {
+                assert_eq!(a.to_bits(), b.to_bits(), "{a} vs {b}");
+            }
+        }
+    }
+
+    /// tract's own Add-Mul-Add chain (a residual sum then FiLM, as in the `clf2` LocalNet)
+    /// and `ChannelAffine` with its residual give the same values, bit for bit.
+    #[test]
+    fn residual_channel_affine_matches_tract_chain() {
+        use tract_onnx::tract_core::ops::math::{add, mul};
+        for (n, c, len) in [(1usize, 24usize, 65usize), (4, 24, 65)] {
+            let fill = |k: usize, m: usize| -> Vec<f32> {
+                (0..k)
+                    .map(|i| ((i * 7919 + m) % 97) as f32 * 0.173 - 8.0)
+                    .collect()
+            };
+            let mut model = TypedModel::default();
+            let x = model.add_source("x", f32::fact([n, c, len])).unwrap();
+            let r = model.add_source("r", f32::fact([n, c, len])).unwrap();
+            let g = model.add_source("g", f32::fact([n, c, 1])).unwrap();
+            let b = model.add_source("b", f32::fact([n, c, 1])).unwrap();
+            let sum = model.wire_node("res", add(), &[x, r]).unwrap();
+            let scaled = model.wire_node("mul", mul(), &[g, sum[0]]).unwrap();
+            let shifted = model.wire_node("add", add(), &[scaled[0], b]).unwrap();
+            model.select_output_outlets(&shifted).unwrap();
+            let optimized = model.into_optimized().unwrap();
+            let mut rewritten = optimized.clone();
+            assert_eq!(replace_channel_affines(&mut rewritten).unwrap(), 1);
+            let inputs = || -> TVec<TValue> {
+                tvec!(
+                    Tensor::from_shape(&[n, c, len], &fill(n * c * len, 1))
+                        .unwrap()
+                        .into(),
+                    Tensor::from_shape(&[n, c, len], &fill(n * c * len, 5))
+                        .unwrap()
+                        .into(),
+                    Tensor::from_shape(&[n, c, 1], &fill(n * c, 2))
+                        .unwrap()
+                        .into(),
+                    Tensor::from_shape(&[n, c, 1], &fill(n * c, 3))
+                        .unwrap()
+                        .into()
+                )
+            };
+            let want = optimized.into_runnable().unwrap().run(inputs()).unwrap();
+            let got = rewritten.into_runnable().unwrap().run(inputs()).unwrap();
             let (want, got) = (
                 want[0].to_plain_array_view::<f32>().unwrap(),
                 got[0].to_plain_array_view::<f32>().unwrap(),
