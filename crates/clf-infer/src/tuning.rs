@@ -443,6 +443,33 @@ mod tests {
     use super::*;
     use tract_onnx::tract_core::ops::cnn::{MaxPool, PaddingSpec, PoolSpec};
 
+    /// Runs tract's optimised plan and its rewritten copy on the same inputs and asserts the
+    /// outputs are equal bit for bit.
+    fn assert_same_bits(optimized: TypedModel, rewritten: TypedModel, inputs: TVec<Tensor>) {
+        let run = |m: TypedModel| {
+            let inputs = inputs.iter().cloned().map(TValue::from).collect();
+            m.into_runnable().unwrap().run(inputs).unwrap()
+        };
+        let (want, got) = (run(optimized), run(rewritten));
+        let (want, got) = (
+            want[0].to_plain_array_view::<f32>().unwrap(),
+            got[0].to_plain_array_view::<f32>().unwrap(),
+        );
+        assert_eq!(want.shape(), got.shape());
+        for (a, b) in want.iter().zip(got.iter()) {
+            assert_eq!(a.to_bits(), b.to_bits(), "{a} vs {b}");
+        }
+    }
+
+    /// A deterministic tensor of `shape`, its values drawn by `seed`.
+    fn filled(shape: &[usize], seed: usize) -> Tensor {
+        let k = shape.iter().product::<usize>();
+        let values: Vec<f32> = (0..k)
+            .map(|i| ((i * 7919 + seed) % 97) as f32 * 0.173 - 8.0)
+            .collect();
+        Tensor::from_shape(shape, &values).unwrap()
+    }
+
     /// tract's own pool and `RowMaxPool` on the same input (NaN taps included) give the same
     /// values, bit for bit.
     #[test]
@@ -474,24 +501,7 @@ mod tests {
             let optimized = model.into_optimized().unwrap();
             let mut rewritten = optimized.clone();
             assert_eq!(replace_max_pools(&mut rewritten).unwrap(), 1);
-            let want = optimized
-                .into_runnable()
-                .unwrap()
-                .run(tvec!(input.clone().into()))
-                .unwrap();
-            let got = rewritten
-                .into_runnable()
-                .unwrap()
-                .run(tvec!(input.into()))
-                .unwrap();
-            let (want, got) = (
-                want[0].to_plain_array_view::<f32>().unwrap(),
-                got[0].to_plain_array_view::<f32>().unwrap(),
-            );
-            assert_eq!(want.shape(), got.shape());
-            for (a, b) in want.iter().zip(got.iter()) {
-                assert_eq!(a.to_bits(), b.to_bits(), "{a} vs {b}");
-            }
+            assert_same_bits(optimized, rewritten, tvec!(input));
         }
     }
 
@@ -501,11 +511,6 @@ mod tests {
     fn residual_channel_affine_matches_tract_chain() {
         use tract_onnx::tract_core::ops::math::{add, mul};
         for (n, c, len) in [(1usize, 24usize, 65usize), (4, 24, 65)] {
-            let fill = |k: usize, m: usize| -> Vec<f32> {
-                (0..k)
-                    .map(|i| ((i * 7919 + m) % 97) as f32 * 0.173 - 8.0)
-                    .collect()
-            };
             let mut model = TypedModel::default();
             let x = model.add_source("x", f32::fact([n, c, len])).unwrap();
             let r = model.add_source("r", f32::fact([n, c, len])).unwrap();
@@ -518,32 +523,13 @@ mod tests {
             let optimized = model.into_optimized().unwrap();
             let mut rewritten = optimized.clone();
             assert_eq!(replace_channel_affines(&mut rewritten).unwrap(), 1);
-            let inputs = || -> TVec<TValue> {
-                tvec!(
-                    Tensor::from_shape(&[n, c, len], &fill(n * c * len, 1))
-                        .unwrap()
-                        .into(),
-                    Tensor::from_shape(&[n, c, len], &fill(n * c * len, 5))
-                        .unwrap()
-                        .into(),
-                    Tensor::from_shape(&[n, c, 1], &fill(n * c, 2))
-                        .unwrap()
-                        .into(),
-                    Tensor::from_shape(&[n, c, 1], &fill(n * c, 3))
-                        .unwrap()
-                        .into()
-                )
-            };
-            let want = optimized.into_runnable().unwrap().run(inputs()).unwrap();
-            let got = rewritten.into_runnable().unwrap().run(inputs()).unwrap();
-            let (want, got) = (
-                want[0].to_plain_array_view::<f32>().unwrap(),
-                got[0].to_plain_array_view::<f32>().unwrap(),
+            let inputs = tvec!(
+                filled(&[n, c, len], 1),
+                filled(&[n, c, len], 5),
+                filled(&[n, c, 1], 2),
+                filled(&[n, c, 1], 3)
             );
-            assert_eq!(want.shape(), got.shape());
-            for (a, b) in want.iter().zip(got.iter()) {
-                assert_eq!(a.to_bits(), b.to_bits(), "{a} vs {b}");
-            }
+            assert_same_bits(optimized, rewritten, inputs);
         }
     }
 
@@ -553,11 +539,6 @@ mod tests {
     fn channel_affine_matches_tract_chain() {
         use tract_onnx::tract_core::ops::math::{add, mul};
         for (n, c, len) in [(1usize, 64usize, 30usize), (3, 16, 40)] {
-            let fill = |k: usize, m: usize| -> Vec<f32> {
-                (0..k)
-                    .map(|i| ((i * 7919 + m) % 97) as f32 * 0.173 - 8.0)
-                    .collect()
-            };
             let mut model = TypedModel::default();
             let x = model.add_source("x", f32::fact([n, c, len])).unwrap();
             let g = model.add_source("g", f32::fact([n, c, 1])).unwrap();
@@ -568,29 +549,12 @@ mod tests {
             let optimized = model.into_optimized().unwrap();
             let mut rewritten = optimized.clone();
             assert_eq!(replace_channel_affines(&mut rewritten).unwrap(), 1);
-            let inputs = || -> TVec<TValue> {
-                tvec!(
-                    Tensor::from_shape(&[n, c, len], &fill(n * c * len, 1))
-                        .unwrap()
-                        .into(),
-                    Tensor::from_shape(&[n, c, 1], &fill(n * c, 2))
-                        .unwrap()
-                        .into(),
-                    Tensor::from_shape(&[n, c, 1], &fill(n * c, 3))
-                        .unwrap()
-                        .into()
-                )
-            };
-            let want = optimized.into_runnable().unwrap().run(inputs()).unwrap();
-            let got = rewritten.into_runnable().unwrap().run(inputs()).unwrap();
-            let (want, got) = (
-                want[0].to_plain_array_view::<f32>().unwrap(),
-                got[0].to_plain_array_view::<f32>().unwrap(),
+            let inputs = tvec!(
+                filled(&[n, c, len], 1),
+                filled(&[n, c, 1], 2),
+                filled(&[n, c, 1], 3)
             );
-            assert_eq!(want.shape(), got.shape());
-            for (a, b) in want.iter().zip(got.iter()) {
-                assert_eq!(a.to_bits(), b.to_bits(), "{a} vs {b}");
-            }
+            assert_same_bits(optimized, rewritten, inputs);
         }
     }
 }
