@@ -16,12 +16,14 @@
 mod common;
 
 use std::hint::black_box;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
 use clf_infer::metrics::LatencySummary;
-use clf_infer::{BatchFrame, CascadeConfig, MotorInput, RegressorPolicy, ReplayAccumulator};
+use clf_infer::{
+    BatchFrame, Cascade, CascadeConfig, MotorInput, RegressorPolicy, ReplayAccumulator,
+};
 
 const ITERATIONS: usize = 10_000;
 const WARMUP: usize = 1_000;
@@ -157,27 +159,27 @@ fn python() -> Option<PathBuf> {
     Some("python3".into())
 }
 
-/// The `clf2` fixture bundle's cascade on one contact frame, and its LocalNet alone (the
-/// cascade's tuned plan and tract's own plan).
-fn clf2(tau: &mut Vec<f32>) {
-    let dir = common::clf2_bundle_dir();
-    let (mut cascade, golden) = common::load_from(&dir, CascadeConfig::default());
-    let (frame, motor) = common::contact_frame(&golden);
+/// The cascade on one contact frame (asserted to be one first).
+fn contact_latency(cascade: &mut Cascade, frame: &[f32], motor: f64) -> Measured {
     assert!(
         cascade
-            .estimate(&frame, MotorInput::Measured(motor))
+            .estimate(frame, MotorInput::Measured(motor))
             .unwrap()
             .contact
     );
-    let contact = measure(|| {
+    measure(|| {
         black_box(
             cascade
-                .estimate(black_box(&frame), MotorInput::Measured(motor))
+                .estimate(black_box(frame), MotorInput::Measured(motor))
                 .unwrap(),
         );
-    });
-    show("clf2 cascade, contact frame", &contact);
-    let bundle = clf_infer::Bundle::load(&dir).unwrap();
+    })
+}
+
+/// The bundle's regressor alone on the input the cascade last ran it on: the plan the cascade
+/// runs, and tract's own plan of the same model (no rewrites), in the same run.
+fn regressor_alone(dir: &Path, cascade: &Cascade, motor: f64, tau: &mut Vec<f32>, name: &str) {
+    let bundle = clf_infer::Bundle::load(dir).unwrap();
     let strain = cascade.last_preprocessed().cnn_strain.clone();
     let m = bundle.manifest.preprocessing.motor_input(motor);
     let mut untuned = bundle.regressor.__tract_plan().unwrap();
@@ -187,34 +189,33 @@ fn clf2(tau: &mut Vec<f32>) {
         tuned.run_into(black_box(&strain), m, tau).unwrap();
         black_box(&tau);
     });
-    show("clf2 LocalNet alone, tuned plan", &cnn);
+    show(&format!("{name} alone, tuned plan"), &cnn);
     let cnn_tract = measure(|| {
         untuned.run_into(black_box(&strain), m, tau).unwrap();
         black_box(&tau);
     });
-    show("clf2 LocalNet alone, tract's own plan", &cnn_tract);
+    show(&format!("{name} alone, tract's own plan"), &cnn_tract);
+}
+
+/// The `clf2` fixture bundle's cascade on one contact frame, and its LocalNet alone (the
+/// cascade's tuned plan and tract's own plan).
+fn clf2(tau: &mut Vec<f32>) {
+    let dir = common::clf2_bundle_dir();
+    let (mut cascade, golden) = common::load_from(&dir, CascadeConfig::default());
+    let (frame, motor) = common::contact_frame(&golden);
+    let contact = contact_latency(&mut cascade, &frame, motor);
+    show("clf2 cascade, contact frame", &contact);
+    regressor_alone(&dir, &cascade, motor, tau, "clf2 LocalNet");
 }
 
 fn main() {
     let (mut cascade, golden) = common::load(CascadeConfig::default());
     let (frame, motor) = common::contact_frame(&golden);
-    assert!(
-        cascade
-            .estimate(&frame, MotorInput::Measured(motor))
-            .unwrap()
-            .contact
-    );
 
     println!(
         "clf-infer cascade latency, {ITERATIONS} runs after {WARMUP} warm-up runs, one thread"
     );
-    let contact = measure(|| {
-        black_box(
-            cascade
-                .estimate(black_box(&frame), MotorInput::Measured(motor))
-                .unwrap(),
-        );
-    });
+    let contact = contact_latency(&mut cascade, &frame, motor);
     show("cascade, contact frame", &contact);
     // The same frame through `estimate_into` with one `Estimate` kept from run to run: no
     // allocation of the cascade's own.
@@ -234,24 +235,10 @@ fn main() {
     });
     show("cascade, contact frame, estimate_into", &reused);
 
-    // The CNN–FiLM alone on the same frame's input: the plan the cascade runs, and tract's
-    // own plan of the same model (no rewrites), in the same run.
-    let bundle = clf_infer::Bundle::load(common::bundle_dir()).unwrap();
-    let strain = cascade.last_preprocessed().cnn_strain.clone();
-    let m = bundle.manifest.preprocessing.motor_input(motor);
-    let mut untuned = bundle.regressor.__tract_plan().unwrap();
-    let mut tuned = bundle.regressor;
-    let mut tau = vec![0.0f32; tuned.regions()];
-    let cnn = measure(|| {
-        tuned.run_into(black_box(&strain), m, &mut tau).unwrap();
-        black_box(&tau);
-    });
-    show("CNN-FiLM alone, tuned plan", &cnn);
-    let cnn_tract = measure(|| {
-        untuned.run_into(black_box(&strain), m, &mut tau).unwrap();
-        black_box(&tau);
-    });
-    show("CNN-FiLM alone, tract's own plan", &cnn_tract);
+    // The CNN–FiLM alone on the same frame's input (the cascade last ran it on it through
+    // `estimate_into`).
+    let mut tau = Vec::new();
+    regressor_alone(&common::bundle_dir(), &cascade, motor, &mut tau, "CNN-FiLM");
     let free = golden.cases.iter().find(|c| !c.expected.contact).unwrap();
     let free_frame = free.frame();
     let s = measure(|| {

@@ -135,18 +135,23 @@ impl TypedOp for RowMaxPool {
     }
 }
 
+/// The ids of `model`'s nodes whose op is a `T` (taken before a pass rewrites the graph).
+fn nodes_with_op<T: Op>(model: &TypedModel) -> Vec<usize> {
+    model
+        .nodes()
+        .iter()
+        .filter(|n| n.op_is::<T>())
+        .map(|n| n.id)
+        .collect()
+}
+
 /// State every 1-D f32 convolution of the decluttered `model` (channels first, kernel
 /// `[out, in, k]`, not quantized) as a 2-D convolution over one row: its input and kernel get a
 /// unit axis before the spatial one, its output loses it again. Run before tract's code
 /// generation (`TypedModel::optimize`), which keeps a 2-D convolution 2-D. Returns how many
 /// were restated.
 pub(crate) fn lift_convs(model: &mut TypedModel) -> TractResult<usize> {
-    let candidates: Vec<usize> = model
-        .nodes()
-        .iter()
-        .filter(|n| n.op_is::<Conv>())
-        .map(|n| n.id)
-        .collect();
+    let candidates = nodes_with_op::<Conv>(model);
     let mut lifted = 0;
     for id in candidates {
         let node = model.node(id);
@@ -212,12 +217,7 @@ pub(crate) fn lift_convs(model: &mut TypedModel) -> TractResult<usize> {
 /// 1-D, no padding, no dilation, no index output, fixed input shape whose output matches
 /// tract's own) by a `RowMaxPool`. Returns how many were replaced.
 pub(crate) fn replace_max_pools(model: &mut TypedModel) -> TractResult<usize> {
-    let candidates: Vec<usize> = model
-        .nodes()
-        .iter()
-        .filter(|n| n.op_is::<OptMaxPool>())
-        .map(|n| n.id)
-        .collect();
+    let candidates = nodes_with_op::<OptMaxPool>(model);
     let mut replaced = 0;
     for id in candidates {
         let node = model.node(id);
@@ -389,12 +389,7 @@ impl TypedOp for ChannelAffine {
 /// accumulator does not matter.) Returns how many were replaced.
 pub(crate) fn replace_channel_affines(model: &mut TypedModel) -> TractResult<usize> {
     use tract_onnx::prelude::tract_linalg::BinOp;
-    let candidates: Vec<usize> = model
-        .nodes()
-        .iter()
-        .filter(|n| n.op_is::<OptBinChain>())
-        .map(|n| n.id)
-        .collect();
+    let candidates = nodes_with_op::<OptBinChain>(model);
     let mut replaced = 0;
     for id in candidates {
         let node = model.node(id);

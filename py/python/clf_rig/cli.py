@@ -575,31 +575,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _simulate(a: argparse.Namespace, params: str | None) -> Any:
-    """One virtual robot's data set for `dataset --simulate` (jig sites or dense sites)."""
+    """One virtual robot's data set for `dataset --simulate` (jig sites or dense sites), in
+    this process or on the executor of --ray / --jobs."""
     from clf_rig import sources
 
-    if a.dense_sites is not None:
-        with _executor(a.ray, a.jobs, 1) as ex:
+    def run(**on: Any) -> Any:
+        if a.dense_sites is not None:
             return sources.simulate_dense(
-                a.dense_sites,
-                a.repetitions,
-                a.seed,
-                a.rate_hz,
-                params,
-                executor=None if a.ray is None and a.jobs == 1 else ex,
+                a.dense_sites, a.repetitions, a.seed, a.rate_hz, params, **on
             )
+        return sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz, params, **on)
+
     if a.ray is None and a.jobs == 1:
-        return sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz, params)
+        return run()
     with _executor(a.ray, a.jobs, 1) as ex:
-        return sources.simulate(
-            a.test_ids,
-            a.repetitions,
-            a.seed,
-            a.rate_hz,
-            params,
-            executor=ex,
-            progress=_bar("test ids", len(a.test_ids)),
+        progress = (
+            {} if a.dense_sites is not None else {"progress": _bar("test ids", len(a.test_ids))}
         )
+        return run(executor=ex, **progress)
 
 
 def _run(a: argparse.Namespace, argv: list[str]) -> int:
