@@ -250,7 +250,7 @@ def test_study_pretrains_on_several_robots_pooled(tmp_path, monkeypatch) -> None
         study.PretrainSpec((robots[0], robots[0]))
 
 
-def test_dataset_families_pools_virtual_robots(tmp_path, monkeypatch) -> None:
+def test_dataset_families_pools_virtual_robots(tmp_path, monkeypatch, capsys) -> None:
     """`dataset --simulate --families A B`: one set of both robots, each simulated with its
     family's overrides (and --set on top), runs kept apart; an unknown family is refused."""
     seen: list[dict] = []
@@ -272,6 +272,10 @@ def test_dataset_families_pools_virtual_robots(tmp_path, monkeypatch) -> None:
     bad = ["dataset", "--simulate", "--families", "nope", "--out", str(tmp_path / "x.npz")]
     assert cli.main(bad) == 2
     assert not (tmp_path / "x.npz").exists()
+    no_sim = ["dataset", "--recordings", str(tmp_path / "r.mcap"), "--families", "calibrated"]
+    assert cli.main([*no_sim, "--out", str(tmp_path / "y.npz")]) == 2
+    assert "--families needs --simulate" in capsys.readouterr().err
+    assert not (tmp_path / "y.npz").exists()
 
 
 def test_study_tasks_are_kept_and_reused(tmp_path, monkeypatch) -> None:
