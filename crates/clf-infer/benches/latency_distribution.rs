@@ -7,6 +7,8 @@
 //!
 //! `cargo bench -p clf-infer --bench latency_distribution`
 //!
+//! `CLF_PROFILE_NODES=1` adds each regressor plan's time node by node.
+//!
 //! The Python baseline runs when an interpreter with scikit-learn, torch, onnx and onnxruntime
 //! is found:
 //! `$CLF_PYTHON`, else `~/.cache/clf-rig/venv/bin/python` (built by `make venv`), else `python3`. Set `CLF_SKIP_PYTHON=1` to
@@ -195,6 +197,35 @@ fn regressor_alone(dir: &Path, cascade: &Cascade, motor: f64, tau: &mut Vec<f32>
         black_box(&tau);
     });
     show(&format!("{name} alone, tract's own plan"), &cnn_tract);
+    if std::env::var_os("CLF_PROFILE_NODES").is_some() {
+        profile_nodes(name, &strain, m, &mut tuned, &mut untuned);
+    }
+}
+
+/// Where a run's time goes, node by node, in both plans (`CLF_PROFILE_NODES=1`): each
+/// node's mean over 2000 runs, wall time (nodes under 0.5 µs left out).
+fn profile_nodes(
+    name: &str,
+    strain: &[f32],
+    motor: f32,
+    tuned: &mut clf_infer::CnnFilm,
+    untuned: &mut clf_infer::CnnFilm,
+) {
+    const RUNS: usize = 2000;
+    for (plan, r) in [("tuned plan", tuned), ("tract's own plan", untuned)] {
+        r.__profile_nodes(strain, motor, WARMUP).unwrap();
+        let nodes = r.__profile_nodes(strain, motor, RUNS).unwrap();
+        #[allow(clippy::cast_precision_loss)]
+        let us = |ns: u128| ns as f64 / RUNS as f64 / 1e3;
+        let total: u128 = nodes.iter().map(|n| n.2).sum();
+        println!(
+            "{name}, {plan}, per node: {:.1} µs per run in all",
+            us(total)
+        );
+        for (node, op, ns) in nodes.iter().filter(|n| us(n.2) >= 0.5) {
+            println!("  {:>7.2} µs  {op:<24} {node}", us(*ns));
+        }
+    }
 }
 
 /// The `clf2` fixture bundle's cascade on one contact frame, and its LocalNet alone (the

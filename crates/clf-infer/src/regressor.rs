@@ -331,6 +331,52 @@ impl CnnFilm {
         })
     }
 
+    /// Time of each node of the plan the cascade runs over `runs` runs on one input, summed:
+    /// `(node name, op, nanoseconds)` in plan order (a per-node profile for the benches).
+    #[doc(hidden)]
+    pub fn __profile_nodes(
+        &mut self,
+        strain: &[f32],
+        motor: f32,
+        runs: usize,
+    ) -> Result<Vec<(String, String, u128)>, RegressorError> {
+        let run = |e: TractError| RegressorError::Run(format!("{e:#}"));
+        let plan = &mut self.plan;
+        plan.fill(plan.strain_slot, |dst| copy_padded(strain, dst))
+            .map_err(run)?;
+        plan.fill(1 - plan.strain_slot, |dst| copy_padded(&[motor], dst))
+            .map_err(run)?;
+        let nodes = plan.state.model().nodes().len();
+        let mut times = vec![0u128; nodes];
+        for _ in 0..runs {
+            let inputs: TVec<TValue> = plan
+                .inputs
+                .iter()
+                .map(|t| TValue::from_const(Arc::clone(t)))
+                .collect();
+            plan.state
+                .run_plan_with_eval(inputs, |ctx, state, node, input| {
+                    let t = std::time::Instant::now();
+                    let out = tract_onnx::tract_core::plan::eval(ctx, state, node, input);
+                    if let Some(slot) = times.get_mut(node.id) {
+                        *slot += t.elapsed().as_nanos();
+                    }
+                    out
+                })
+                .map_err(run)?;
+        }
+        let model = plan.state.model();
+        Ok(model
+            .eval_order()
+            .map_err(run)?
+            .into_iter()
+            .map(|id| {
+                let n = model.node(id);
+                (n.name.clone(), format!("{}", n.op.name()), times[id])
+            })
+            .collect())
+    }
+
     /// Number of strain values the model takes.
     pub fn gauge_count(&self) -> usize {
         self.gauge_count
@@ -469,6 +515,7 @@ fn prepare(
     let mut optimized = model.into_typed().map_err(prepare)?;
     optimized.declutter().map_err(prepare)?;
     if tuning == Tuning::Rewritten {
+        crate::tuning::direct_convs(&mut optimized).map_err(prepare)?;
         crate::tuning::lift_convs(&mut optimized).map_err(prepare)?;
     }
     optimized.optimize().map_err(prepare)?;
@@ -569,7 +616,7 @@ mod tests {
             env!("CARGO_MANIFEST_DIR"),
             "/tests/fixtures/bundle/cnn_film.onnx"
         );
-        tuned_matches_tract(path, 3, 1);
+        tuned_matches_tract(path, 3, 1, 3);
     }
 
     /// The same for the `clf2` recipe's LocalNet (dilated convolutions, residual adds, FiLM,
@@ -582,12 +629,13 @@ mod tests {
             env!("CARGO_MANIFEST_DIR"),
             "/tests/fixtures/bundle-clf2/cnn_film.onnx"
         );
-        tuned_matches_tract(path, 2, 1);
+        tuned_matches_tract(path, 2, 1, 7);
     }
 
     /// The tuned single-frame and 4-frame plans of the model at `path` against tract's own
-    /// plan on seven frames; `pools` row pools and `affines` channel affines in the tuned plan.
-    fn tuned_matches_tract(path: &str, pools: usize, affines: usize) {
+    /// plan on seven frames; `pools` row pools, `affines` channel affines and (where the CPU
+    /// runs them) `direct` direct convolutions in the tuned plan.
+    fn tuned_matches_tract(path: &str, pools: usize, affines: usize, direct: usize) {
         let bytes = std::fs::read(path).unwrap();
         let spec = fixture_spec();
         let mut reference = prepare(path, &bytes, &spec, 1, Tuning::Tract).unwrap();
@@ -609,6 +657,18 @@ mod tests {
                 .count(),
             affines,
             "the fixture's channel affines (FiLM)"
+        );
+        assert_eq!(
+            plan.nodes()
+                .iter()
+                .filter(|n| n.op.name() == "DirectConv1d")
+                .count(),
+            if crate::tuning::direct_conv_on_this_cpu() {
+                direct
+            } else {
+                0
+            },
+            "the fixture's convolutions are direct convolutions"
         );
         let frames: Vec<(Vec<f32>, f32)> = (0..7usize)
             .map(|k| {

@@ -1,11 +1,19 @@
 //! Rewrites of the CNN–FiLM's tract model that tract 0.23 does not make itself. Each computes
 //! what tract's own plan computes (tests compare them); they only pick faster code.
 //!
-//! * [`lift_convs`]: a 1-D convolution is stated as a 2-D one over a single row before tract's
-//!   code generation, which then may pick its direct spatial convolution (`conv_w4`), written
-//!   for 2-D only: the CNN–FiLM's first convolution (one input channel) drops from about 10 µs
-//!   through im2col and a matrix product to about 4 µs. A convolution that gains nothing keeps
-//!   tract's usual path and two free reshapes.
+//! * [`direct_convs`]: a 1-D convolution with stride 1 (any padding and dilation), with the
+//!   ReLU and the residual sum that follow it, as one [`direct_conv::DirectConv1d`]: the taps
+//!   are read in place from one zero-padded copy of the input and summed in registers, where
+//!   tract copies the input twice (padding, then an eager im2col for a dilated kernel) before a
+//!   matrix product over a few dozen columns. The `clf2` LocalNet's seven convolutions take
+//!   about 50 µs on one frame where tract's plan of them takes about 120 µs (one profile of
+//!   the bench); the values are tract's, bit for bit on x86-64. Made only where the CPU runs
+//!   the op's vectorised code (AVX2 and FMA on x86-64; aarch64), else tract's plan stays.
+//! * [`lift_convs`]: a 1-D convolution that [`direct_convs`] left alone is stated as a 2-D one
+//!   over a single row before tract's code generation, which then may pick its direct spatial
+//!   convolution (`conv_w4`), written for 2-D only: the CNN–FiLM's first convolution (one
+//!   input channel) drops from about 10 µs through im2col and a matrix product to about 4 µs.
+//!   A convolution that gains nothing keeps tract's usual path and two free reshapes.
 //! * [`RowMaxPool`]: a one-dimensional max pool over contiguous rows, put in the optimised plan
 //!   in place of tract's `OptMaxPool` where the pool is 1-D, unpadded and undilated. tract 0.23
 //!   has fast paths for 2-D pools only; a 1-D pool goes through its generic patch walk, about
@@ -19,6 +27,12 @@
 //!   then a sum) in one pass over each row. Where a residual sum comes first (the `clf2`
 //!   LocalNet's last residual block feeds FiLM, and tract fuses `(x + r) · γ + β` into one
 //!   three-step chain), the op takes the residual too and makes the same three roundings.
+
+mod direct_conv;
+
+pub(crate) use direct_conv::direct_convs;
+#[cfg(test)]
+pub(crate) use direct_conv::fast_on_this_cpu as direct_conv_on_this_cpu;
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::{
