@@ -220,3 +220,31 @@ def test_a_data_set_that_cannot_be_simulated_names_its_robot_and_run(
     msg = capsys.readouterr().err
     assert "StudyDataError: study data set soft-rod-160-s1" in msg
     assert "test id cv8 repetition 3" in msg
+
+
+def test_firm_contact_localisation_leaves_out_light_frames_only() -> None:
+    """``loc_firm_mae_mm`` scores the frames in contact at a true force of at least
+    ``FIRM_FORCE_N``; the paper's ``loc_mae_mm`` keeps every frame in contact."""
+    f = study.FIRM_FORCE_N
+    cols = {
+        "test_id": np.array(["cv1"] * 6 + ["cc1"] * 4),
+        "contact": np.array([False, True, True, True, True, False, False, True, True, True]),
+        "probability": np.array([0.1, 0.9, 0.9, 0.9, 0.9, 0.2, 0.1, 0.8, 0.9, 0.9]),
+        "force_true_n": np.array([0.0, f / 2, f, 2 * f, 3 * f, 0.0, 0.0, f / 4, 2 * f, 4 * f]),
+        "force_pred_n": np.zeros(10),
+        # light frames 30 mm off, firm ones 1 mm (cv1) and 2 mm (cc1) off
+        "loc_true_mm": np.array([np.nan, 50, 50, 50, 50, np.nan, np.nan, 90, 90, 90]),
+        "loc_pred_mm": np.array([0.0, 80, 51, 49, 51, 0.0, 0.0, 60, 92, 88]),
+        "loc_refined_mm": np.array([0.0, 80, 51, 49, 51, 0.0, 0.0, 60, 92, 88]),
+    }
+    s = study.score(cols, 0.5)
+    assert s["per_test_id"]["cv1"]["loc_firm_mae_mm"] == pytest.approx(1.0)
+    assert s["per_test_id"]["cc1"]["loc_firm_mae_mm"] == pytest.approx(2.0)
+    assert s["mean"]["loc_firm_mae_mm"] == pytest.approx(1.5)
+    assert s["per_test_id"]["cv1"]["loc_mae_mm"] == pytest.approx((30 + 3) / 4)
+    assert s["mean"]["loc_mae_mm"] == pytest.approx(((30 + 3) / 4 + (30 + 4) / 3) / 2)
+    # a test id never firmly in contact has no firm score, and the mean skips it
+    cols["force_true_n"] = np.where(cols["test_id"] == "cc1", f / 2, cols["force_true_n"])
+    s = study.score(cols, 0.5)
+    assert np.isnan(s["per_test_id"]["cc1"]["loc_firm_mae_mm"])
+    assert s["mean"]["loc_firm_mae_mm"] == pytest.approx(1.0)

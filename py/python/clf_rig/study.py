@@ -78,7 +78,19 @@ DEFAULT_DATASETS = (
     "gauge:1",
 )
 
-METRICS = ("roc_auc", "recall", "precision", "force_mae_n", "loc_mae_mm", "loc_refined_mae_mm")
+METRICS = (
+    "roc_auc",
+    "recall",
+    "precision",
+    "force_mae_n",
+    "loc_mae_mm",
+    "loc_refined_mae_mm",
+    "loc_firm_mae_mm",
+)
+# the true force from which a contact counts as firm for ``loc_firm_mae_mm``: the frames just
+# past the contact threshold carry almost no location signal when the strain only bends, and
+# they weigh heavily in the paper's mean (a contact that dwells at a light force)
+FIRM_FORCE_N = 0.02
 
 
 @dataclass(frozen=True)
@@ -363,16 +375,18 @@ def score(cols: Cols, threshold: float) -> dict[str, Any]:
     ids = sorted({str(t) for t in cols["test_id"]}, key=id_order)
     res = cv.from_predictions(ids, cols, {t: 0 for t in ids}, {}, threshold)
     per = {t: res.per_fold[t].as_dict() for t in ids}
+    firm = np.asarray(cols["force_true_n"], dtype=np.float64) >= FIRM_FORCE_N
     for t in ids:
         c = (cols["test_id"] == t) & cols["contact"]
         per[t]["loc_refined_mae_mm"] = metrics.mae(
             cols["loc_true_mm"][c], cols["loc_refined_mm"][c]
         )
+        f = c & firm
+        per[t]["loc_firm_mae_mm"] = metrics.mae(cols["loc_true_mm"][f], cols["loc_pred_mm"][f])
     mean = dict(res.mean)
-    vals = np.array([per[t]["loc_refined_mae_mm"] for t in ids], dtype=np.float64)
-    mean["loc_refined_mae_mm"] = (
-        float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
-    )
+    for k in ("loc_refined_mae_mm", "loc_firm_mae_mm"):
+        vals = np.array([per[t][k] for t in ids], dtype=np.float64)
+        mean[k] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
     return {"mean": mean, "per_test_id": per}
 
 
@@ -555,6 +569,7 @@ _HEAD = {
     "force_mae_n": "force MAE (N)",
     "loc_mae_mm": "loc. MAE (mm)",
     "loc_refined_mae_mm": "refined loc. (mm)",
+    "loc_firm_mae_mm": f"loc., F >= {FIRM_FORCE_N:g} N (mm)",
 }
 
 
@@ -601,7 +616,7 @@ def figure(res: StudyResult, path: str | Path) -> Path:
         if key not in runs:
             runs.append(key)
     labels = [ds if kind == "cv" else f"x {ds}" for kind, ds in runs]
-    fig, axes = plt.subplots(len(METRICS), 1, figsize=(max(8, 0.55 * len(runs) + 2), 13))
+    fig, axes = plt.subplots(len(METRICS), 1, figsize=(max(8, 0.55 * len(runs) + 2), 2.2 * len(METRICS)))
     width = 0.8 / max(1, len(res.recipes))
     x = np.arange(len(runs))
     for ax, k in zip(axes, METRICS):
