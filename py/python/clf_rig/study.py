@@ -616,7 +616,9 @@ def figure(res: StudyResult, path: str | Path) -> Path:
         if key not in runs:
             runs.append(key)
     labels = [ds if kind == "cv" else f"x {ds}" for kind, ds in runs]
-    fig, axes = plt.subplots(len(METRICS), 1, figsize=(max(8, 0.55 * len(runs) + 2), 2.2 * len(METRICS)))
+    fig, axes = plt.subplots(
+        len(METRICS), 1, figsize=(max(8, 0.55 * len(runs) + 2), 2.2 * len(METRICS))
+    )
     width = 0.8 / max(1, len(res.recipes))
     x = np.arange(len(runs))
     for ax, k in zip(axes, METRICS):
