@@ -278,6 +278,35 @@ def test_dataset_families_pools_virtual_robots(tmp_path, monkeypatch, capsys) ->
     assert not (tmp_path / "y.npz").exists()
 
 
+def test_dataset_several_seeds_pool_one_robot_per_seed_and_family(
+    tmp_path, monkeypatch, capsys
+) -> None:
+    """`dataset --simulate --families A B --seed 7 8`: four robots, seed by seed and each
+    seed's families in order (as the study's --pretrain-sim list builds its pool), runs kept
+    apart; a seed named twice is refused and nothing is written."""
+    seen: list[tuple[int, float | None]] = []
+
+    def fake_dense(step_mm, repetitions, seed, rate_hz, params_json=None, **_kw):
+        p = json.loads(params_json or "{}")
+        seen.append((seed, p.get("fiber", {}).get("imprint_ue_per_n")))
+        return synthetic_dataset(["cv1", "cc1"], frames_per_id=20, seed=len(seen))
+
+    monkeypatch.setattr(sources, "simulate_dense", fake_dense)
+    out = tmp_path / "pool.npz"
+    argv = ["dataset", "--simulate", "--dense-sites", "5", "--families", "calibrated"]
+    argv += ["bending-only", "--seed", "7", "8", "--out", str(out)]
+    assert cli.main(argv) == 0
+    assert seen == [(7, None), (7, 0.0), (8, None), (8, 0.0)]
+    d = Dataset.load(out)
+    assert d.meta["seeds"] == [7, 8]
+    assert len(d) == 4 * 2 * 20
+    assert len({(t, int(r)) for t, r in zip(d.test_id, d.repetition)}) == 4 * 2 * 3
+    twice = ["dataset", "--simulate", "--seed", "3", "3", "--out", str(tmp_path / "x.npz")]
+    assert cli.main(twice) == 2
+    assert "names a virtual robot twice" in capsys.readouterr().err
+    assert not (tmp_path / "x.npz").exists()
+
+
 def test_study_tasks_are_kept_and_reused(tmp_path, monkeypatch) -> None:
     """With a task cache a study run again reuses its finished folds (nothing is trained)."""
     from clf_rig import study

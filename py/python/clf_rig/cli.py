@@ -230,7 +230,14 @@ def parser() -> argparse.ArgumentParser:
     src.add_argument("--simulate", action="store_true", help="virtual rig batch mode")
     p.add_argument("--test-ids", nargs="+", default=list(PAPER_TEST_IDS))
     p.add_argument("--repetitions", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--seed",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="the virtual rig's seed (its robot: registration, tare, jig set-ups); with "
+        "several (--simulate), one robot per seed (and per family), runs kept apart",
+    )
     p.add_argument("--rate-hz", type=float, default=20.0)
     p.add_argument(
         "--sim-params",
@@ -574,7 +581,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
-def _simulate(a: argparse.Namespace, params: str | None) -> Any:
+def _simulate(a: argparse.Namespace, seed: int, params: str | None) -> Any:
     """One virtual robot's data set for `dataset --simulate` (jig sites or dense sites), in
     this process or on the executor of --ray / --jobs."""
     from clf_rig import sources
@@ -582,9 +589,9 @@ def _simulate(a: argparse.Namespace, params: str | None) -> Any:
     def run(**on: Any) -> Any:
         if a.dense_sites is not None:
             return sources.simulate_dense(
-                a.dense_sites, a.repetitions, a.seed, a.rate_hz, params, **on
+                a.dense_sites, a.repetitions, seed, a.rate_hz, params, **on
             )
-        return sources.simulate(a.test_ids, a.repetitions, a.seed, a.rate_hz, params, **on)
+        return sources.simulate(a.test_ids, a.repetitions, seed, a.rate_hz, params, **on)
 
     if a.ray is None and a.jobs == 1:
         return run()
@@ -623,17 +630,24 @@ def _run(a: argparse.Namespace, argv: list[str]) -> int:
                 )
             base = a.sim_params.read_text(encoding="utf-8") if a.sim_params else None
             user = dict(map(sources.parse_override, a.overrides))
+            if len(set(a.seed)) != len(a.seed):
+                raise ClfError(f"--seed names a virtual robot twice: {a.seed}")
             parts = []
-            for fam in a.families or [None]:
-                overrides = {**(FAMILIES[fam] if fam else {}), **user}
-                part = _simulate(a, sources.rig_params(overrides, base))
-                if fam:
-                    part.meta["study_family"] = fam
-                    part.meta["study_overrides"] = overrides
-                parts.append(part)
+            # seed by seed, each seed's families in order (the order of the study's
+            # --pretrain-sim FAMILY:SEED list), so that both build the same pool
+            for seed in a.seed:
+                for fam in a.families or [None]:
+                    overrides = {**(FAMILIES[fam] if fam else {}), **user}
+                    part = _simulate(a, seed, sources.rig_params(overrides, base))
+                    if fam:
+                        part.meta["study_family"] = fam
+                        part.meta["study_overrides"] = overrides
+                    parts.append(part)
             d = parts[0] if len(parts) == 1 else Dataset.concat_runs(parts)
-            if len(parts) > 1:
+            if a.families and len(a.families) > 1:
                 d.meta["families"] = list(a.families)
+            if len(a.seed) > 1:
+                d.meta["seeds"] = list(a.seed)
         else:
             d = sources.from_recordings(
                 a.recordings,
