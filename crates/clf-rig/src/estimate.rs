@@ -111,6 +111,19 @@ impl Fanout {
 /// The newest motor reading: host time ns, tendon mm.
 pub type MotorReading = Option<(u64, f64)>;
 
+/// What one estimate cost, as the estimator measured it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EstimateSample {
+    /// Cascade time, ns.
+    pub latency_ns: u64,
+    /// The regressor (CNN–FiLM) ran: a contact frame (or one regressed anyway).
+    pub regressed: bool,
+    /// The thread was preempted during the estimate (or the OS does not say).
+    pub preempted: bool,
+    /// Minor page faults the thread took during the estimate (`None`: the OS does not say).
+    pub minor_faults: Option<u32>,
+}
+
 /// What the estimator did.
 #[derive(Debug, Default, Clone)]
 pub struct EstimatorStats {
@@ -118,10 +131,8 @@ pub struct EstimatorStats {
     pub estimates: u64,
     pub contact: u64,
     pub refused: u64,
-    pub latencies_ns: Vec<u64>,
-    /// The latencies of the estimates during which the thread was not preempted (no
-    /// involuntary context switch): the cascade's own time, without other processes' work.
-    pub undisturbed_ns: Vec<u64>,
+    /// Every estimate's measurements, in order.
+    pub samples: Vec<EstimateSample>,
     /// What the thread's scheduling is ([`prioritise_current_thread`]).
     pub priority: String,
     /// Estimates lost per sink.
@@ -130,25 +141,45 @@ pub struct EstimatorStats {
     pub shapes: Option<String>,
 }
 
+/// `p50 .., p99 .., max ..` of some samples' latencies (µs), `n: ` first when `count`.
+fn latency_text(samples: impl Iterator<Item = EstimateSample>, count: bool) -> Option<String> {
+    let ns: Vec<u64> = samples.map(|s| s.latency_ns).collect();
+    let l = clf_infer::metrics::LatencySummary::from_ns(&ns)?;
+    let n = if count {
+        format!("{}: ", l.count)
+    } else {
+        String::new()
+    };
+    Some(format!(
+        "{n}p50 {:.1}, p99 {:.1}, max {:.1}",
+        l.p50_us, l.p99_us, l.max_us
+    ))
+}
+
 impl EstimatorStats {
-    /// One line for the log.
+    /// One line for the log: the cascade latency over every estimate; apart, over those the
+    /// thread was not preempted in, and those split by contact (regressor ran) and free
+    /// frames; the page faults the estimates took; the thread's priority.
     pub fn text(&self) -> String {
-        let lat = clf_infer::metrics::LatencySummary::from_ns(&self.latencies_ns).map_or_else(
+        let all = self.samples.iter().copied();
+        let lat = latency_text(all.clone(), false).map_or_else(
             || "no estimate".to_string(),
-            |l| {
-                let clean = clf_infer::metrics::LatencySummary::from_ns(&self.undisturbed_ns)
-                    .map_or_else(
-                        || "none".to_string(),
-                        |u| {
-                            format!(
-                                "{} of {}: p50 {:.1}, p99 {:.1}, max {:.1}",
-                                u.count, l.count, u.p50_us, u.p99_us, u.max_us
-                            )
-                        },
-                    );
+            |overall| {
+                let clean = || all.clone().filter(|s| !s.preempted);
+                let clean_text = latency_text(clean(), false).map_or_else(
+                    || "none".to_string(),
+                    |t| format!("{} of {}: {t}", clean().count(), self.samples.len()),
+                );
+                let split = |regressed: bool| {
+                    latency_text(clean().filter(|s| s.regressed == regressed), true)
+                        .unwrap_or_else(|| "none".to_string())
+                };
                 format!(
-                    "cascade µs p50 {:.1}, p99 {:.1}, max {:.1} (not preempted, {clean}; {})",
-                    l.p50_us, l.p99_us, l.max_us, self.priority
+                    "cascade µs {overall} (not preempted, {clean_text}; of those contact {}, free {}; {}; {})",
+                    split(true),
+                    split(false),
+                    self.fault_text(),
+                    self.priority,
                 )
             },
         );
@@ -170,6 +201,18 @@ impl EstimatorStats {
             s.push_str(sh.trim_end());
         }
         s
+    }
+
+    /// `page faults N in M estimates (max K)`, or that the OS does not count them.
+    fn fault_text(&self) -> String {
+        let counted: Vec<u32> = self.samples.iter().filter_map(|s| s.minor_faults).collect();
+        if counted.is_empty() {
+            return "page faults not counted".to_string();
+        }
+        let total: u64 = counted.iter().map(|&f| u64::from(f)).sum();
+        let with = counted.iter().filter(|&&f| f > 0).count();
+        let max = counted.iter().copied().max().unwrap_or(0);
+        format!("page faults {total} in {with} estimates (max {max})")
     }
 }
 
@@ -244,19 +287,21 @@ pub fn spawn_estimator(
                             }
                         }
                     };
-                    let preempted0 = involuntary_switches();
+                    let before = thread_usage();
                     let t0 = Instant::now();
                     let result = cascade.estimate(&frame.measurement.data, motor_in);
                     let latency_ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
-                    let preempted = preempted0.is_none() || involuntary_switches() != preempted0;
+                    let after = thread_usage();
                     match result {
                         Ok(estimate) => {
                             stats.estimates += 1;
                             stats.contact += u64::from(estimate.contact);
-                            stats.latencies_ns.push(latency_ns);
-                            if !preempted {
-                                stats.undisturbed_ns.push(latency_ns);
-                            }
+                            stats.samples.push(EstimateSample::new(
+                                latency_ns,
+                                estimate.tau.is_some(),
+                                before,
+                                after,
+                            ));
                             let made_ns = odisi::system_now_ns().max(frame.host_time_ns);
                             if let Some(r) = &ros2 {
                                 r.offer(crate::messages::estimate(
@@ -331,10 +376,18 @@ pub fn prioritise_current_thread() -> String {
     }
 }
 
-/// Involuntary context switches of the calling thread so far (`getrusage(RUSAGE_THREAD)`),
-/// `None` where the OS does not count them: a change across an estimate means the thread
-/// was preempted during it and its latency includes other work.
-pub fn involuntary_switches() -> Option<i64> {
+/// What the OS counts for the calling thread (`getrusage(RUSAGE_THREAD)`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ThreadUsage {
+    /// Involuntary context switches so far: a change across an estimate means the thread was
+    /// preempted during it and its latency includes other work.
+    pub involuntary_switches: i64,
+    /// Minor page faults so far (memory the thread touched that was not mapped yet).
+    pub minor_faults: i64,
+}
+
+/// The calling thread's counters, `None` where the OS does not count them per thread.
+pub fn thread_usage() -> Option<ThreadUsage> {
     #[cfg(target_os = "linux")]
     {
         // SAFETY: an all-zero rusage is valid; the kernel fills it; the return value is checked.
@@ -343,11 +396,39 @@ pub fn involuntary_switches() -> Option<i64> {
         // SAFETY: `ru` is a valid, writable rusage.
         #[allow(unsafe_code)]
         let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &raw mut ru) };
-        (rc == 0).then_some(ru.ru_nivcsw)
+        (rc == 0).then_some(ThreadUsage {
+            involuntary_switches: ru.ru_nivcsw,
+            minor_faults: ru.ru_minflt,
+        })
     }
     #[cfg(not(target_os = "linux"))]
     {
         None
+    }
+}
+
+impl EstimateSample {
+    /// One estimate of `latency_ns` from the thread's counters before and after it: preempted
+    /// when the involuntary switches moved or either reading is missing.
+    pub fn new(
+        latency_ns: u64,
+        regressed: bool,
+        before: Option<ThreadUsage>,
+        after: Option<ThreadUsage>,
+    ) -> Self {
+        let (preempted, minor_faults) = match (before, after) {
+            (Some(b), Some(a)) => (
+                a.involuntary_switches != b.involuntary_switches,
+                u32::try_from(a.minor_faults.saturating_sub(b.minor_faults)).ok(),
+            ),
+            _ => (true, None),
+        };
+        Self {
+            latency_ns,
+            regressed,
+            preempted,
+            minor_faults,
+        }
     }
 }
 
@@ -646,25 +727,87 @@ mod tests {
     }
 
     #[test]
-    fn preemption_count_is_read_and_never_decreases() {
-        let a = involuntary_switches().expect("Linux counts involuntary switches");
+    fn thread_counters_are_read_and_never_decrease() {
+        let a = thread_usage().expect("Linux counts per thread");
         std::thread::yield_now();
-        let b = involuntary_switches().unwrap();
-        assert!(a >= 0 && b >= a, "{a} -> {b}");
+        // Touch memory the thread never touched: at least one new page.
+        let v = vec![1u8; 1 << 20];
+        assert_eq!(v.iter().map(|&b| u64::from(b)).sum::<u64>(), 1 << 20);
+        let b = thread_usage().unwrap();
+        assert!(a.involuntary_switches >= 0, "{a:?}");
+        assert!(b.involuntary_switches >= a.involuntary_switches, "{a:?} -> {b:?}");
+        assert!(b.minor_faults > a.minor_faults, "{a:?} -> {b:?}");
+    }
+
+    fn usage(switches: i64, faults: i64) -> Option<ThreadUsage> {
+        Some(ThreadUsage {
+            involuntary_switches: switches,
+            minor_faults: faults,
+        })
     }
 
     #[test]
-    fn the_summary_shows_undisturbed_latencies_and_the_priority() {
+    fn a_sample_is_preempted_when_the_switches_move_or_are_unknown() {
+        let s = EstimateSample::new(5, true, usage(3, 10), usage(3, 12));
+        assert!(!s.preempted && s.regressed);
+        assert_eq!(s.minor_faults, Some(2));
+        let s = EstimateSample::new(5, false, usage(3, 10), usage(4, 10));
+        assert!(s.preempted);
+        assert_eq!(s.minor_faults, Some(0));
+        let s = EstimateSample::new(5, false, None, usage(4, 10));
+        assert!(s.preempted);
+        assert_eq!(s.minor_faults, None);
+    }
+
+    fn sample(us: u64, regressed: bool, preempted: bool, faults: u32) -> EstimateSample {
+        EstimateSample {
+            latency_ns: us * 1000,
+            regressed,
+            preempted,
+            minor_faults: Some(faults),
+        }
+    }
+
+    #[test]
+    fn the_summary_shows_all_undisturbed_contact_and_free_latencies_faults_and_priority() {
         let stats = EstimatorStats {
-            estimates: 3,
-            latencies_ns: vec![10_000, 20_000, 900_000],
-            undisturbed_ns: vec![10_000, 20_000],
+            estimates: 4,
+            samples: vec![
+                sample(10, false, false, 0),
+                sample(20, false, false, 0),
+                sample(100, true, false, 3),
+                sample(900, true, true, 1),
+            ],
             priority: "priority unchanged (x)".into(),
             ..EstimatorStats::default()
         };
         let t = stats.text();
-        assert!(t.contains("max 900.0 (not preempted, 2 of 3: p50"), "{t}");
-        assert!(t.contains("max 20.0; priority unchanged (x))"), "{t}");
+        // Overall: every estimate, the preempted one included.
+        // (Percentiles interpolate between neighbours, as in every latency summary.)
+        assert!(t.contains("cascade µs p50 60.0, p99 876.0, max 900.0"), "{t}");
+        assert!(t.contains("(not preempted, 3 of 4: p50 20.0, p99 98.4, max 100.0;"), "{t}");
+        assert!(
+            t.contains("of those contact 1: p50 100.0, p99 100.0, max 100.0, free 2: p50 15.0"),
+            "{t}"
+        );
+        assert!(t.contains("page faults 4 in 2 estimates (max 3); priority unchanged (x))"), "{t}");
+    }
+
+    #[test]
+    fn the_summary_says_when_a_kind_of_frame_never_came() {
+        let stats = EstimatorStats {
+            estimates: 1,
+            samples: vec![EstimateSample {
+                minor_faults: None,
+                ..sample(10, false, false, 0)
+            }],
+            priority: "p".into(),
+            ..EstimatorStats::default()
+        };
+        let t = stats.text();
+        assert!(t.contains("of those contact none, free 1: p50 10.0"), "{t}");
+        assert!(t.contains("page faults not counted; p)"), "{t}");
+        assert!(EstimatorStats::default().text().contains("; no estimate;"));
     }
 
     #[test]
