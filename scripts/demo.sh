@@ -16,7 +16,7 @@
 # Ctrl-C reaches this script only (record runs in a session of its own, setsid); the script
 # then stops record with SIGINT, which stops the motor, returns home and finishes the file.
 # Environment: DEMO_TEST (cv3), DEMO_OUT (a temporary folder), DEMO_LIVE (127.0.0.1:8765 or off),
-# CARGO, CARGO_TARGET_DIR, PYTHON.
+# DEMO_ARGS (more arguments for record, e.g. "--warm-up-us 0"), CARGO, CARGO_TARGET_DIR, PYTHON.
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -58,8 +58,9 @@ mkfifo "$OUT/estimates.fifo"
 VIEW_PID=$!
 LIVE_ARGS=()
 [ "$LIVE" = off ] || LIVE_ARGS=(--live "$LIVE")
+read -r -a EXTRA_ARGS <<<"${DEMO_ARGS:-}"
 setsid "$BIN" record --config "$CONFIG" --test "$TEST_ID" --out "$OUT" --quiet --force \
-    --infer "$MODEL" --estimates "$OUT/estimates.fifo" "${LIVE_ARGS[@]}" \
+    --infer "$MODEL" --estimates "$OUT/estimates.fifo" "${LIVE_ARGS[@]}" "${EXTRA_ARGS[@]}" \
     >"$OUT/record.out" 2>"$OUT/record.log" &
 RECORD_PID=$!
 if [ "$LIVE" != off ]; then

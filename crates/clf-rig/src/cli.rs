@@ -108,6 +108,16 @@ pub struct RecordArgs {
     /// With --infer: also write one JSON line per estimate to this file (a FIFO works).
     #[arg(long, value_name = "FILE", requires = "infer")]
     pub estimates: Option<PathBuf>,
+    /// With --infer: rehearse the cascade this long before each frame is due (the stream's
+    /// median interval after the last frame), so that a contact frame finds the model in the
+    /// caches; 0 never rehearses. Each rehearsal costs about one contact frame's CPU time.
+    #[arg(
+        long,
+        value_name = "MICROSECONDS",
+        default_value_t = 1500,
+        requires = "infer"
+    )]
+    pub warm_up_us: u64,
     /// --ros2 publishes the estimates of --infer on the ROS 2 graph (as `infer --ros2`);
     /// --ros2-streams adds every device reading the recorder logs.
     #[command(flatten)]

@@ -122,6 +122,33 @@ pub struct EstimateSample {
     pub preempted: bool,
     /// Minor page faults the thread took during the estimate (`None`: the OS does not say).
     pub minor_faults: Option<u32>,
+    /// From the frame's receipt (its host time) to the start of its estimate, ns: the
+    /// estimator's wake-up, and any rehearsal the frame arrived during.
+    pub waited_ns: u64,
+    /// A rehearsal ([`WarmUp`]) ran since the previous estimate.
+    pub warmed: bool,
+    /// The frame arrived while that rehearsal ran (or while the thread slept just before it).
+    pub arrived_during_warm_up: bool,
+}
+
+/// The rehearsals the estimator ran.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct WarmUpStats {
+    pub count: u64,
+    /// Rehearsals the cascade refused (the frame it ran on was refused too).
+    pub refused: u64,
+    pub total_ns: u64,
+    pub max_ns: u64,
+}
+
+impl WarmUpStats {
+    fn record(&mut self, took: Duration, ok: bool) {
+        let ns = u64::try_from(took.as_nanos()).unwrap_or(u64::MAX);
+        self.count += 1;
+        self.refused += u64::from(!ok);
+        self.total_ns = self.total_ns.saturating_add(ns);
+        self.max_ns = self.max_ns.max(ns);
+    }
 }
 
 /// What the estimator did.
@@ -135,6 +162,9 @@ pub struct EstimatorStats {
     pub samples: Vec<EstimateSample>,
     /// What the thread's scheduling is ([`prioritise_current_thread`]).
     pub priority: String,
+    /// The rehearsal before each frame, if any, and what it cost.
+    pub warm_up: Option<WarmUp>,
+    pub warm_ups: WarmUpStats,
     /// Estimates lost per sink.
     pub dropped: Vec<(&'static str, u64)>,
     /// The shape sink's summary line.
@@ -159,7 +189,8 @@ fn latency_text(samples: impl Iterator<Item = EstimateSample>, count: bool) -> O
 impl EstimatorStats {
     /// One line for the log: the cascade latency over every estimate; apart, over those the
     /// thread was not preempted in, and those split by contact (regressor ran) and free
-    /// frames; the page faults the estimates took; the thread's priority.
+    /// frames; the page faults the estimates took; the thread's priority; the time from each
+    /// frame's receipt to its estimate's start; the rehearsals ([`WarmUp`]).
     pub fn text(&self) -> String {
         let all = self.samples.iter().copied();
         let lat = latency_text(all.clone(), false).map_or_else(
@@ -174,12 +205,26 @@ impl EstimatorStats {
                     latency_text(clean().filter(|s| s.regressed == regressed), true)
                         .unwrap_or_else(|| "none".to_string())
                 };
+                let from_receipt = |to_estimate: bool| {
+                    latency_text(
+                        all.clone().map(|s| EstimateSample {
+                            latency_ns: s.waited_ns
+                                + if to_estimate { s.latency_ns } else { 0 },
+                            ..s
+                        }),
+                        false,
+                    )
+                    .unwrap_or_default()
+                };
                 format!(
-                    "cascade µs {overall} (not preempted, {clean_text}; of those contact {}, free {}; {}; {})",
+                    "cascade µs {overall} (not preempted, {clean_text}; of those contact {}, free {}; {}; {}); from the frame's receipt µs: to the cascade's start {}, to the estimate {}; {}",
                     split(true),
                     split(false),
                     self.fault_text(),
                     self.priority,
+                    from_receipt(false),
+                    from_receipt(true),
+                    self.warm_up_text(),
                 )
             },
         );
@@ -201,6 +246,32 @@ impl EstimatorStats {
             s.push_str(sh.trim_end());
         }
         s
+    }
+
+    /// The rehearsals: how long before each frame, how many, their cost, and how many frames
+    /// followed one or arrived during one.
+    fn warm_up_text(&self) -> String {
+        let Some(w) = self.warm_up else {
+            return "no warm-up".to_string();
+        };
+        let n = &self.warm_ups;
+        #[allow(clippy::cast_precision_loss)]
+        let mean_us = n.total_ns as f64 / n.count.max(1) as f64 / 1000.0;
+        #[allow(clippy::cast_precision_loss)]
+        let max_us = n.max_ns as f64 / 1000.0;
+        let after = self.samples.iter().filter(|s| s.warmed).count();
+        let during = self
+            .samples
+            .iter()
+            .filter(|s| s.arrived_during_warm_up)
+            .count();
+        format!(
+            "warm-up {} µs before each frame: {} rehearsals (mean {mean_us:.1}, max {max_us:.1} µs; {} refused), {after} of {} estimates after one, {during} frames arrived during one",
+            w.lead.as_micros(),
+            n.count,
+            n.refused,
+            self.samples.len(),
+        )
     }
 
     /// `page faults N in M estimates (max K)`, or that the OS does not count them.
@@ -232,8 +303,94 @@ impl Estimator {
     }
 }
 
+/// Rehearsing the cascade shortly before the next frame is due. At the stream's rate (100 Hz
+/// on the virtual rig, frames 10 ms apart) the estimator sleeps between frames and finds its
+/// working set (the CNN–FiLM's weights and buffers, the trees, the code) evicted by whatever
+/// ran meanwhile, so a contact frame costs several times its back-to-back time; a rehearsal on
+/// the last frame (through the regressor, its result dropped) brings it back just in time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WarmUp {
+    /// How long before the next frame is due the rehearsal starts.
+    pub lead: Duration,
+}
+
+/// Intervals [`Cadence`] keeps.
+const CADENCE_KEPT: usize = 16;
+/// Intervals [`Cadence`] needs before it predicts.
+const CADENCE_MIN: usize = 4;
+
+/// The stream's cadence from the times frames reached the estimator: the next frame is due
+/// one median interval (of the last 16) after the last one. Frames skipped by the newest-only
+/// hand-over or lost by the stream lengthen single intervals, which the median ignores.
+#[derive(Debug, Clone, Default)]
+pub struct Cadence {
+    last: Option<Instant>,
+    intervals: [Duration; CADENCE_KEPT],
+    len: usize,
+    next: usize,
+}
+
+impl Cadence {
+    /// A frame reached the estimator at `at`.
+    pub fn arrived(&mut self, at: Instant) {
+        if let Some(last) = self.last {
+            self.intervals[self.next] = at.saturating_duration_since(last);
+            self.next = (self.next + 1) % CADENCE_KEPT;
+            self.len = (self.len + 1).min(CADENCE_KEPT);
+        }
+        self.last = Some(at);
+    }
+
+    /// The median of the recent intervals, once there are enough of them.
+    pub fn period(&self) -> Option<Duration> {
+        if self.len < CADENCE_MIN {
+            return None;
+        }
+        let mut v = self.intervals;
+        let recent = &mut v[..self.len];
+        recent.sort_unstable();
+        Some(recent[self.len / 2])
+    }
+
+    /// When the next frame is due.
+    pub fn next_due(&self) -> Option<Instant> {
+        Some(self.last? + self.period()?)
+    }
+
+    /// When to rehearse for the next frame with `warm_up`: `lead` before it is due, if that is
+    /// still ahead of `now` and the period is more than twice the lead (a faster stream keeps
+    /// the cascade warm by itself, and rehearsing would take a large share of its period).
+    pub fn rehearsal_at(&self, warm_up: WarmUp, now: Instant) -> Option<Instant> {
+        if self.period()? <= 2 * warm_up.lead {
+            return None;
+        }
+        self.next_due()?
+            .checked_sub(warm_up.lead)
+            .filter(|&at| at > now)
+    }
+}
+
+/// One rehearsal: the whole cascade on `data` at tendon travel `mm`, the regressor run whatever
+/// the classifier says; the output goes into `out` (its buffers reused from one rehearsal to
+/// the next) and nowhere else. `false` if the cascade refused the frame.
+pub fn rehearse(cascade: &mut Cascade, data: &[f32], mm: f64, out: &mut Option<Estimate>) -> bool {
+    let m = MotorInput::Assumed(mm);
+    match out.as_mut() {
+        Some(o) => cascade.estimate_into(data, m, true, o).is_ok(),
+        None => cascade
+            .estimate_with(data, m, true)
+            .map(|e| *out = Some(e))
+            .is_ok(),
+    }
+}
+
+/// tokio's timer ticks in milliseconds: the estimator sleeps on it until this long before a
+/// rehearsal, then the rest on the thread's own precise sleep.
+const COARSE_MARGIN: Duration = Duration::from_millis(2);
+
 /// Start the estimator: `cascade` on each newest frame of `newest`, with the newest reading of
-/// `motor` (polled every `motor_period`), published to `ros2` (on this thread) and to `fanout`.
+/// `motor` (polled every `motor_period`), published to `ros2` (on this thread) and to `fanout`;
+/// with `warm_up`, the cascade rehearsed before each frame is due.
 pub fn spawn_estimator(
     mut cascade: Cascade,
     mut newest: watch::Receiver<Option<Arc<odisi::Received>>>,
@@ -241,6 +398,7 @@ pub fn spawn_estimator(
     motor_period: Duration,
     fanout: Fanout,
     ros2: Option<crate::ros2::Ros2Handle>,
+    warm_up: Option<WarmUp>,
 ) -> anyhow::Result<Estimator> {
     let stop = Arc::new(AtomicBool::new(false));
     let (wake, mut woken) = watch::channel(false);
@@ -254,23 +412,63 @@ pub fn spawn_estimator(
         .spawn(move || {
             let mut stats = EstimatorStats {
                 priority: prioritise_current_thread(),
+                warm_up,
                 ..EstimatorStats::default()
             };
             tracing::debug!("estimator thread: {}", stats.priority);
+            let mut cadence = Cadence::default();
+            // The frame and tendon travel the next rehearsal runs on, and its output.
+            let mut last: Option<(Arc<odisi::Received>, f64)> = None;
+            let mut rehearsal_out: Option<Estimate> = None;
+            let mut rehearse_at: Option<Instant> = None;
+            // A rehearsal ran since the last estimate; a frame arrived while it ran.
+            let (mut warmed, mut arrived_during) = (false, false);
             // Only what arrives from now on.
             newest.mark_unchanged();
             rt.block_on(async {
                 loop {
-                    tokio::select! {
-                        r = newest.changed() => if r.is_err() { break },
-                        _ = woken.changed() => {}
-                    }
+                    let frame_came = match rehearse_at {
+                        None => {
+                            tokio::select! {
+                                r = newest.changed() => if r.is_err() { break },
+                                _ = woken.changed() => {}
+                            }
+                            true
+                        }
+                        Some(at) => {
+                            let coarse = at.checked_sub(COARSE_MARGIN).unwrap_or(at);
+                            tokio::select! {
+                                r = newest.changed() => if r.is_err() { break } else { true },
+                                _ = woken.changed() => true,
+                                () = tokio::time::sleep_until(coarse.into()) => false,
+                            }
+                        }
+                    };
                     if stopped.load(Ordering::Relaxed) {
                         break;
+                    }
+                    if let (false, Some(at)) = (frame_came, rehearse_at.take()) {
+                        // No frame yet: sleep the rest precisely, then rehearse unless one came.
+                        std::thread::sleep(at.saturating_duration_since(Instant::now()));
+                        if let (Ok(false), Some((f, mm))) = (newest.has_changed(), &last) {
+                            let t0 = Instant::now();
+                            let ok = rehearse(
+                                &mut cascade,
+                                &f.measurement.data,
+                                *mm,
+                                &mut rehearsal_out,
+                            );
+                            stats.warm_ups.record(t0.elapsed(), ok);
+                            warmed = true;
+                            arrived_during = newest.has_changed().unwrap_or(false);
+                        }
+                        continue;
                     }
                     let Some(frame) = newest.borrow_and_update().clone() else {
                         continue;
                     };
+                    let reached = Instant::now();
+                    cadence.arrived(reached);
                     stats.frames += 1;
                     let now = odisi::system_now_ns();
                     let motor_in = match *motor.borrow() {
@@ -287,21 +485,28 @@ pub fn spawn_estimator(
                             }
                         }
                     };
+                    let waited_ns = now.saturating_sub(frame.host_time_ns);
                     let before = thread_usage();
                     let t0 = Instant::now();
                     let result = cascade.estimate(&frame.measurement.data, motor_in);
                     let latency_ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
                     let after = thread_usage();
+                    let motor_mm = crate::live_view::motor_mm(motor_in);
                     match result {
                         Ok(estimate) => {
                             stats.estimates += 1;
                             stats.contact += u64::from(estimate.contact);
-                            stats.samples.push(EstimateSample::new(
-                                latency_ns,
-                                estimate.tau.is_some(),
-                                before,
-                                after,
-                            ));
+                            stats.samples.push(EstimateSample {
+                                waited_ns,
+                                warmed,
+                                arrived_during_warm_up: arrived_during,
+                                ..EstimateSample::new(
+                                    latency_ns,
+                                    estimate.tau.is_some(),
+                                    before,
+                                    after,
+                                )
+                            });
                             let made_ns = odisi::system_now_ns().max(frame.host_time_ns);
                             if let Some(r) = &ros2 {
                                 r.offer(crate::messages::estimate(
@@ -316,8 +521,8 @@ pub fn spawn_estimator(
                                 host_time_ns: made_ns,
                                 latency_ns,
                                 estimate,
-                                motor_mm: crate::live_view::motor_mm(motor_in),
-                                frame,
+                                motor_mm,
+                                frame: frame.clone(),
                             }));
                         }
                         Err(e) => {
@@ -330,6 +535,14 @@ pub fn spawn_estimator(
                                 );
                             }
                         }
+                    }
+                    (warmed, arrived_during) = (false, false);
+                    if let Some(w) = warm_up {
+                        // The rehearsal runs the regressor on this frame at the tendon travel
+                        // it was given (the last one known, else the start).
+                        let mm = motor_mm.or(last.as_ref().map(|l| l.1)).unwrap_or(0.0);
+                        last = Some((frame, mm));
+                        rehearse_at = cadence.rehearsal_at(w, Instant::now());
                     }
                 }
             });
@@ -428,6 +641,9 @@ impl EstimateSample {
             regressed,
             preempted,
             minor_faults,
+            waited_ns: 0,
+            warmed: false,
+            arrived_during_warm_up: false,
         }
     }
 }
@@ -488,7 +704,9 @@ pub const SINK_QUEUE: usize = 1024;
 impl LiveEstimates {
     /// Start the estimator with an MCAP sink and, with `jsonl`, a sink writing one
     /// [`clf_infer::EstimateLine`] per estimate to that file (flushed per line; a FIFO works);
-    /// with `ros2`, each estimate published on the ROS 2 graph from the estimator's thread.
+    /// with `ros2`, each estimate published on the ROS 2 graph from the estimator's thread;
+    /// with `warm_up`, the cascade rehearsed before each frame is due.
+    #[allow(clippy::too_many_arguments)]
     pub fn start(
         cascade: Cascade,
         newest: watch::Receiver<Option<Arc<odisi::Received>>>,
@@ -497,6 +715,7 @@ impl LiveEstimates {
         jsonl: Option<&Path>,
         ros2: Option<crate::ros2::Ros2Handle>,
         shape: ShapeSinkConfig,
+        warm_up: Option<WarmUp>,
     ) -> anyhow::Result<Self> {
         let mut fanout = Fanout::default();
         let current: Arc<std::sync::Mutex<Option<(crate::writer::WriterHandle, u64)>>> =
@@ -570,7 +789,8 @@ impl LiveEstimates {
                 .name("clf-rig-estimate-shape".into())
                 .spawn(move || shape_sink(&mut rx, &cur, &tips, &shape))?
         };
-        let estimator = spawn_estimator(cascade, newest, motor, motor_period, fanout, ros2)?;
+        let estimator =
+            spawn_estimator(cascade, newest, motor, motor_period, fanout, ros2, warm_up)?;
         Ok(Self {
             estimator,
             current,
@@ -735,7 +955,10 @@ mod tests {
         assert_eq!(v.iter().map(|&b| u64::from(b)).sum::<u64>(), 1 << 20);
         let b = thread_usage().unwrap();
         assert!(a.involuntary_switches >= 0, "{a:?}");
-        assert!(b.involuntary_switches >= a.involuntary_switches, "{a:?} -> {b:?}");
+        assert!(
+            b.involuntary_switches >= a.involuntary_switches,
+            "{a:?} -> {b:?}"
+        );
         assert!(b.minor_faults > a.minor_faults, "{a:?} -> {b:?}");
     }
 
@@ -761,10 +984,16 @@ mod tests {
 
     fn sample(us: u64, regressed: bool, preempted: bool, faults: u32) -> EstimateSample {
         EstimateSample {
-            latency_ns: us * 1000,
-            regressed,
-            preempted,
             minor_faults: Some(faults),
+            waited_ns: 50_000,
+            ..EstimateSample::new(us * 1000, regressed, None, None)
+        }
+        .with_preempted(preempted)
+    }
+
+    impl EstimateSample {
+        fn with_preempted(self, preempted: bool) -> Self {
+            Self { preempted, ..self }
         }
     }
 
@@ -784,13 +1013,22 @@ mod tests {
         let t = stats.text();
         // Overall: every estimate, the preempted one included.
         // (Percentiles interpolate between neighbours, as in every latency summary.)
-        assert!(t.contains("cascade µs p50 60.0, p99 876.0, max 900.0"), "{t}");
-        assert!(t.contains("(not preempted, 3 of 4: p50 20.0, p99 98.4, max 100.0;"), "{t}");
+        assert!(
+            t.contains("cascade µs p50 60.0, p99 876.0, max 900.0"),
+            "{t}"
+        );
+        assert!(
+            t.contains("(not preempted, 3 of 4: p50 20.0, p99 98.4, max 100.0;"),
+            "{t}"
+        );
         assert!(
             t.contains("of those contact 1: p50 100.0, p99 100.0, max 100.0, free 2: p50 15.0"),
             "{t}"
         );
-        assert!(t.contains("page faults 4 in 2 estimates (max 3); priority unchanged (x))"), "{t}");
+        assert!(
+            t.contains("page faults 4 in 2 estimates (max 3); priority unchanged (x))"),
+            "{t}"
+        );
     }
 
     #[test]
@@ -808,6 +1046,114 @@ mod tests {
         assert!(t.contains("of those contact none, free 1: p50 10.0"), "{t}");
         assert!(t.contains("page faults not counted; p)"), "{t}");
         assert!(EstimatorStats::default().text().contains("; no estimate;"));
+    }
+
+    #[test]
+    fn the_cadence_predicts_the_next_frame_from_the_median_interval() {
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        let mut c = Cadence::default();
+        let w = WarmUp { lead: ms(2) };
+        // Four intervals are needed first.
+        for i in 0..4u64 {
+            c.arrived(t0 + ms(10 * i));
+            assert_eq!(c.period(), None);
+            assert_eq!(c.rehearsal_at(w, t0), None);
+        }
+        c.arrived(t0 + ms(40));
+        assert_eq!(c.period(), Some(ms(10)));
+        assert_eq!(c.next_due(), Some(t0 + ms(50)));
+        assert_eq!(c.rehearsal_at(w, t0 + ms(40)), Some(t0 + ms(48)));
+        // Too late for this frame's rehearsal: none.
+        assert_eq!(c.rehearsal_at(w, t0 + ms(48)), None);
+        // One skipped frame (a 20 ms interval) and one early one (7 ms) move the median not.
+        c.arrived(t0 + ms(60));
+        c.arrived(t0 + ms(67));
+        assert_eq!(c.period(), Some(ms(10)));
+        // Only the last 16 intervals count: a stream that slows to 20 ms is followed.
+        for i in 1..=16u64 {
+            c.arrived(t0 + ms(67 + 20 * i));
+        }
+        assert_eq!(c.period(), Some(ms(20)));
+        // A period of at most twice the lead is not rehearsed for.
+        assert!(
+            c.rehearsal_at(WarmUp { lead: ms(9) }, t0 + ms(387))
+                .is_some()
+        );
+        assert_eq!(c.rehearsal_at(WarmUp { lead: ms(10) }, t0 + ms(387)), None);
+    }
+
+    fn default_cascade() -> (Cascade, Vec<(Vec<f32>, f64)>) {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default");
+        let cascade = load_cascade(&dir).expect("models/default loads");
+        let bundle = clf_infer::Bundle::load(&dir).unwrap();
+        let golden = clf_infer::Golden::from_json(&bundle.golden_json).unwrap();
+        let frames = golden
+            .cases
+            .iter()
+            .map(|c| (c.frame(), c.motor_mm))
+            .collect();
+        (cascade, frames)
+    }
+
+    /// A rehearsal runs the regressor (even on a free frame) and changes no later estimate.
+    #[test]
+    fn rehearsals_run_the_regressor_and_leave_the_estimates_unchanged() {
+        let (mut plain, frames) = default_cascade();
+        let (mut rehearsed, _) = default_cascade();
+        assert!(frames.len() >= 2);
+        let mut out = None;
+        let mut free_rehearsed = false;
+        for (i, (f, mm)) in frames.iter().enumerate() {
+            let want = plain.estimate(f, MotorInput::Measured(*mm)).unwrap();
+            // Rehearse on the previous frame, as the estimator does, then estimate this one.
+            let (prev, prev_mm) = &frames[(i + frames.len() - 1) % frames.len()];
+            assert!(rehearse(&mut rehearsed, prev, *prev_mm, &mut out));
+            let r = out.as_ref().unwrap();
+            assert!(r.tau.is_some(), "the rehearsal ran the regressor");
+            free_rehearsed |= !r.contact;
+            let got = rehearsed.estimate(f, MotorInput::Measured(*mm)).unwrap();
+            assert_eq!(got, want, "case {i}");
+        }
+        assert!(free_rehearsed, "the golden cases include a free frame");
+        // A frame the cascade refuses is a refused rehearsal, not a panic.
+        assert!(!rehearse(&mut rehearsed, &[1.0; 3], 0.0, &mut out));
+    }
+
+    #[test]
+    fn the_summary_reports_the_warm_up_and_the_time_from_receipt() {
+        let warmed = |us, during| EstimateSample {
+            warmed: true,
+            arrived_during_warm_up: during,
+            ..sample(us, true, false, 0)
+        };
+        let mut stats = EstimatorStats {
+            estimates: 3,
+            samples: vec![
+                warmed(100, false),
+                warmed(200, true),
+                sample(10, false, false, 0),
+            ],
+            priority: "p".into(),
+            warm_up: Some(WarmUp {
+                lead: Duration::from_micros(1500),
+            }),
+            ..EstimatorStats::default()
+        };
+        stats.warm_ups.record(Duration::from_micros(300), true);
+        stats.warm_ups.record(Duration::from_micros(500), false);
+        let t = stats.text();
+        assert!(
+            t.contains("warm-up 1500 µs before each frame: 2 rehearsals (mean 400.0, max 500.0 µs; 1 refused), 2 of 3 estimates after one, 1 frames arrived during one"),
+            "{t}"
+        );
+        // 50 µs from receipt to start each; to the estimate adds each one's cascade time.
+        assert!(
+            t.contains("from the frame's receipt µs: to the cascade's start p50 50.0, p99 50.0, max 50.0, to the estimate p50 150.0, p99 248.0, max 250.0;"),
+            "{t}"
+        );
+        stats.warm_up = None;
+        assert!(stats.text().contains("; no warm-up;"), "{}", stats.text());
     }
 
     #[test]

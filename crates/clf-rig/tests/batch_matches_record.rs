@@ -89,6 +89,7 @@ fn recorded(dir: &Path) -> Data {
         overwrite: true,
         infer: None,
         estimates: None,
+        warm_up: None,
         ros2: Default::default(),
         on_event: None,
         virtual_rig: Some(virtual_rig),

@@ -94,6 +94,9 @@ async fn run_with(
         overwrite: true,
         infer: infer.then(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default")),
         estimates: infer.then(|| dir.join("estimates.jsonl")),
+        warm_up: infer.then_some(clf_rig::estimate::WarmUp {
+            lead: std::time::Duration::from_micros(1500),
+        }),
         ros2: Default::default(),
         on_event: Some(hook),
         virtual_rig: Some(virtual_rig),

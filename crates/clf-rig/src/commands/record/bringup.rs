@@ -261,6 +261,7 @@ pub(super) fn start_live(
             metadata: dev.odisi.metadata(),
             channel,
         },
+        opts.warm_up,
     )
 }
 

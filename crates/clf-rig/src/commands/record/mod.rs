@@ -98,6 +98,8 @@ pub struct RecordOptions {
     pub infer: Option<PathBuf>,
     /// With `infer`: also one JSON line per estimate to this file (`--estimates`).
     pub estimates: Option<PathBuf>,
+    /// With `infer`: the rehearsal before each frame (`--warm-up-us`; `None` for 0).
+    pub warm_up: Option<crate::estimate::WarmUp>,
     /// Publish on the ROS 2 graph: the estimates with `infer` (`--ros2`), the device streams
     /// with `--ros2-streams`.
     pub ros2: crate::cli::Ros2Args,
@@ -202,6 +204,9 @@ pub fn run(args: RecordArgs) -> anyhow::Result<ExitCode> {
         overwrite: args.force,
         infer: args.infer,
         estimates: args.estimates,
+        warm_up: (args.warm_up_us > 0).then(|| crate::estimate::WarmUp {
+            lead: std::time::Duration::from_micros(args.warm_up_us),
+        }),
         ros2: args.ros2,
         on_event: None,
         virtual_rig: None,
