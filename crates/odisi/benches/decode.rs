@@ -172,6 +172,13 @@ fn bench_decode<M: CriterionMeasurement>(c: &mut Criterion<M>, clock: &str) {
         g.bench_function(format!("json_fast_path_{gauges}_gauges"), |b| {
             b.iter(|| odisi::__fast_measurement_accepts(black_box(json)))
         });
+        // The same fast path reading its number arrays element by element (the previous
+        // path, before the separators were found a block at a time).
+        assert!(odisi::__fast_measurement_accepts_element_by_element(json));
+        g.bench_function(
+            format!("json_fast_path_element_by_element_{gauges}_gauges"),
+            |b| b.iter(|| odisi::__fast_measurement_accepts_element_by_element(black_box(json))),
+        );
     }
     g.finish();
 }

@@ -43,6 +43,14 @@ pub fn __fast_measurement_accepts(json: &[u8]) -> bool {
     fast::measurement(json).is_some()
 }
 
+/// The measurement fast path with its number arrays read element by element (the path
+/// before their separators were found a block at a time), for the bench's comparison; `true`
+/// if it accepted the input.
+#[doc(hidden)]
+pub fn __fast_measurement_accepts_element_by_element(json: &[u8]) -> bool {
+    fast::measurement_with(json, false).is_some()
+}
+
 /// Checks that the measurement fast path and the serde path agree on `json` (for tests and
 /// the fuzz target). Panics on a disagreement; returns whether the fast path accepted.
 #[doc(hidden)]

@@ -1,7 +1,8 @@
 //! A bounded, seeded run of the metadata fuzz target (`crates/odisi/fuzz`, `cargo fuzz run
 //! metadata` on nightly) on stable, so CI exercises it on every `make test`: seed metadata
 //! messages mutated with hostile numbers, cut, duplicated and bit-flipped. Each input must go
-//! through the decoder without a panic, and every layout delivered must pass its check.
+//! through the decoder without a panic, and every layout delivered must pass its check. The
+//! measurement half does the same for the measurement fast path (`measurement_fast_path_fuzz_smoke`).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use odisi::{CrcMode, Message, Metadata, Segment, Sensor, encode_frame};
@@ -163,5 +164,82 @@ fn metadata_fuzz_smoke() {
     assert!(
         delivered > iterations / 10,
         "only {delivered} metadata delivered"
+    );
+}
+
+/// An encoded measurement of `gauges` gauges, values of 1 to 9 significant digits.
+fn measurement_json(gauges: usize) -> Vec<u8> {
+    let data: Vec<f32> = (0..gauges)
+        .map(|k| {
+            let k = k as f32;
+            if k as usize % 37 == 5 {
+                f32::NAN
+            } else {
+                1234.5 * (k * 0.1).sin() - 17.25
+            }
+        })
+        .collect();
+    let m = odisi::Measurement {
+        channel: 1,
+        sequence: 7,
+        device_time: odisi::DeviceTime::default(),
+        serial: "SIM0001".into(),
+        product: "ODiSI 6000".into(),
+        version: 2,
+        quality: (0..gauges).map(|k| (k % 100) as f32 / 100.0).collect(),
+        data,
+    };
+    let mut frame = Vec::new();
+    encode_frame(&Message::Measurement(m), CrcMode::Off, &mut frame);
+    // Without the trailer: `\r\n` + 4 hex + NUL.
+    frame.truncate(frame.len() - 7);
+    frame
+}
+
+/// The measurement half of the decoder fuzz target (`cargo fuzz run decoder`) on stable:
+/// measurement messages long enough for the fast path's separator blocks, mutated where the
+/// number arrays are (bytes of the number alphabet, separators and whitespace put in, taken
+/// out or flipped), must give the same acceptance and bits by separators as element by
+/// element, and the serde path's result wherever the fast path accepts
+/// (`__check_fast_path` panics otherwise).
+#[test]
+fn measurement_fast_path_fuzz_smoke() {
+    const ALPHABET: &[u8] = b"0123456789.-+eE, \n]null[\"";
+    let seeds = [measurement_json(263), measurement_json(90)];
+    for s in &seeds {
+        assert!(odisi::__check_fast_path(s));
+    }
+    let mut rng = Rng(0x5EED_0D15_1000_0002);
+    let mut accepted = 0;
+    let iterations = 1500;
+    for _ in 0..iterations {
+        let mut v = seeds[rng.below(seeds.len())].clone();
+        let data = v.windows(9).position(|w| w == b"\"data\": [").unwrap() + 9;
+        for _ in 0..1 + rng.below(3) {
+            let at = data + rng.below(v.len() - data - 1);
+            match rng.below(4) {
+                0 => v[at] = ALPHABET[rng.below(ALPHABET.len())],
+                1 => v.insert(at, ALPHABET[rng.below(ALPHABET.len())]),
+                2 => {
+                    v.remove(at);
+                }
+                _ => v[at] ^= 1 << rng.below(8),
+            }
+        }
+        accepted += usize::from(odisi::__check_fast_path(&v));
+        // And through the decoder, which must not panic.
+        let mut frame = v.clone();
+        frame.extend_from_slice(b"\r\n0000\0");
+        let mut dec = odisi::Decoder::new(odisi::DecoderConfig {
+            crc_mode: CrcMode::Off,
+            ..odisi::DecoderConfig::default()
+        });
+        dec.push(&frame, 0);
+        while dec.poll_event().is_some() {}
+    }
+    // Many mutations keep the message valid (a digit for a digit): both outcomes are tested.
+    assert!(
+        accepted > iterations / 10 && accepted < iterations * 9 / 10,
+        "fast path accepted {accepted} of {iterations}"
     );
 }
