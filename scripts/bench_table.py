@@ -113,6 +113,22 @@ def rows_for(name: str, text: str) -> list[tuple[str, str, str, str]]:
                     f"json.loads {fmt(float(py.group(1)) if py else None)}",
                 )
             )
+        for gauges in (263, 10_000):
+            fast = criterion_us(
+                text, f"decode_parts_thread_cpu/json_fast_path_{gauges}_gauges"
+            )
+            previous = criterion_us(
+                text,
+                f"decode_parts_thread_cpu/json_fast_path_element_by_element_{gauges}_gauges",
+            )
+            rows.append(
+                (
+                    f"OMSP JSON fast path alone, {gauges} gauges (thread CPU time)",
+                    fmt(fast),
+                    "–",
+                    f"previous (number arrays element by element) {fmt(previous)}",
+                )
+            )
     elif name == "clf-infer-latency":
         c = percentiles(text, "cascade, contact frame (not descheduled)")
         py = percentiles(text, "python sklearn+torch eager, contact (not descheduled)")
