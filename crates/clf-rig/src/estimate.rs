@@ -139,6 +139,9 @@ pub struct WarmUpStats {
     pub refused: u64,
     pub total_ns: u64,
     pub max_ns: u64,
+    /// The rehearsal that took longer than its budget ([`WarmUp::budget`]), after which the
+    /// estimator stopped rehearsing: its duration and the budget, ns.
+    pub stopped: Option<(u64, u64)>,
 }
 
 impl WarmUpStats {
@@ -165,6 +168,10 @@ pub struct EstimatorStats {
     /// The rehearsal before each frame, if any, and what it cost.
     pub warm_up: Option<WarmUp>,
     pub warm_ups: WarmUpStats,
+    /// The estimate that took more than a quarter of the stream's period while the thread ran
+    /// ahead of ordinary work, after which it went back to normal priority: its latency and
+    /// that quarter, ns, and what the OS said.
+    pub demoted: Option<(u64, u64, String)>,
     /// Estimates lost per sink.
     pub dropped: Vec<(&'static str, u64)>,
     /// The shape sink's summary line.
@@ -221,7 +228,7 @@ impl EstimatorStats {
                     split(true),
                     split(false),
                     self.fault_text(),
-                    self.priority,
+                    self.priority_text(),
                     from_receipt(false),
                     from_receipt(true),
                     self.warm_up_text(),
@@ -265,13 +272,36 @@ impl EstimatorStats {
             .iter()
             .filter(|s| s.arrived_during_warm_up)
             .count();
+        let stopped = match n.stopped {
+            #[allow(clippy::cast_precision_loss)]
+            Some((took, budget)) => format!(
+                "; stopped after a rehearsal of {:.1} µs, over its budget of {:.1} µs",
+                took as f64 / 1000.0,
+                budget as f64 / 1000.0
+            ),
+            None => String::new(),
+        };
         format!(
-            "warm-up {} µs before each frame: {} rehearsals (mean {mean_us:.1}, max {max_us:.1} µs; {} refused), {after} of {} estimates after one, {during} frames arrived during one",
+            "warm-up {} µs before each frame: {} rehearsals (mean {mean_us:.1}, max {max_us:.1} µs; {} refused), {after} of {} estimates after one, {during} frames arrived during one{stopped}",
             w.lead.as_micros(),
             n.count,
             n.refused,
             self.samples.len(),
         )
+    }
+
+    /// The thread's priority, and whether it gave it up.
+    fn priority_text(&self) -> String {
+        match &self.demoted {
+            #[allow(clippy::cast_precision_loss)]
+            Some((took, quarter, how)) => format!(
+                "{}, then {how} after an estimate of {:.1} µs, over a quarter of the stream's period ({:.1} µs)",
+                self.priority,
+                *took as f64 / 1000.0,
+                *quarter as f64 / 1000.0
+            ),
+            None => self.priority.clone(),
+        }
     }
 
     /// `page faults N in M estimates (max K)`, or that the OS does not count them.
@@ -312,6 +342,17 @@ impl Estimator {
 pub struct WarmUp {
     /// How long before the next frame is due the rehearsal starts.
     pub lead: Duration,
+}
+
+impl WarmUp {
+    /// The longest a rehearsal may take: its lead (a longer one is still running when the
+    /// frame arrives, which then waits for it) and a quarter of the stream's period (the
+    /// estimator runs ahead of ordinary work, and a slow cascade, such as a debug build or a
+    /// large model on a slow machine, rehearsing every frame would take the device threads'
+    /// core from them). After one rehearsal over it the estimator stops rehearsing.
+    pub fn budget(self, period: Option<Duration>) -> Duration {
+        period.map_or(self.lead, |p| self.lead.min(p / 4))
+    }
 }
 
 /// Intervals [`Cadence`] keeps.
@@ -458,9 +499,24 @@ pub fn spawn_estimator(
                                 *mm,
                                 &mut rehearsal_out,
                             );
-                            stats.warm_ups.record(t0.elapsed(), ok);
+                            let took = t0.elapsed();
+                            stats.warm_ups.record(took, ok);
                             warmed = true;
                             arrived_during = newest.has_changed().unwrap_or(false);
+                            if let Some(w) = warm_up {
+                                let budget = w.budget(cadence.period());
+                                if took > budget {
+                                    let ns = |d: Duration| {
+                                        u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
+                                    };
+                                    stats.warm_ups.stopped = Some((ns(took), ns(budget)));
+                                    tracing::warn!(
+                                        "estimator: a rehearsal took {} µs, over its budget of {} µs; no more rehearsals",
+                                        took.as_micros(),
+                                        budget.as_micros()
+                                    );
+                                }
+                            }
                         }
                         continue;
                     }
@@ -491,6 +547,18 @@ pub fn spawn_estimator(
                     let result = cascade.estimate(&frame.measurement.data, motor_in);
                     let latency_ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
                     let after = thread_usage();
+                    if let (None, Some(p)) = (&stats.demoted, cadence.period()) {
+                        let quarter = u64::try_from((p / 4).as_nanos()).unwrap_or(u64::MAX);
+                        if latency_ns > quarter && raised_priority(&stats.priority) {
+                            let how = normal_priority_for_current_thread();
+                            tracing::warn!(
+                                "estimator: an estimate took {} µs, over a quarter of the stream's period ({} µs): {how}, so that the device threads keep their core",
+                                latency_ns / 1000,
+                                quarter / 1000
+                            );
+                            stats.demoted = Some((latency_ns, quarter, how));
+                        }
+                    }
                     let motor_mm = crate::live_view::motor_mm(motor_in);
                     match result {
                         Ok(estimate) => {
@@ -537,7 +605,7 @@ pub fn spawn_estimator(
                         }
                     }
                     (warmed, arrived_during) = (false, false);
-                    if let Some(w) = warm_up {
+                    if let (Some(w), None) = (warm_up, stats.warm_ups.stopped) {
                         // The rehearsal runs the regressor on this frame at the tendon travel
                         // it was given (the last one known, else the start).
                         let mm = motor_mm.or(last.as_ref().map(|l| l.1)).unwrap_or(0.0);
@@ -582,6 +650,44 @@ pub fn prioritise_current_thread() -> String {
         }
         let nice_err = std::io::Error::last_os_error();
         format!("priority unchanged (SCHED_FIFO and nice -10 refused: {fifo_err}; {nice_err})")
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        "priority unchanged (not Linux)".to_string()
+    }
+}
+
+/// Whether [`prioritise_current_thread`]'s answer is a raised priority.
+fn raised_priority(answer: &str) -> bool {
+    answer.starts_with("priority SCHED_FIFO") || answer.starts_with("priority nice -10")
+}
+
+/// Puts the calling thread back among ordinary work (`SCHED_OTHER`, nice 0): an estimator
+/// whose cascade takes a large share of the stream's period must not hold a core ahead of the
+/// threads that talk to the devices. Returns what was done, for the summary.
+pub fn normal_priority_for_current_thread() -> String {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: sched_param is a plain struct; 0 means the calling thread; the return value
+        // is checked. Leaving a real-time policy is always permitted.
+        #[allow(unsafe_code)]
+        let other = unsafe {
+            let param = libc::sched_param { sched_priority: 0 };
+            libc::sched_setscheduler(0, libc::SCHED_OTHER, &raw const param)
+        };
+        // SAFETY: gettid has no arguments and cannot fail.
+        #[allow(unsafe_code)]
+        let tid = unsafe { libc::gettid() };
+        // SAFETY: setpriority on this thread's id; raising the nice value is always permitted.
+        #[allow(unsafe_code, clippy::cast_sign_loss)]
+        let nice = unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, 0) };
+        match (other, nice) {
+            (0, 0) => "back to normal priority".to_string(),
+            _ => format!(
+                "normal priority refused ({})",
+                std::io::Error::last_os_error()
+            ),
+        }
     }
     #[cfg(not(target_os = "linux"))]
     {
@@ -946,6 +1052,28 @@ mod tests {
         );
     }
 
+    /// A thread raised ahead of ordinary work goes back to `SCHED_OTHER` at nice 0.
+    #[test]
+    fn a_raised_thread_goes_back_to_normal_priority() {
+        let (raised, back, policy) = std::thread::spawn(|| {
+            let raised = prioritise_current_thread();
+            let back = normal_priority_for_current_thread();
+            // SAFETY: sched_getscheduler of the calling thread has no memory arguments.
+            #[allow(unsafe_code)]
+            let policy = unsafe { libc::sched_getscheduler(0) };
+            (raised, back, policy)
+        })
+        .join()
+        .unwrap();
+        assert_eq!(back, "back to normal priority", "after {raised}");
+        assert_eq!(policy, libc::SCHED_OTHER);
+        assert!(raised_priority("priority SCHED_FIFO 1"));
+        assert!(raised_priority("priority nice -10 (SCHED_FIFO refused: x)"));
+        assert!(!raised_priority(
+            "priority unchanged (SCHED_FIFO and nice -10 refused: x; y)"
+        ));
+    }
+
     #[test]
     fn thread_counters_are_read_and_never_decrease() {
         let a = thread_usage().expect("Linux counts per thread");
@@ -1152,8 +1280,35 @@ mod tests {
             t.contains("from the frame's receipt µs: to the cascade's start p50 50.0, p99 50.0, max 50.0, to the estimate p50 150.0, p99 248.0, max 250.0;"),
             "{t}"
         );
+        stats.warm_ups.stopped = Some((27_000_000, 1_500_000));
+        assert!(
+            stats.text().contains("1 frames arrived during one; stopped after a rehearsal of 27000.0 µs, over its budget of 1500.0 µs;"),
+            "{}",
+            stats.text()
+        );
         stats.warm_up = None;
         assert!(stats.text().contains("; no warm-up;"), "{}", stats.text());
+        assert!(
+            stats.text().contains("; p); from the frame's"),
+            "{}",
+            stats.text()
+        );
+        stats.demoted = Some((28_000_000, 2_500_000, "back to normal priority".into()));
+        assert!(
+            stats.text().contains("; p, then back to normal priority after an estimate of 28000.0 µs, over a quarter of the stream's period (2500.0 µs)); from the frame's"),
+            "{}",
+            stats.text()
+        );
+    }
+
+    /// A rehearsal may take its lead at most, and a quarter of the stream's period.
+    #[test]
+    fn a_rehearsal_budget_is_its_lead_and_a_quarter_of_the_period() {
+        let us = Duration::from_micros;
+        let w = WarmUp { lead: us(1500) };
+        assert_eq!(w.budget(None), us(1500));
+        assert_eq!(w.budget(Some(us(10_000))), us(1500));
+        assert_eq!(w.budget(Some(us(4_000))), us(1000));
     }
 
     #[test]
