@@ -331,7 +331,16 @@ test("replay --live --speed serves a recording at its pace, with its shapes and 
   const force = client.decoded.get("/gauge/force");
   // Connected after the first few frames at most; nothing is lost after that.
   assert.ok(strain.length >= 0.8 * report.strain_frames, `${strain.length} of ${report.strain_frames} strain frames`);
-  assert.ok(force.length > 0 && shapes.length >= 0.8 * report.shapes && scenes.length === shapes.length);
+  assert.ok(force.length > 0, "no force message");
+  assert.ok(shapes.length >= 0.8 * report.shapes, `${shapes.length} of ${report.shapes} shapes`);
+  // One scene per shape, at the shape's time, from the moment both subscriptions are in place
+  // (the client subscribes channel by channel) to the end (the server delivers its queues
+  // before it closes).
+  assert.ok(scenes.length > 0, "no scene");
+  const since = [shapes[0].timestamp, scenes[0].timestamp].reduce((a, b) => (a > b ? a : b));
+  const times = (xs) => xs.filter(({ timestamp }) => timestamp >= since).map(({ timestamp }) => String(timestamp));
+  assert.deepEqual(times(scenes), times(shapes), "the scenes' times are the shapes' times");
+  assert.ok(times(shapes).length >= 0.8 * report.shapes, `${times(shapes).length} of ${report.shapes} shapes with both subscriptions`);
   // At its pace: the frames received span this much recorded time, the run took at least
   // that over the speed.
   const span = Number(strain[strain.length - 1].msg.host_time_ns - strain[0].msg.host_time_ns) / 1e9;

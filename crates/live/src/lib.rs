@@ -20,6 +20,10 @@
 //!   Lichtblick, which ask for `foxglove.websocket.v1`, are refused with a 400, and its
 //!   per-client queues drop without a count. This server accepts both names (the wire format
 //!   is the same).
+//! * **Shutdown**: [`LiveServer::shutdown`] (and dropping the server) first hands out what was
+//!   offered before it, then gives every connected client up to [`LiveConfig::linger`] to
+//!   receive its queue before the connection is closed, so a viewer of a replay or a recording
+//!   that ends sees its last messages; a stalled client only delays the shutdown that long.
 //! * **Threads**: one thread, `clf-live`, runs a single-threaded tokio runtime with the accept
 //!   loop, the fan-out and every connection; [`LiveStats::server_cpu_ns`] is that thread's CPU
 //!   time (Linux), the figure a bench compares with the estimator's.
@@ -48,6 +52,8 @@ pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 pub const DEFAULT_CLIENT_QUEUE: usize = 768;
 /// Messages queued between the caller and the server thread.
 pub const DEFAULT_INGRESS_QUEUE: usize = 1024;
+/// How long a shutdown waits for the connected clients to receive what is queued for them.
+pub const DEFAULT_LINGER: Duration = Duration::from_secs(1);
 /// The subprotocol names accepted, newest first: the WebSocket protocol's, and the Foxglove
 /// SDK's name for the same protocol.
 pub const SUBPROTOCOLS: [&str; 2] = ["foxglove.websocket.v1", "foxglove.sdk.v1"];
@@ -78,6 +84,8 @@ pub struct LiveConfig {
     pub topics: Vec<Topic>,
     pub client_queue: usize,
     pub ingress_queue: usize,
+    /// At shutdown, how long the connected clients get to receive their queues.
+    pub linger: Duration,
 }
 
 impl LiveConfig {
@@ -88,6 +96,7 @@ impl LiveConfig {
             topics: topics.to_vec(),
             client_queue: DEFAULT_CLIENT_QUEUE,
             ingress_queue: DEFAULT_INGRESS_QUEUE,
+            linger: DEFAULT_LINGER,
         }
     }
 }
@@ -342,9 +351,10 @@ impl LiveServer {
         let (tx, rx) = mpsc::channel(config.ingress_queue.max(1));
         let (stop_tx, stop_rx) = oneshot::channel();
         let sh = shared.clone();
+        let linger = config.linger;
         let thread = std::thread::Builder::new()
             .name("clf-live".into())
-            .spawn(move || serve(listener, sh, rx, stop_rx))
+            .spawn(move || serve(listener, sh, rx, stop_rx, linger))
             .map_err(LiveError::Thread)?;
         Ok(Self {
             tx,
@@ -517,6 +527,7 @@ fn serve(
     shared: Arc<Shared>,
     mut rx: mpsc::Receiver<(AnyMessage, Instant)>,
     stop: oneshot::Receiver<()>,
+    linger: Duration,
 ) -> Option<u64> {
     let rt = match tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -539,11 +550,11 @@ fn serve(
         let local = tokio::task::LocalSet::new();
         local
             .run_until(async move {
-                let fan = shared.clone();
-                let fan_out = async move {
-                    let mut cdr = CdrWriter::with_capacity(4096);
+                let mut cdr = CdrWriter::with_capacity(4096);
+                let mut connections: Vec<tokio::task::JoinHandle<()>> = Vec::new();
+                let fan_out = async {
                     while let Some((msg, offered)) = rx.recv().await {
-                        fan.fan_out(&msg, offered, &mut cdr);
+                        shared.fan_out(&msg, offered, &mut cdr);
                     }
                 };
                 let accept = async {
@@ -551,7 +562,12 @@ fn serve(
                         match listener.accept().await {
                             Ok((sock, addr)) => {
                                 let _ = sock.set_nodelay(true);
-                                tokio::task::spawn_local(connection(sock, addr, shared.clone()));
+                                connections.retain(|c| !c.is_finished());
+                                connections.push(tokio::task::spawn_local(connection(
+                                    sock,
+                                    addr,
+                                    shared.clone(),
+                                )));
                             }
                             Err(e) => {
                                 tracing::warn!("live view: accept failed: {e}");
@@ -565,9 +581,24 @@ fn serve(
                     () = accept => {}
                     _ = stop => {}
                 }
+                // What was offered before the stop still goes out.
+                rx.close();
+                while let Ok((msg, offered)) = rx.try_recv() {
+                    shared.fan_out(&msg, offered, &mut cdr);
+                }
+                // Each writer sends its queue, then the close frame.
                 for c in lock(&shared.clients).iter() {
                     c.connected.store(false, Ordering::Relaxed);
                     c.ready.notify_one();
+                }
+                let open = connections.into_iter().filter(|c| !c.is_finished());
+                if tokio::time::timeout(linger, futures_util::future::join_all(open))
+                    .await
+                    .is_err()
+                {
+                    tracing::info!(
+                        "live view: a client had not received its queue after {linger:?}; closed"
+                    );
                 }
             })
             .await;
@@ -681,10 +712,8 @@ async fn connection(sock: tokio::net::TcpStream, addr: SocketAddr, shared: Arc<S
     let writer = async {
         loop {
             client.ready.notified().await;
-            if !client.connected.load(Ordering::Relaxed) {
-                let _ = tx.send(Message::Close(None)).await;
-                return;
-            }
+            // Read before the queue is drained: a shutdown queues nothing after it.
+            let closing = !client.connected.load(Ordering::Relaxed);
             loop {
                 let next = lock(&client.queue).pop_front();
                 let Some(frame) = next else { break };
@@ -696,6 +725,10 @@ async fn connection(sock: tokio::net::TcpStream, addr: SocketAddr, shared: Arc<S
                     u64::try_from(frame.offered.elapsed().as_nanos()).unwrap_or(u64::MAX),
                     frame.received_ns.map(|t| now_ns().saturating_sub(t)),
                 );
+            }
+            if closing {
+                let _ = tx.send(Message::Close(None)).await;
+                return;
             }
         }
     };
@@ -746,5 +779,73 @@ mod tests {
         assert_eq!(c.dropped.load(Ordering::Relaxed), 6);
         let q: Vec<u8> = lock(&c.queue).iter().map(|f| f.bytes[0]).collect();
         assert_eq!(q, [6, 7, 8, 9]);
+    }
+
+    fn force(i: u64) -> AnyMessage {
+        AnyMessage::Force(recording::Force {
+            host_time_ns: i,
+            force_n: 0.0,
+            unit: "N".into(),
+            raw: String::new(),
+        })
+    }
+
+    /// A recording that ends (replay, record) shuts its server down right after its last
+    /// messages: a connected client still receives every one of them, then a close frame.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn shutdown_delivers_what_was_offered_before_it_then_closes() {
+        use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+        const BURST: u64 = 600;
+        let cfg = LiveConfig::new("127.0.0.1:0".parse().unwrap(), "test", &[Topic::Force]);
+        let server = LiveServer::start(cfg).unwrap();
+        let mut req = server.url().into_client_request().unwrap();
+        req.headers_mut().insert(
+            "sec-websocket-protocol",
+            HeaderValue::from_static(SUBPROTOCOLS[0]),
+        );
+        let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+        // serverInfo, advertise; then subscribe to the one channel.
+        for _ in 0..2 {
+            assert!(matches!(ws.next().await, Some(Ok(Message::Text(_)))));
+        }
+        let subscribe = r#"{"op":"subscribe","subscriptions":[{"id":7,"channelId":1}]}"#;
+        ws.send(Message::text(subscribe)).await.unwrap();
+        // Offer until the subscription is in place (the first message arrives).
+        let probe = loop {
+            server.offer(force(u64::MAX));
+            let next = tokio::time::timeout(Duration::from_millis(50), ws.next()).await;
+            if let Ok(Some(Ok(Message::Binary(b)))) = next {
+                break b;
+            }
+        };
+        assert_eq!(probe[0], 1, "message data opcode");
+        assert_eq!(u32::from_le_bytes(probe[1..5].try_into().unwrap()), 7);
+        for i in 0..BURST {
+            server.offer(force(i));
+        }
+        let stats = tokio::task::spawn_blocking(move || server.shutdown())
+            .await
+            .unwrap();
+        assert_eq!(stats.ingress_dropped, 0);
+        // Probes offered before the first one arrived are in the stream too.
+        let mut times = Vec::new();
+        let mut closed = false;
+        while let Some(m) = ws.next().await {
+            match m {
+                Ok(Message::Binary(b)) => {
+                    times.push(u64::from_le_bytes(b[5..13].try_into().unwrap()));
+                }
+                Ok(Message::Close(_)) => {
+                    closed = true;
+                    break;
+                }
+                Ok(_) => {}
+                Err(e) => panic!("{e}"),
+            }
+        }
+        assert!(closed, "the server closes the connection");
+        let burst: Vec<u64> = times.into_iter().filter(|&t| t != u64::MAX).collect();
+        assert_eq!(burst, (0..BURST).collect::<Vec<_>>());
+        assert_eq!(stats.client_dropped(), 0);
     }
 }
