@@ -3,8 +3,9 @@ paper's metrics are computed by ``clf_infer`` (Rust) for both the Python package
 
 These tests pin two things:
 
-- the Python API gives, to the bit, the numbers the package computed when these functions were
-  written in numpy (the reference formulas below are those numpy expressions, kept as test
+- the Python API gives, to the bit (to a few ulps where numpy's ``exp`` is involved, which
+  depends on the CPU), the numbers the package computed when these functions were written in
+  numpy (the reference formulas below are those numpy expressions, kept as test
   oracles only), so training targets, cross-validation scores and reports do not move;
 - the cascade of ``models/default`` reads its force distributions out exactly as
   ``clf_rig.targets.decode`` does.
@@ -86,7 +87,9 @@ def test_targets_and_readout_are_the_numpy_numbers(seed: int) -> None:
     loc = rng.uniform(-5.0, grid.length_mm + 5.0, n)
     sigma = float(rng.uniform(0.5, 10.0))
     tau = targets.encode(force, loc, grid, sigma)
-    assert same_bits(tau, ref_encode(force, loc, grid, sigma))
+    # The oracle's exp is numpy's, whose result depends on the CPU (its AVX-512 path differs
+    # from libm by an ulp or two); the arithmetic around it is the same to the bit.
+    np.testing.assert_array_max_ulp(tau, ref_encode(force, loc, grid, sigma), maxulp=4)
     # Readout of noisy predictions, of targets, and of rows with ties, flat rows and ends.
     pred = (tau + rng.normal(0, 0.01, tau.shape)).astype(np.float32).astype(np.float64)
     pred[0] = 0.0
