@@ -1,9 +1,11 @@
 //! The whole live path in one process, on one thread: OMSP bytes of one 263-gauge measurement
 //! in → framing, CRC and JSON (`odisi::Decoder`) → preprocessing → GB classifier → CNN–FiLM
-//! (`clf_infer::Cascade`, `models/default`) → the estimate line `clf-rig infer` prints (JSON),
+//! (`clf_infer::Cascade`, `models/paper`) → the estimate line `clf-rig infer` prints (JSON),
 //! beside the paper-style Python path on the same bytes and the same bundle in the same run
 //! (`headline_baseline.py`: `json.loads` + numpy + scikit-learn + PyTorch eager, and with
-//! onnxruntime).
+//! onnxruntime). The bundle is the paper's so that both sides run the same network (the Python
+//! path has the CNN–FiLM only); `models/default`'s LocalNet takes about the same time in Rust
+//! (`cargo bench -p clf-infer --bench latency_distribution`).
 //!
 //! `cargo bench -p clf-rig-benches --bench headline` (or `make bench`, which runs every bench
 //! and writes one table). The frame is the bundle's first golden contact case without NaN,
@@ -103,8 +105,8 @@ fn python() -> Option<PathBuf> {
 }
 
 fn main() {
-    let bundle = root().join("models/default");
-    let mut cascade = Cascade::load(&bundle, CascadeConfig::default()).expect("models/default");
+    let bundle = root().join("models/paper");
+    let mut cascade = Cascade::load(&bundle, CascadeConfig::default()).expect("models/paper");
     let golden = Golden::from_json(&std::fs::read_to_string(bundle.join("golden.json")).unwrap())
         .expect("golden.json");
     let case = golden
@@ -176,7 +178,7 @@ fn main() {
     let all = LatencySummary::from_ns(&all).unwrap();
     let clean = LatencySummary::from_ns(&clean);
     println!(
-        "headline: OMSP bytes ({} B, 263 gauges) -> estimate line, models/default, {ITERATIONS} frames, one thread",
+        "headline: OMSP bytes ({} B, 263 gauges) -> estimate line, models/paper, {ITERATIONS} frames, one thread",
         frames[0].len()
     );
     println!("{}", String::from_utf8_lossy(&line).trim_end());

@@ -9,7 +9,7 @@ the bundle's ONNX weights in PyTorch eager, or in onnxruntime), and the estimate
 ``json.dumps``. The CRC is not checked (Python's standard library has no CRC-16/ARC), which
 favours Python. Prints summary lines and one JSON line (µs).
 
-    $VENV/bin/python benches/headline_baseline.py --bundle models/default \\
+    $VENV/bin/python benches/headline_baseline.py --bundle models/paper \\
         --frame target/headline-bench/measurement_263.omsp --motor-mm 4.2
 """
 

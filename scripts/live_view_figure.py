@@ -5,7 +5,7 @@ Not a screenshot of Foxglove or Lichtblick: the same topics and fields each pane
 from the MCAP file with the `mcap` and `mcap-ros2-support` packages, at the frame of the largest
 estimated force (the time plots end there, as a live view's would).
 
-    clf-rig record --config scripts/demo-rig.toml --test cv3 --out /tmp/rec --infer models/default
+    clf-rig record --config scripts/demo-rig.toml --test cv3 --out /tmp/rec --infer models/paper
     python scripts/live_view_figure.py /tmp/rec/cv3.mcap docs/live-view.png
 """
 

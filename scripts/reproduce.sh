@@ -9,7 +9,7 @@
 # 4. dataset `python -m clf_rig dataset --recordings ...`: the 20 Hz samples of those recordings
 #            (the Rust dataset builder; locations from the rig's /sim/truth) -> dataset.npz
 # 5. cv      `python -m clf_rig cv`: 16-fold leave-one-test-id cross-validation of the cascade
-#            with the shipped model's settings (models/default/report/command.txt), writing
+#            with the paper bundle's settings (models/paper/report/command.txt), writing
 #            table.md (ours beside the paper's Table IV), report.json, cv_predictions.npz and
 #            the figures (PNG) into $REPRO_OUT
 # It prints the elapsed time of each stage, then the table and where the report is.
@@ -19,7 +19,7 @@
 #   REPRO_TESTS    test ids to record, space separated [all 16]
 #   REPRO_REPS     repetitions per test id [3]
 #   REPRO_CV_ARGS  options of `python -m clf_rig cv` [the options of
-#                  models/default/report/command.txt, read now, without its dataset, --out and --jobs]
+#                  models/paper/report/command.txt, read now, without its dataset, --out and --jobs]
 #   JOBS           cross-validation folds trained at once [2]
 #   REPRO_SETUP    0: use the Python environment as it is, skip `make venv python-ext` [1]
 #   REPRO_RECORD   0: reuse the recordings already in $REPRO_OUT/recordings [1]
@@ -39,7 +39,7 @@ OUT=${REPRO_OUT:-reports/reproduce}
 REPS=${REPRO_REPS:-3}
 JOBS=${JOBS:-2}
 BASE_CONFIG=examples/virtual-rig.toml
-SHIPPED_COMMAND=models/default/report/command.txt
+SHIPPED_COMMAND=models/paper/report/command.txt
 TARGET_DIR=${CARGO_TARGET_DIR:-target}
 
 die() { echo "reproduce: $*" >&2; exit 1; }

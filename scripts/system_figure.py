@@ -15,7 +15,7 @@ The picture in the README (``docs/system.png``) is made from a recording of ``ma
 (which records with ``examples/virtual-rig.toml``, seed 1, not the training data):
 
     ~/.cache/clf-rig/venv/bin/python scripts/system_figure.py \\
-        reports/reproduce/recordings/cv5.mcap --model models/default --out docs/system.png
+        reports/reproduce/recordings/cv5.mcap --model models/paper --out docs/system.png
 
 Without a recording, ``--simulate cv5 --seed 7`` runs the same protocol in rig-sim's batch mode.
 """

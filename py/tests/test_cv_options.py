@@ -14,15 +14,19 @@ from clf_rig.errors import ClfError
 REPO = Path(__file__).resolve().parents[2]
 
 
-def test_the_shipped_models_command() -> None:
-    text = (REPO / "models" / "default" / "report" / "command.txt").read_text(encoding="utf-8")
+@pytest.mark.parametrize("bundle", ["paper", "default"])
+def test_the_shipped_models_command(bundle: str) -> None:
+    text = (REPO / "models" / bundle / "report" / "command.txt").read_text(encoding="utf-8")
     opts = cli.cv_options(text)
     assert "--out" not in opts
     assert "--jobs" not in opts
-    assert not any(o.endswith(".npz") for o in opts)
+    # the dataset is dropped; a pretraining set is an option and stays with its flag
+    npz = [i for i, o in enumerate(opts) if o.endswith(".npz")]
+    assert all(i > 0 and opts[i - 1] == "--pretrain" for i in npz)
     # what is left parses as the options of a cv of another dataset
     a = cli.parser().parse_args(["cv", "other.npz", "--out", "r", *opts])
     assert a.data == Path("other.npz")
+    assert a.recipe == ("paper" if bundle == "paper" else "clf2")
 
 
 def test_dataset_out_and_jobs_are_dropped_wherever_they_are() -> None:
