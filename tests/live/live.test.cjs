@@ -38,6 +38,8 @@ function start(args, name) {
   const child = spawn(BIN, args, { stdio: ["ignore", "pipe", "pipe"] });
   child.name = name;
   child.stderrText = "";
+  child.stdoutText = "";
+  if (name === "record") child.stdout.on("data", (d) => { child.stdoutText += d.toString(); });
   child.stderr.on("data", (d) => {
     child.stderrText += d.toString();
   });
@@ -366,7 +368,7 @@ test("record --infer --live serves the recording's streams with the estimates an
   const res = await rec.exited;
   client.client.close();
   try {
-    assert.equal(res.code, 0, rec.stderrText);
+    assert.equal(res.code, 0, rec.stdoutText + rec.stderrText);
     assert.deepEqual(client.errors, []);
     for (const t of topics) assert.ok(client.decoded.get(t).length > 0, `nothing on ${t}`);
     // The protocol's own events arrive, and the shapes come from the frames served.

@@ -90,7 +90,8 @@ pub struct RecordArgs {
         hide_env_values = true
     )]
     pub sim_token: Option<String>,
-    /// No progress display; one summary line per test id on stdout.
+    /// No progress display; one summary line per test id on stdout (an interlock that ends a
+    /// recording early is still said on stderr).
     #[arg(long)]
     pub quiet: bool,
     /// Overwrite recordings that already exist in the output folder.

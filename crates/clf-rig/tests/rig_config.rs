@@ -299,3 +299,33 @@ fn commands_import_no_sibling_and_cli_imports_no_command() {
         }
     }
 }
+
+/// A recording that an interlock ends early exits 3, and says why on stderr even with
+/// `--quiet` (which silences the progress only); the summary line on stdout names it too.
+#[test]
+fn an_interlock_is_said_on_stderr_even_with_quiet() {
+    let dir = tempfile::tempdir().unwrap();
+    // The approach gives up after 0.3 mm, long before cv1's contact.
+    let path = config_with(dir.path(), "protocol.max_approach_mm", "0.3");
+    let out_dir = dir.path().join("out");
+    let out = clf_rig(&[
+        "record",
+        "--config",
+        path.to_str().unwrap(),
+        "--test",
+        "cv1",
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--quiet",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["outcome"], "no-contact", "{report}");
+    let line = err
+        .lines()
+        .find(|l| l.contains("WARN") && l.contains("cv1:"))
+        .unwrap_or_else(|| panic!("no warning naming the interlock:\n{err}"));
+    assert!(line.contains("(no-contact)"), "{line}");
+    assert!(out_dir.join("cv1.mcap").exists());
+}

@@ -18,7 +18,16 @@ use experiment::Outcome;
 
 pub(super) fn print_summary(r: &TestReport, quiet: bool) -> anyhow::Result<()> {
     use std::io::Write;
-    if !quiet {
+    // An interlock is said on stderr even with --quiet, which silences progress only.
+    if !r.completed {
+        tracing::warn!(
+            "{}: {} ({}) -> {}",
+            r.test_id,
+            r.detail,
+            r.outcome,
+            r.path.display()
+        );
+    } else if !quiet {
         tracing::info!(
             "{}: {} ({} repetitions, peaks {:?} N) -> {}",
             r.test_id,
