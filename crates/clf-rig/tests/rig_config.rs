@@ -161,7 +161,8 @@ fn config_with(dir: &Path, key: &str, value: &str) -> PathBuf {
     path
 }
 
-fn refused(path: &Path, argv_tail: &[&str]) -> String {
+/// `record --config PATH --test cv1 --out DIR ARGV_TAIL...`, `DIR` beside the configuration.
+fn record_cv1(path: &Path, argv_tail: &[&str]) -> (Output, PathBuf) {
     let out_dir = path.parent().unwrap().join("out");
     let mut argv = vec![
         "record",
@@ -173,7 +174,11 @@ fn refused(path: &Path, argv_tail: &[&str]) -> String {
     ];
     argv.push(out_dir.to_str().unwrap());
     argv.extend(argv_tail);
-    let out = clf_rig(&argv);
+    (clf_rig(&argv), out_dir)
+}
+
+fn refused(path: &Path, argv_tail: &[&str]) -> String {
+    let (out, out_dir) = record_cv1(path, argv_tail);
     let err = String::from_utf8_lossy(&out.stderr).to_string();
     assert_eq!(out.status.code(), Some(2), "{path:?}: {err}");
     assert!(!out_dir.exists(), "nothing recorded: {path:?}");
@@ -307,17 +312,7 @@ fn an_interlock_is_said_on_stderr_even_with_quiet() {
     let dir = tempfile::tempdir().unwrap();
     // The approach gives up after 0.3 mm, long before cv1's contact.
     let path = config_with(dir.path(), "protocol.max_approach_mm", "0.3");
-    let out_dir = dir.path().join("out");
-    let out = clf_rig(&[
-        "record",
-        "--config",
-        path.to_str().unwrap(),
-        "--test",
-        "cv1",
-        "--out",
-        out_dir.to_str().unwrap(),
-        "--quiet",
-    ]);
+    let (out, out_dir) = record_cv1(&path, &["--quiet"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{err}");
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
