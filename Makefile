@@ -79,7 +79,7 @@ demo:
 	CARGO=$(CARGO) scripts/demo.sh
 
 # The paper's study on the virtual rig: `clf-rig record --all` (16 test ids x 3 repetitions, real
-# time), the dataset, the 16-fold leave-one-test-id cross-validation with the shipped model's
+# time), the dataset, the 16-fold leave-one-test-id cross-validation with the paper bundle's (models/paper)
 # settings, and the report (table beside the paper's, figures) in reports/reproduce/.
 # Variables: REPRO_OUT, REPRO_TESTS, REPRO_REPS, REPRO_CV_ARGS, JOBS (see scripts/reproduce.sh).
 reproduce:
