@@ -628,32 +628,55 @@ pub fn spawn_estimator(
 pub fn prioritise_current_thread() -> String {
     #[cfg(target_os = "linux")]
     {
-        // SAFETY: sched_param is a plain struct; 0 means the calling thread; the return value
-        // is checked. No memory is shared with the kernel past the call.
-        #[allow(unsafe_code)]
-        let fifo = unsafe {
-            let param = libc::sched_param { sched_priority: 1 };
-            libc::sched_setscheduler(0, libc::SCHED_FIFO, &raw const param)
+        let fifo_err = match set_scheduler(libc::SCHED_FIFO, 1) {
+            Ok(()) => return "priority SCHED_FIFO 1".to_string(),
+            Err(e) => e,
         };
-        if fifo == 0 {
-            return "priority SCHED_FIFO 1".to_string();
+        match set_nice(-10) {
+            Ok(()) => format!("priority nice -10 (SCHED_FIFO refused: {fifo_err})"),
+            Err(nice_err) => format!(
+                "priority unchanged (SCHED_FIFO and nice -10 refused: {fifo_err}; {nice_err})"
+            ),
         }
-        let fifo_err = std::io::Error::last_os_error();
-        // SAFETY: gettid has no arguments and cannot fail.
-        #[allow(unsafe_code)]
-        let tid = unsafe { libc::gettid() };
-        // SAFETY: setpriority on this thread's id (Linux applies nice per thread); checked.
-        #[allow(unsafe_code, clippy::cast_sign_loss)]
-        let nice = unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, -10) };
-        if nice == 0 {
-            return format!("priority nice -10 (SCHED_FIFO refused: {fifo_err})");
-        }
-        let nice_err = std::io::Error::last_os_error();
-        format!("priority unchanged (SCHED_FIFO and nice -10 refused: {fifo_err}; {nice_err})")
     }
     #[cfg(not(target_os = "linux"))]
     {
         "priority unchanged (not Linux)".to_string()
+    }
+}
+
+/// The calling thread's scheduling policy and priority (`sched_setscheduler`).
+#[cfg(target_os = "linux")]
+fn set_scheduler(policy: libc::c_int, priority: libc::c_int) -> std::io::Result<()> {
+    // SAFETY: sched_param is a plain struct; 0 means the calling thread; the return value is
+    // checked. No memory is shared with the kernel past the call.
+    #[allow(unsafe_code)]
+    let rc = unsafe {
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        libc::sched_setscheduler(0, policy, &raw const param)
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// The calling thread's nice value (Linux applies nice per thread).
+#[cfg(target_os = "linux")]
+fn set_nice(nice: libc::c_int) -> std::io::Result<()> {
+    // SAFETY: gettid has no arguments and cannot fail.
+    #[allow(unsafe_code)]
+    let tid = unsafe { libc::gettid() };
+    // SAFETY: setpriority on this thread's id; the return value is checked.
+    #[allow(unsafe_code, clippy::cast_sign_loss)]
+    let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, nice) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
     }
 }
 
@@ -668,25 +691,11 @@ fn raised_priority(answer: &str) -> bool {
 pub fn normal_priority_for_current_thread() -> String {
     #[cfg(target_os = "linux")]
     {
-        // SAFETY: sched_param is a plain struct; 0 means the calling thread; the return value
-        // is checked. Leaving a real-time policy is always permitted.
-        #[allow(unsafe_code)]
-        let other = unsafe {
-            let param = libc::sched_param { sched_priority: 0 };
-            libc::sched_setscheduler(0, libc::SCHED_OTHER, &raw const param)
-        };
-        // SAFETY: gettid has no arguments and cannot fail.
-        #[allow(unsafe_code)]
-        let tid = unsafe { libc::gettid() };
-        // SAFETY: setpriority on this thread's id; raising the nice value is always permitted.
-        #[allow(unsafe_code, clippy::cast_sign_loss)]
-        let nice = unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, 0) };
-        match (other, nice) {
-            (0, 0) => "back to normal priority".to_string(),
-            _ => format!(
-                "normal priority refused ({})",
-                std::io::Error::last_os_error()
-            ),
+        // Leaving a real-time policy and raising the nice value are always permitted.
+        let policy = set_scheduler(libc::SCHED_OTHER, 0);
+        match policy.and(set_nice(0)) {
+            Ok(()) => "back to normal priority".to_string(),
+            Err(e) => format!("normal priority refused ({e})"),
         }
     }
     #[cfg(not(target_os = "linux"))]
